@@ -1,0 +1,58 @@
+#!/usr/bin/env bash
+# One idempotent setup step for a fresh Debian/Ubuntu machine: system libraries for headless MuJoCo rendering
+# and OpenCV, a TTF font for ultralytics, then .venv with graspfill and its test tools.
+# Needs no network but the package registries (Debian's apt and PyPI). Re-running it changes nothing.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+SYSTEM_PACKAGES=(libegl1 libgl1 libgl1-mesa-dri libopengl0 libglib2.0-0 libosmesa6 fonts-dejavu-core)
+EXTRAS="${GRASPFILL_EXTRAS:-dev,service}"
+PYTHON="${PYTHON:-python3.11}"
+
+say() { printf '\033[1;34m[setup]\033[0m %s\n' "$*" >&2; }
+
+missing=()
+if command -v dpkg-query >/dev/null 2>&1; then
+  for pkg in "${SYSTEM_PACKAGES[@]}"; do
+    dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
+  done
+fi
+if [ "${#missing[@]}" -gt 0 ]; then
+  SUDO=""
+  [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  say "installing system packages: ${missing[*]}"
+  export DEBIAN_FRONTEND=noninteractive
+  $SUDO apt-get update -qq
+  $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+fi
+
+if ! command -v "$PYTHON" >/dev/null 2>&1; then
+  PYTHON=python3
+fi
+"$PYTHON" - <<'PY'
+import sys
+if sys.version_info[:2] != (3, 11):
+    sys.exit(f"graspfill needs Python 3.11 (torch 2.14.1 wheels); found {sys.version.split()[0]}")
+PY
+
+if [ ! -x .venv/bin/python ]; then
+  say "creating .venv"
+  "$PYTHON" -m venv .venv
+fi
+PIP=(.venv/bin/python -m pip --disable-pip-version-check)
+stamp=.venv/.graspfill-setup
+want="$(cat pyproject.toml | sha256sum | cut -c1-16)-$EXTRAS"
+if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
+  say "installing graspfill[$EXTRAS] into .venv (torch is large: a few minutes the first time)"
+  "${PIP[@]}" install -q --upgrade pip setuptools wheel
+  "${PIP[@]}" install -q -e ".[$EXTRAS]"
+  # ultralytics pulls opencv-python (needs a display stack); keep only the headless build of the same version.
+  if .venv/bin/python -m pip show -q opencv-python >/dev/null 2>&1; then
+    cv_version="$(.venv/bin/python -c 'import importlib.metadata as m; print(m.version("opencv-python-headless"))')"
+    "${PIP[@]}" uninstall -q -y opencv-python opencv-python-headless
+    "${PIP[@]}" install -q --no-deps "opencv-python-headless==$cv_version"
+  fi
+  echo "$want" > "$stamp"
+fi
+.venv/bin/python -c "import graspfill, cv2, mujoco, torch" || { say "import check failed"; exit 1; }
+say "ready: .venv/bin/graspfill --help"

@@ -1,0 +1,1 @@
+"""Eye-in-hand hand-eye calibration with a ChArUco board."""

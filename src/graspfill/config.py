@@ -1,0 +1,305 @@
+"""Configuration models (pydantic) and YAML in/out with one-line errors that name the file and the key.
+
+A scenario describes one charging cell; a scalar is fixed and a `[min, max]` pair is sampled per run from the
+run's seed (`sample`). This module imports nothing else of the project except the error types.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Annotated, Any, Literal, TypeVar
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from graspfill.errors import ConfigError
+
+Range = float | tuple[float, float]
+"""A fixed value, or a `[min, max]` pair sampled uniformly per run."""
+
+NAMED_COLORS: dict[str, tuple[int, int, int]] = {
+    "yellow": (222, 190, 40),
+    "off-white": (226, 220, 200),
+    "red": (190, 45, 40),
+    "orange": (220, 120, 30),
+    "silver-gray": (150, 152, 156),
+    "reddish-brown": (128, 68, 48),
+    "dark-gray": (70, 70, 72),
+}
+_HEX = re.compile(r"^#[0-9a-fA-F]{6}$")
+
+
+def color_rgb(name: str) -> tuple[int, int, int]:
+    """RGB (0-255) of a named colour or a '#rrggbb' string."""
+    if name in NAMED_COLORS:
+        return NAMED_COLORS[name]
+    if _HEX.match(name):
+        return (int(name[1:3], 16), int(name[3:5], 16), int(name[5:7], 16))
+    raise ValueError(f"unknown colour {name!r}: use one of {', '.join(NAMED_COLORS)} or '#rrggbb'")
+
+
+def sample(value: Range, rng: np.random.Generator) -> float:
+    """A fixed value as is; a [min, max] pair sampled uniformly with `rng`."""
+    if isinstance(value, tuple):
+        lo, hi = value
+        return float(lo) if lo == hi else float(rng.uniform(lo, hi))
+    return float(value)
+
+
+def range_bounds(value: Range) -> tuple[float, float]:
+    return (float(value[0]), float(value[1])) if isinstance(value, tuple) else (float(value), float(value))
+
+
+class StrictModel(BaseModel):
+    """Unknown keys are errors, so a typo in a YAML file is caught instead of silently ignored."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def _check_range(value: Range, lo: float | None = None, hi: float | None = None) -> Range:
+    a, b = range_bounds(value)
+    if a > b:
+        raise ValueError(f"a range must be [min, max] with min <= max, got [{a}, {b}]")
+    if lo is not None and a < lo:
+        raise ValueError(f"must be >= {lo}, got {a}")
+    if hi is not None and b > hi:
+        raise ValueError(f"must be <= {hi}, got {b}")
+    return value
+
+
+class CartridgeSpec(StrictModel):
+    """One kind of emulsion-explosive cartridge (a cylinder)."""
+
+    diameter_mm: Annotated[float, Field(gt=0, le=80)]
+    length_mm: Annotated[float, Field(gt=0, le=600)]
+    mass_g: Annotated[float, Field(gt=0, le=3000)]
+    colors: list[str] = Field(default_factory=lambda: ["yellow"], min_length=1)
+    count: Annotated[int, Field(ge=1, le=24)] = 1
+
+    @field_validator("colors")
+    @classmethod
+    def _colors_known(cls, v: list[str]) -> list[str]:
+        for name in v:
+            color_rgb(name)
+        return v
+
+    @property
+    def diameter(self) -> float:
+        return self.diameter_mm / 1000.0
+
+    @property
+    def length(self) -> float:
+        return self.length_mm / 1000.0
+
+
+class HoleGrid(StrictModel):
+    """Blast holes drilled in a grid on the face. A list of diameters is cycled over the holes, row by row."""
+
+    diameter_mm: float | list[float]
+    depth_mm: Annotated[float, Field(gt=0, le=2000)]
+    rows: Annotated[int, Field(ge=1, le=8)] = 1
+    cols: Annotated[int, Field(ge=1, le=8)] = 1
+    spacing_mm: Annotated[float, Field(gt=0)]
+    charge_depth_mm: Annotated[float, Field(ge=0)] | None = None
+    """Target depth of the cartridge's rear face below the face surface; default: cartridge fully inside + 5 mm."""
+
+    @field_validator("diameter_mm")
+    @classmethod
+    def _positive(cls, v: float | list[float]) -> float | list[float]:
+        values = v if isinstance(v, list) else [v]
+        if not values or any(d <= 0 or d > 200 for d in values):
+            raise ValueError("hole diameters must be in (0, 200] mm")
+        return v
+
+    @property
+    def diameters_mm(self) -> list[float]:
+        return list(self.diameter_mm) if isinstance(self.diameter_mm, list) else [self.diameter_mm]
+
+    @property
+    def count(self) -> int:
+        return self.rows * self.cols
+
+
+class FaceSpec(StrictModel):
+    """The tunnel face seen by the camera."""
+
+    color: str = "silver-gray"
+    tilt_deg: Range = 0.0
+    holes: HoleGrid
+    relief_mm: Range = (0.0, 3.0)
+    """Amplitude of the face's surface relief (rock texture)."""
+
+    @field_validator("color")
+    @classmethod
+    def _color_known(cls, v: str) -> str:
+        color_rgb(v)
+        return v
+
+    @field_validator("tilt_deg")
+    @classmethod
+    def _tilt(cls, v: Range) -> Range:
+        return _check_range(v, 0.0, 60.0)
+
+
+class LightingSpec(StrictModel):
+    lux: Range = (90.0, 120.0)
+
+    @field_validator("lux")
+    @classmethod
+    def _lux(cls, v: Range) -> Range:
+        return _check_range(v, 1.0, 5000.0)
+
+
+class CameraSpec(StrictModel):
+    """The wrist RGB-D camera (a D435i-like sensor by default)."""
+
+    depth_noise: Literal["none", "d435i"] = "d435i"
+    width: Annotated[int, Field(ge=64, le=1920)] = 640
+    height: Annotated[int, Field(ge=48, le=1080)] = 480
+    fovy_deg: Annotated[float, Field(gt=10, lt=120)] = 42.5
+    pose_jitter_mm: Annotated[float, Field(ge=0, le=50)] = 3.0
+    pose_jitter_deg: Annotated[float, Field(ge=0, le=10)] = 1.0
+
+
+class Box(StrictModel):
+    """An axis-aligned box in the robot base frame, metres."""
+
+    min: tuple[float, float, float]
+    max: tuple[float, float, float]
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Box:
+        if any(a >= b for a, b in zip(self.min, self.max, strict=True)):
+            raise ValueError(f"box min {self.min} must be below max {self.max} on every axis")
+        return self
+
+    def contains(self, point: Any, margin: float = 0.0) -> bool:
+        p = np.asarray(point, dtype=float)
+        return bool(np.all(p >= np.asarray(self.min) - margin) and np.all(p <= np.asarray(self.max) + margin))
+
+
+class MotionLimits(StrictModel):
+    """Caps the controller and the safety check enforce (UR3 limits are higher)."""
+
+    max_tcp_speed: Annotated[float, Field(gt=0, le=1.0)] = 0.25
+    """m/s"""
+    max_tcp_acceleration: Annotated[float, Field(gt=0, le=5.0)] = 1.2
+    """m/s^2"""
+    max_joint_speed: Annotated[float, Field(gt=0, le=6.3)] = 3.14
+    """rad/s"""
+    max_joint_acceleration: Annotated[float, Field(gt=0, le=40.0)] = 8.0
+    """rad/s^2"""
+    approach_speed: Annotated[float, Field(gt=0, le=0.5)] = 0.05
+    """m/s for the last centimetres of a pick, an insertion or a push"""
+
+
+class CellSpec(StrictModel):
+    """Where things are in the robot base frame, and the safety envelope."""
+
+    platform_center: tuple[float, float, float] = (0.0, -0.30, 0.0)
+    face_center: tuple[float, float, float] = (0.42, 0.0, 0.20)
+    """Centre of the hole grid on the face surface; the face normal points back at the robot (-x) before tilt."""
+    workspace: Box = Box(min=(-0.55, -0.55, -0.05), max=(0.60, 0.55, 0.75))
+    keep_out: list[Box] = Field(default_factory=list)
+    limits: MotionLimits = MotionLimits()
+    view_distance: Annotated[float, Field(gt=0.1, le=1.0)] = 0.30
+    """Camera distance from the platform / the face at the viewing points (the paper: about 0.3 m)."""
+
+
+class Scenario(StrictModel):
+    """One charging cell: what is on the platform, what the face looks like, light and camera."""
+
+    name: str = "scenario"
+    cartridges: list[CartridgeSpec]
+    face: FaceSpec
+    lighting: LightingSpec = LightingSpec()
+    camera: CameraSpec = CameraSpec()
+    cell: CellSpec = CellSpec()
+
+    @field_validator("cartridges", mode="before")
+    @classmethod
+    def _one_or_many(cls, v: Any) -> Any:
+        return [v] if isinstance(v, dict) else v
+
+    @property
+    def cartridge_count(self) -> int:
+        return sum(c.count for c in self.cartridges)
+
+
+class CalibrationResult(StrictModel):
+    """What `graspfill calibrate` writes: the camera mount on the tool flange, and how it was found."""
+
+    T_tool_camera: list[list[float]]
+    method: str
+    n_views: int
+    residual_translation_mm: float | None = None
+    residual_rotation_deg: float | None = None
+
+    @field_validator("T_tool_camera")
+    @classmethod
+    def _is_4x4(cls, v: list[list[float]]) -> list[list[float]]:
+        M = np.asarray(v, dtype=float)
+        if M.shape != (4, 4) or not np.all(np.isfinite(M)):
+            raise ValueError("must be a 4x4 matrix of finite numbers")
+        return v
+
+    def matrix(self) -> np.ndarray:
+        return np.asarray(self.T_tool_camera, dtype=float)
+
+
+ModelT = TypeVar("ModelT", bound=BaseModel)
+
+
+def _format_validation_error(path: Path, err: ValidationError) -> str:
+    first = err.errors()[0]
+    key = ".".join(str(p) for p in first["loc"] if p not in ("function-after", "tagged-union")) or "(top level)"
+    msg = first["msg"]
+    got = first.get("input")
+    got_txt = "" if isinstance(got, dict | list) or got is None else f" (got {got!r})"
+    more = len(err.errors()) - 1
+    tail = f"; {more} more problem(s)" if more > 0 else ""
+    return f"{path}: {key}: {msg}{got_txt}{tail}"
+
+
+def load_yaml(path: str | Path) -> Any:
+    """Parse a YAML file; a missing file or bad syntax is a ConfigError naming the file."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"{p}: file not found")
+    try:
+        return yaml.safe_load(p.read_text(encoding="utf-8"))
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or "invalid YAML"
+        raise ConfigError(f"{p}: {problem}{where}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{p}: not a UTF-8 text file") from None
+
+
+def load_model(path: str | Path, model: type[ModelT]) -> ModelT:
+    """Load a YAML file into a pydantic model; errors name the file, the key and the problem in one line."""
+    data = load_yaml(path)
+    if data is None:
+        raise ConfigError(f"{path}: file is empty")
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping of keys at the top level, got {type(data).__name__}")
+    try:
+        return model.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(_format_validation_error(Path(path), err)) from None
+
+
+def save_model(obj: BaseModel, path: str | Path) -> Path:
+    """Write a model as YAML (tuples as lists), creating parent folders."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text(yaml.safe_dump(obj.model_dump(mode="json"), sort_keys=False), encoding="utf-8")
+    return p
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """A scenario YAML file (see scenarios/field.yaml)."""
+    return load_model(path, Scenario)

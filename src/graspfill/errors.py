@@ -1,0 +1,59 @@
+"""The project's exception families.
+
+Every error a user can cause or fix is one of these. Messages say what was wrong and what to do; the CLI prints
+them as one line and exits non-zero. Import nothing else of the project here.
+"""
+
+from __future__ import annotations
+
+
+class GraspfillError(Exception):
+    """Base of every error the project raises on purpose."""
+
+    exit_code: int = 1
+
+
+class ConfigError(GraspfillError):
+    """A configuration or scenario file is missing, unreadable or has a bad value."""
+
+    exit_code = 2
+
+
+class DatasetError(GraspfillError):
+    """A dataset file is missing, unreadable, empty or malformed."""
+
+
+class ModelError(GraspfillError):
+    """A model file is missing or does not match the architecture it is loaded into."""
+
+
+class InputError(GraspfillError):
+    """An image, depth map or frame handed to a function has the wrong shape, dtype or content."""
+
+
+class LocalizationError(GraspfillError):
+    """Too little valid depth to place a detection in 3-D."""
+
+
+class CalibrationError(GraspfillError):
+    """Hand-eye calibration cannot be solved from the views it was given."""
+
+
+class SafetyViolation(GraspfillError):
+    """A planned motion leaves the workspace, enters a keep-out zone, exceeds a cap or is unreachable."""
+
+
+class UnreachableError(SafetyViolation):
+    """The arm cannot reach a target pose (no inverse-kinematics solution within limits)."""
+
+
+class HardwareError(GraspfillError):
+    """A device is absent, its driver is not installed, or it reported a fault."""
+
+
+class ServiceError(GraspfillError):
+    """The inference service refused a request or the connection to it failed."""
+
+
+class SimulationError(GraspfillError):
+    """The simulated cell could not be built or stepped."""

@@ -1,0 +1,1 @@
+"""The distributed inference service (gRPC) and its client."""

@@ -1,0 +1,33 @@
+import subprocess
+import sys
+from pathlib import Path
+
+from graspfill import __version__
+
+GRASPFILL = [sys.executable, "-m", "graspfill.cli.main"]
+
+
+def test_version() -> None:
+    out = subprocess.run([*GRASPFILL, "--version"], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == f"graspfill {__version__}"
+
+
+def test_help_lists_commands() -> None:
+    out = subprocess.run([*GRASPFILL, "--help"], capture_output=True, text=True, check=True)
+    assert "doctor" in out.stdout
+
+
+def test_project_error_is_one_line_without_traceback(tmp_path: Path) -> None:
+    # A scenario error surfaces through a real command once one takes --scenario; until then use the config API
+    # through `python -c` the way the CLI's run() wraps it.
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("face: {color: plaid}\n")
+    code = (
+        "import sys; from graspfill.cli import main; from graspfill.config import load_scenario;"
+        "path = sys.argv[1]; main.app.command('probe')(lambda: load_scenario(path));"
+        "sys.argv = ['graspfill', 'probe']; main.run()"
+    )
+    out = subprocess.run([sys.executable, "-c", code, str(bad)], capture_output=True, text=True)
+    assert out.returncode != 0
+    assert "Traceback" not in out.stderr
+    assert "ConfigError" in out.stderr and "bad.yaml" in out.stderr

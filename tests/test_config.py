@@ -1,0 +1,79 @@
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from graspfill.config import Scenario, load_scenario, sample, save_model
+from graspfill.errors import ConfigError
+
+GOOD = """
+name: test
+cartridges: {diameter_mm: 32, length_mm: 200, mass_g: 200, colors: [yellow, off-white], count: 6}
+face:
+  color: silver-gray
+  tilt_deg: [0, 30]
+  holes: {diameter_mm: 45, depth_mm: 250, rows: 2, cols: 3, spacing_mm: 110}
+lighting: {lux: [90, 120]}
+camera: {depth_noise: d435i}
+"""
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "scenario.yaml"
+    p.write_text(text)
+    return p
+
+
+def test_good_scenario_loads_and_samples(tmp_path: Path) -> None:
+    s = load_scenario(write(tmp_path, GOOD))
+    assert s.cartridges[0].count == 6 and s.face.holes.count == 6
+    assert s.face.tilt_deg == (0.0, 30.0)
+    rng = np.random.default_rng(0)
+    values = [sample(s.face.tilt_deg, rng) for _ in range(100)]
+    assert 0.0 <= min(values) < max(values) <= 30.0
+    assert sample(s.cartridges[0].diameter_mm, rng) == 32.0
+
+
+def test_round_trip_through_yaml(tmp_path: Path) -> None:
+    s = load_scenario(write(tmp_path, GOOD))
+    out = save_model(s, tmp_path / "again.yaml")
+    assert load_scenario(out) == s
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        (GOOD.replace("tilt_deg: [0, 30]", "tilt_deg: steep"), "face.tilt_deg"),
+        (GOOD.replace("count: 6", "count: six"), "cartridges.0.count"),
+        (GOOD.replace("lighting:", "lightning:"), "lightning"),
+        (GOOD.replace("color: silver-gray", "color: plaid"), "face.color"),
+        (GOOD.replace("tilt_deg: [0, 30]", "tilt_deg: [30, 0]"), "face.tilt_deg"),
+        (GOOD.replace("depth_noise: d435i", "depth_noise: kinect"), "camera.depth_noise"),
+    ],
+)
+def test_bad_scenario_is_one_line_naming_the_key(tmp_path: Path, text: str, needle: str) -> None:
+    path = write(tmp_path, text)
+    with pytest.raises(ConfigError) as info:
+        load_scenario(path)
+    message = str(info.value)
+    assert "\n" not in message
+    assert needle in message and str(path) in message
+
+
+def test_missing_and_malformed_files(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="file not found"):
+        load_scenario(tmp_path / "nope.yaml")
+    with pytest.raises(ConfigError, match="line"):
+        load_scenario(write(tmp_path, "face: [unclosed"))
+    with pytest.raises(ConfigError, match="mapping"):
+        load_scenario(write(tmp_path, "- a\n- b\n"))
+
+
+def test_one_or_many_cartridge_kinds() -> None:
+    one = Scenario.model_validate(
+        {
+            "cartridges": {"diameter_mm": 7, "length_mm": 60, "mass_g": 5},
+            "face": {"holes": {"diameter_mm": 12, "depth_mm": 80, "spacing_mm": 40}},
+        }
+    )
+    assert len(one.cartridges) == 1
