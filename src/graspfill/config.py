@@ -195,6 +195,22 @@ class MotionLimits(StrictModel):
     """m/s for the last centimetres of a pick, an insertion or a push"""
 
 
+class CharucoSpec(StrictModel):
+    """The ChArUco board used for hand-eye calibration (OpenCV's cv2.aruco.CharucoBoard)."""
+
+    squares: tuple[int, int] = (7, 5)
+    """Squares along x and y. Keep the row count odd: even counts trip OpenCV's legacy-pattern flag."""
+    square_mm: Annotated[float, Field(gt=0)] = 30.0
+    marker_mm: Annotated[float, Field(gt=0)] = 22.0
+    dictionary: str = "DICT_5X5_100"
+
+    @model_validator(mode="after")
+    def _marker_fits(self) -> CharucoSpec:
+        if self.marker_mm >= self.square_mm:
+            raise ValueError("marker_mm must be smaller than square_mm")
+        return self
+
+
 class CellSpec(StrictModel):
     """Where things are in the robot base frame, and the safety envelope."""
 
@@ -204,6 +220,9 @@ class CellSpec(StrictModel):
     workspace: Box = Box(min=(-0.55, -0.55, -0.05), max=(0.60, 0.55, 0.75))
     keep_out: list[Box] = Field(default_factory=list)
     limits: MotionLimits = MotionLimits()
+    board: CharucoSpec = CharucoSpec()
+    board_center: tuple[float, float, float] = (0.20, -0.25, 0.0)
+    """Where the calibration board lies (face up) in the base frame."""
     view_distance: Annotated[float, Field(gt=0.1, le=1.0)] = 0.30
     """Camera distance from the platform / the face at the viewing points (the paper: about 0.3 m)."""
 
