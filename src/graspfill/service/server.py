@@ -1,0 +1,261 @@
+"""The gRPC inference server: any `GraspDetector` / `HoleDetector` behind the `graspfill.v1.Inference` service.
+
+The paper runs the networks on a Jetson board and the controller on a PC; this is that link. Frames are checked
+before they reach a model (shape, dtype, NaN or empty depth, size) and refused with INVALID_ARGUMENT; an optional
+bearer token is checked on every call (UNAUTHENTICATED). A failing request never takes the server down.
+"""
+
+from __future__ import annotations
+
+import hmac
+import logging
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator
+from concurrent import futures
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import grpc
+
+from graspfill import __version__
+from graspfill.errors import GraspfillError, InputError, LocalizationError, ServiceError
+from graspfill.interfaces import GraspDetector, HoleDetection, HoleDetector, HoleEstimate, RGBDFrame
+from graspfill.service import codec
+from graspfill.service._generated import graspfill_pb2 as pb
+from graspfill.service._generated import graspfill_pb2_grpc as pb_grpc
+
+log = logging.getLogger(__name__)
+
+HoleLocalizer = Callable[[RGBDFrame, HoleDetection], HoleEstimate]
+"""Places one detected hole in the camera frame; raises LocalizationError when the depth is not good enough."""
+
+MAX_MESSAGE_BYTES = 64 * 1024 * 1024
+"""gRPC message cap: a 1920x1200 frame is 16 MiB (RGB + float32 depth), so this leaves room and refuses junk."""
+
+
+@dataclass
+class ModelCard:
+    """What ModelInfo reports about one loaded model."""
+
+    role: str
+    name: str
+    backend: str = "torch"
+    details: dict[str, str] = field(default_factory=dict)
+
+
+def read_token_file(path: str | Path) -> str:
+    """The bearer token in a file (surrounding whitespace ignored); a missing or empty file is a ServiceError."""
+    p = Path(path)
+    if not p.is_file():
+        raise ServiceError(f"token file {p} not found")
+    token = p.read_text(encoding="utf-8").strip()
+    if not token:
+        raise ServiceError(f"token file {p} is empty")
+    return token
+
+
+class _TokenInterceptor(grpc.ServerInterceptor):
+    """Refuses every call whose `authorization` metadata is not `Bearer <token>`."""
+
+    def __init__(self, token: str) -> None:
+        self._expected = f"Bearer {token}".encode()
+
+        def deny(request: Any, context: grpc.ServicerContext) -> Any:
+            context.abort(grpc.StatusCode.UNAUTHENTICATED, "missing or wrong bearer token (metadata 'authorization')")
+
+        self._deny = grpc.unary_unary_rpc_method_handler(deny)
+
+    def intercept_service(self, continuation: Callable[..., Any], handler_call_details: Any) -> Any:
+        given = dict(handler_call_details.invocation_metadata or ()).get("authorization", "")
+        given_bytes = given.encode() if isinstance(given, str) else bytes(given)
+        if hmac.compare_digest(given_bytes, self._expected):  # constant time: no timing oracle on the token
+            return continuation(handler_call_details)
+        return self._deny
+
+
+class InferenceServicer(pb_grpc.InferenceServicer):
+    """Runs the detectors on validated frames. Model calls are serialised by a lock: the networks already use every
+    core, and torch modules are not guaranteed re-entrant."""
+
+    def __init__(
+        self,
+        grasp_detector: GraspDetector | None = None,
+        hole_detector: HoleDetector | None = None,
+        hole_localizer: HoleLocalizer | None = None,
+        models: list[ModelCard] | None = None,
+        max_pixels: int = codec.DEFAULT_MAX_PIXELS,
+    ) -> None:
+        self.grasp_detector = grasp_detector
+        self.hole_detector = hole_detector
+        self.hole_localizer = hole_localizer
+        self.models = models or []
+        self.max_pixels = max_pixels
+        self._model_lock = threading.Lock()
+        self._count_lock = threading.Lock()
+        self.requests_served = 0
+
+    def _frame(self, request: pb.Frame, context: grpc.ServicerContext) -> RGBDFrame:
+        try:
+            return codec.message_to_frame(request, self.max_pixels)
+        except InputError as exc:
+            context.abort(grpc.StatusCode.INVALID_ARGUMENT, f"bad frame: {exc}")
+            raise  # abort raises; this line only tells type checkers we never return
+
+    def _served(self) -> None:
+        with self._count_lock:
+            self.requests_served += 1
+
+    @contextmanager
+    def _model_errors(self, context: grpc.ServicerContext, what: str) -> Iterator[None]:
+        try:
+            yield
+        except InputError as exc:
+            context.abort(grpc.StatusCode.INVALID_ARGUMENT, f"{what}: {exc}")
+        except GraspfillError as exc:
+            context.abort(grpc.StatusCode.FAILED_PRECONDITION, f"{what}: {type(exc).__name__}: {exc}")
+        except Exception as exc:  # a model bug must not kill the server; the client gets the reason
+            log.exception("%s failed", what)
+            context.abort(grpc.StatusCode.INTERNAL, f"{what} failed: {type(exc).__name__}: {exc}")
+
+    def Health(self, request: pb.HealthRequest, context: grpc.ServicerContext) -> pb.HealthReply:
+        return pb.HealthReply(
+            status="SERVING",
+            version=__version__,
+            grasps=self.grasp_detector is not None,
+            holes=self.hole_detector is not None,
+            hole_localization=self.hole_localizer is not None,
+            requests_served=self.requests_served,
+        )
+
+    def ModelInfo(self, request: pb.ModelInfoRequest, context: grpc.ServicerContext) -> pb.ModelInfoReply:
+        return pb.ModelInfoReply(
+            models=[
+                pb.ModelDescription(role=m.role, name=m.name, backend=m.backend, details=m.details) for m in self.models
+            ]
+        )
+
+    def DetectGrasps(self, request: pb.Frame, context: grpc.ServicerContext) -> pb.DetectGraspsReply:
+        if self.grasp_detector is None:
+            context.abort(grpc.StatusCode.UNIMPLEMENTED, "this server has no grasp model (start it with --grasp-model)")
+        frame = self._frame(request, context)
+        reply = pb.DetectGraspsReply()
+        with self._model_errors(context, "grasp detection"):
+            start = time.perf_counter()
+            with self._model_lock:
+                grasps = self.grasp_detector.detect_grasps(frame)  # type: ignore[union-attr]
+            reply.grasps.extend(codec.grasp_to_message(g, frame) for g in grasps)
+            reply.compute_s = time.perf_counter() - start
+        self._served()
+        return reply
+
+    def DetectHoles(self, request: pb.Frame, context: grpc.ServicerContext) -> pb.DetectHolesReply:
+        if self.hole_detector is None:
+            context.abort(grpc.StatusCode.UNIMPLEMENTED, "this server has no hole model (start it with --hole-model)")
+        frame = self._frame(request, context)
+        reply = pb.DetectHolesReply()
+        with self._model_errors(context, "hole detection"):
+            start = time.perf_counter()
+            with self._model_lock:
+                detections = self.hole_detector.detect_holes(frame)  # type: ignore[union-attr]
+            for det in detections:
+                estimate, error = None, ""
+                if self.hole_localizer is not None:
+                    try:
+                        estimate = self.hole_localizer(frame, det)
+                    except LocalizationError as exc:  # one hole without depth must not drop the others
+                        error = str(exc)
+                reply.holes.append(codec.detection_to_message(det, estimate, error))
+            reply.compute_s = time.perf_counter() - start
+        self._served()
+        return reply
+
+
+class InferenceServer:
+    """A running gRPC server around an `InferenceServicer`.
+
+    >>> server = InferenceServer(grasp_detector=my_detector, port=0)   # port 0: pick a free port
+    >>> port = server.start()
+    >>> server.stop()
+    """
+
+    def __init__(
+        self,
+        grasp_detector: GraspDetector | None = None,
+        hole_detector: HoleDetector | None = None,
+        hole_localizer: HoleLocalizer | None = None,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 50051,
+        token: str | None = None,
+        models: list[ModelCard] | None = None,
+        max_workers: int = 8,
+        max_pixels: int = codec.DEFAULT_MAX_PIXELS,
+    ) -> None:
+        if grasp_detector is None and hole_detector is None:
+            raise ServiceError("the server needs at least one of a grasp detector and a hole detector")
+        self.host = host
+        self.requested_port = port
+        self.servicer = InferenceServicer(grasp_detector, hole_detector, hole_localizer, models, max_pixels)
+        interceptors = [_TokenInterceptor(token)] if token else []
+        self._server = grpc.server(
+            futures.ThreadPoolExecutor(max_workers=max_workers, thread_name_prefix="graspfill-rpc"),
+            interceptors=interceptors,
+            options=[
+                ("grpc.max_receive_message_length", MAX_MESSAGE_BYTES),
+                ("grpc.max_send_message_length", MAX_MESSAGE_BYTES),
+                ("grpc.so_reuseport", 0),  # a second server on the same port must fail, not share it
+            ],
+        )
+        pb_grpc.add_InferenceServicer_to_server(self.servicer, self._server)
+        self.port = 0
+
+    @property
+    def address(self) -> str:
+        return f"{self.host}:{self.port}"
+
+    def start(self) -> int:
+        """Bind and start serving; returns the bound port (useful with port 0)."""
+        try:
+            self.port = self._server.add_insecure_port(f"{self.host}:{self.requested_port}")
+        except RuntimeError as exc:
+            raise ServiceError(f"cannot listen on {self.host}:{self.requested_port}: {exc}") from None
+        if self.port == 0:
+            raise ServiceError(f"cannot listen on {self.host}:{self.requested_port} (address in use or not local)")
+        self._server.start()
+        log.info("graspfill inference service listening on %s", self.address)
+        return self.port
+
+    def stop(self, grace: float = 2.0) -> None:
+        """Stop accepting calls, let running ones finish for up to `grace` seconds, then close."""
+        self._server.stop(grace).wait()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until the server stops; True if it stopped within `timeout`."""
+        return self._server.wait_for_termination(timeout)
+
+    def serve_until_signal(self, grace: float = 2.0) -> None:
+        """Serve until SIGINT or SIGTERM, then shut down cleanly (running calls get `grace` seconds)."""
+        stopping = threading.Event()
+
+        def on_signal(signum: int, _frame: Any) -> None:
+            stopping.set()
+
+        previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            while not stopping.wait(0.2):
+                pass
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+            self.stop(grace)
+
+    def __enter__(self) -> InferenceServer:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop(0.5)
