@@ -1,0 +1,169 @@
+"""The frame chain of the paper's eq. 6: G_base = T_base_tool · T_tool_camera · T_camera_image · G_image.
+
+An image grasp (x, y, θ, w, q) with its depth becomes a `BaseGrasp` (point, yaw of the opening direction about
+the vertical, opening in metres); a camera-frame `HoleEstimate` becomes a `BaseHole` (filling point, insertion
+axis, diameter). `T_base_tool` is the flange pose stamped on the frame at capture; `T_tool_camera` comes from the
+hand-eye calibration, never from the simulator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from graspfill.errors import InputError, LocalizationError
+from graspfill.frames import Intrinsics, Matrix4, compose, transform_points, transform_vectors
+from graspfill.interfaces import HoleEstimate, ImageGrasp, RGBDFrame
+
+
+@dataclass(frozen=True)
+class BaseGrasp:
+    """A top-down grasp in the robot base frame."""
+
+    position: NDArray[np.float64]
+    """Point on the object's visible surface under the grasp centre, metres."""
+    yaw: float
+    """Angle of the opening direction about base +z, from base +x, in (-pi/2, pi/2] (the jaws are symmetric)."""
+    opening: float
+    """Opening the network asks for, metres (the object's width across the jaws)."""
+    quality: float
+    depth: float
+    """Camera depth read at the grasp centre, metres."""
+    image: ImageGrasp | None = field(default=None, compare=False)
+
+    @property
+    def opening_direction(self) -> NDArray[np.float64]:
+        return np.array([np.cos(self.yaw), np.sin(self.yaw), 0.0])
+
+    @property
+    def axis_direction(self) -> NDArray[np.float64]:
+        """Horizontal direction across the jaws: the axis of a cylinder grasped across its diameter."""
+        return np.array([-np.sin(self.yaw), np.cos(self.yaw), 0.0])
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "position": [float(v) for v in self.position],
+            "yaw": float(self.yaw),
+            "opening": float(self.opening),
+            "quality": float(self.quality),
+            "depth": float(self.depth),
+        }
+
+
+@dataclass(frozen=True)
+class BaseHole:
+    """A blast hole in the base frame."""
+
+    point: NDArray[np.float64]
+    """Filling point: the hole's centre on the face surface, metres."""
+    axis: NDArray[np.float64]
+    """Unit vector pointing into the hole."""
+    diameter: float | None
+    confidence: float = 0.0
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "point": [float(v) for v in self.point],
+            "axis": [float(v) for v in self.axis],
+            "diameter": None if self.diameter is None else float(self.diameter),
+            "confidence": float(self.confidence),
+        }
+
+
+def wrap_half_turn(angle: float) -> float:
+    """An angle mapped into (-pi/2, pi/2]: a parallel gripper opening along d is the same as along -d."""
+    a = (angle + np.pi / 2) % np.pi - np.pi / 2
+    return float(np.pi / 2 if np.isclose(a, -np.pi / 2) else a)
+
+
+def depth_at(depth: NDArray[np.floating], x: float, y: float, radius_px: int = 3) -> float:
+    """Median of the valid (> 0) depth pixels in a (2r+1)-pixel square around (x, y).
+
+    The median ignores the odd missing or flying pixel at an edge that a single read would take.
+    """
+    if depth.ndim != 2:
+        raise InputError(f"depth must be an (H, W) image, got shape {depth.shape}")
+    h, w = depth.shape
+    u, v = round(float(x)), round(float(y))
+    if not (0 <= u < w and 0 <= v < h):
+        raise LocalizationError(f"pixel ({x:.1f}, {y:.1f}) lies outside the {w}x{h} depth image")
+    patch = depth[max(0, v - radius_px) : v + radius_px + 1, max(0, u - radius_px) : u + radius_px + 1]
+    valid = patch[np.isfinite(patch) & (patch > 0)]
+    if valid.size == 0:
+        raise LocalizationError(
+            f"no valid depth within {radius_px} px of ({x:.1f}, {y:.1f}): the grasp point cannot be placed in 3-D"
+        )
+    return float(np.median(valid))
+
+
+def grasp_to_base(
+    grasp: ImageGrasp,
+    depth_m: float | NDArray[np.floating],
+    intrinsics: Intrinsics,
+    T_base_tool_at_capture: Matrix4,
+    T_tool_camera: Matrix4,
+    radius_px: int = 3,
+) -> BaseGrasp:
+    """Eq. 6 for a grasp: deproject the centre and both jaw ends at the grasp depth, carry them to the base.
+
+    `depth_m` is the depth in metres, or the depth image to read it from around the grasp centre. The opening
+    is the distance between the two jaw-end points, so a camera that is not square to the platform still gives
+    the right width, and the yaw is the opening direction projected on the horizontal plane.
+    """
+    depth = depth_m if np.isscalar(depth_m) else depth_at(np.asarray(depth_m), grasp.x, grasp.y, radius_px)
+    depth = float(depth)  # type: ignore[arg-type]
+    if not (np.isfinite(depth) and depth > 0):
+        raise LocalizationError(f"grasp depth must be a positive number of metres, got {depth}")
+    half = 0.5 * grasp.width * np.array([np.cos(grasp.angle), np.sin(grasp.angle)])
+    centre = np.array([grasp.x, grasp.y])
+    pixels = np.stack([centre, centre - half, centre + half])
+    points_camera = intrinsics.deproject(pixels, depth)
+    T_base_camera = compose(T_base_tool_at_capture, T_tool_camera)
+    points_base = transform_points(T_base_camera, points_camera)
+    opening_vec = points_base[2] - points_base[1]
+    return BaseGrasp(
+        position=points_base[0],
+        yaw=wrap_half_turn(float(np.arctan2(opening_vec[1], opening_vec[0]))),
+        opening=float(np.linalg.norm(opening_vec)),
+        quality=float(grasp.quality),
+        depth=depth,
+        image=grasp,
+    )
+
+
+def grasps_to_base(
+    grasps: list[ImageGrasp], frame: RGBDFrame, T_tool_camera: Matrix4, radius_px: int = 3
+) -> tuple[list[BaseGrasp], list[str]]:
+    """Every image grasp of a frame in the base frame; grasps without valid depth are left out with a reason."""
+    placed, dropped = [], []
+    for g in grasps:
+        try:
+            placed.append(grasp_to_base(g, frame.depth, frame.intrinsics, frame.T_base_tool, T_tool_camera, radius_px))
+        except LocalizationError as exc:
+            dropped.append(str(exc))
+    return placed, dropped
+
+
+def hole_to_base(hole: HoleEstimate, T_base_tool: Matrix4, T_tool_camera: Matrix4) -> BaseHole:
+    """Eq. 6 for a hole: the filling point and insertion axis from the camera frame to the base frame.
+
+    The axis is normalised and, if a localiser returned it pointing back at the camera, flipped so that it
+    always points into the face.
+    """
+    point_camera = np.asarray(hole.point, dtype=float).reshape(3)
+    axis_camera = np.asarray(hole.axis, dtype=float).reshape(3)
+    norm = np.linalg.norm(axis_camera)
+    if not (np.all(np.isfinite(point_camera)) and np.isfinite(norm) and norm > 1e-9):
+        raise LocalizationError("hole estimate has a non-finite point or a zero-length axis")
+    axis_camera = axis_camera / norm
+    if np.dot(axis_camera, point_camera) < 0:  # the camera sits at the origin, in front of the face
+        axis_camera = -axis_camera
+    T_base_camera = compose(T_base_tool, T_tool_camera)
+    return BaseHole(
+        point=transform_points(T_base_camera, point_camera),
+        axis=transform_vectors(T_base_camera, axis_camera),
+        diameter=hole.diameter,
+        confidence=float(hole.detection.confidence),
+    )

@@ -1,0 +1,94 @@
+"""The frame chain (eq. 6) against hand-computed geometry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from graspfill.control.chain import depth_at, grasp_to_base, hole_to_base, wrap_half_turn
+from graspfill.errors import LocalizationError
+from graspfill.frames import Intrinsics, make_transform, rot_x, rot_z
+from graspfill.interfaces import HoleDetection, HoleEstimate, ImageGrasp
+
+K = Intrinsics(fx=600.0, fy=600.0, cx=319.5, cy=239.5, width=640, height=480)
+# Flange 0.5 m up, tool z pointing down; the camera 0.1 m further along the tool z-axis, same axes as the tool.
+T_BASE_TOOL_DOWN = make_transform(np.diag([1.0, -1.0, -1.0]), (0.1, -0.3, 0.5))
+T_TOOL_CAMERA = make_transform(translation=(0.0, 0.0, 0.1))
+
+
+def test_grasp_under_a_downward_camera() -> None:
+    # 60 px right of the principal point at 0.4 m: 60 / 600 * 0.4 = 0.04 m along camera x = base x.
+    grasp = ImageGrasp(x=379.5, y=239.5, angle=0.0, width=30.0, quality=0.9)
+    g = grasp_to_base(grasp, 0.4, K, T_BASE_TOOL_DOWN, T_TOOL_CAMERA)
+    np.testing.assert_allclose(g.position, [0.14, -0.3, 0.0], atol=1e-12)
+    assert g.opening == pytest.approx(30 / 600 * 0.4)
+    assert g.yaw == pytest.approx(0.0)
+    assert g.quality == 0.9
+
+
+def test_image_angle_maps_to_yaw_with_the_camera_y_flip() -> None:
+    # Image (cos, sin) = (1, 1)/sqrt2 is camera (x, y); camera y is base -y, so the base direction is (1, -1).
+    g = grasp_to_base(ImageGrasp(320, 240, np.pi / 4, 20, 0.5), 0.4, K, T_BASE_TOOL_DOWN, T_TOOL_CAMERA)
+    assert g.yaw == pytest.approx(-np.pi / 4)
+    # Image pi/2 (opening along the rows) is base -y, the same grasp as +y: yaw pi/2 by the (-pi/2, pi/2] rule.
+    g = grasp_to_base(ImageGrasp(320, 240, np.pi / 2, 20, 0.5), 0.4, K, T_BASE_TOOL_DOWN, T_TOOL_CAMERA)
+    assert g.yaw == pytest.approx(np.pi / 2)
+    np.testing.assert_allclose(g.axis_direction, [-1.0, 0.0, 0.0], atol=1e-12)
+
+
+def test_tool_yaw_rotates_the_grasp() -> None:
+    # The same image grasp seen with the flange turned 90 deg about the vertical turns 90 deg in the base.
+    T_turned = T_BASE_TOOL_DOWN @ make_transform(rot_z(np.pi / 2))
+    g = grasp_to_base(ImageGrasp(379.5, 239.5, 0.0, 30.0, 0.9), 0.4, K, T_turned, T_TOOL_CAMERA)
+    # Camera x = tool x, so the point moves 0.04 m along the turned tool x-axis.
+    direction = T_turned[:3, :3] @ np.array([1.0, 0.0, 0.0])
+    np.testing.assert_allclose(g.position, np.array([0.1, -0.3, 0.0]) + 0.04 * direction, atol=1e-12)
+    assert g.yaw == pytest.approx(wrap_half_turn(np.arctan2(direction[1], direction[0])))
+    assert abs(g.yaw) == pytest.approx(np.pi / 2)
+
+
+def test_opening_under_a_tilted_camera_is_the_metric_jaw_distance() -> None:
+    # A camera rolled 30 deg about its x-axis still gives the true distance between the two jaw points.
+    T_tool_camera = make_transform(rot_x(np.deg2rad(30.0)), (0.0, 0.0, 0.1))
+    g = grasp_to_base(ImageGrasp(320, 240, 0.0, 60.0, 0.9), 0.3, K, T_BASE_TOOL_DOWN, T_tool_camera)
+    assert g.opening == pytest.approx(60 / 600 * 0.3)
+
+
+def test_depth_is_the_median_of_valid_pixels() -> None:
+    depth = np.zeros((480, 640), np.float32)
+    depth[237:244, 317:324] = 0.35
+    depth[240, 320] = 2.0  # a flying pixel
+    depth[238, 318] = 0.0  # a hole in the depth
+    assert depth_at(depth, 320, 240) == pytest.approx(0.35)
+    g = grasp_to_base(ImageGrasp(320, 240, 0.0, 30.0, 0.9), depth, K, T_BASE_TOOL_DOWN, T_TOOL_CAMERA)
+    assert g.depth == pytest.approx(0.35)
+    with pytest.raises(LocalizationError, match="no valid depth"):
+        depth_at(depth, 100, 100)
+    with pytest.raises(LocalizationError, match="outside"):
+        depth_at(depth, 700, 100)
+
+
+def test_hole_in_front_of_a_horizontal_camera() -> None:
+    # Camera looking along base +x: camera x = base -y, camera y = base -z, camera z = base +x.
+    R = np.column_stack([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+    T_base_tool = make_transform(R, (0.1, 0.0, 0.2))
+    estimate = HoleEstimate(
+        point=np.array([0.01, 0.02, 0.3]),
+        axis=np.array([0.0, 0.0, 2.0]),
+        detection=HoleDetection((0, 0, 10, 10), 0.8),
+        diameter=0.04,
+    )
+    hole = hole_to_base(estimate, T_base_tool, T_TOOL_CAMERA)
+    # Camera at (0.2, 0, 0.2); +0.3 along x, -0.01 along y, -0.02 along z.
+    np.testing.assert_allclose(hole.point, [0.5, -0.01, 0.18], atol=1e-12)
+    np.testing.assert_allclose(hole.axis, [1.0, 0.0, 0.0], atol=1e-12)
+    assert hole.diameter == 0.04 and hole.confidence == 0.8
+    # An axis handed back pointing at the camera is turned to point into the face.
+    flipped = HoleEstimate(estimate.point, -estimate.axis, estimate.detection, diameter=0.04)
+    np.testing.assert_allclose(hole_to_base(flipped, T_base_tool, T_TOOL_CAMERA).axis, [1.0, 0.0, 0.0], atol=1e-12)
+
+
+def test_wrap_half_turn() -> None:
+    assert wrap_half_turn(np.pi) == pytest.approx(0.0)
+    assert wrap_half_turn(-np.pi / 2) == pytest.approx(np.pi / 2)
+    assert wrap_half_turn(3 * np.pi / 4) == pytest.approx(-np.pi / 4)
