@@ -1,0 +1,14 @@
+# Lab scale, the paper's bench: two kinds of small cartridges (Ø7 and Ø9 mm, ~80 mm long, a few grams) into
+# Ø12 and Ø14 mm holes (5 mm diametral clearance, inside the 4-8 mm that insertion needs in MuJoCo).
+# Diameters in face.holes are cycled over the holes row by row: 12, 14, 12 / 14, 12, 14.
+name: lab
+cartridges:
+  - {diameter_mm: 7, length_mm: 80, mass_g: 3, colors: [yellow, off-white], count: 3}
+  - {diameter_mm: 9, length_mm: 80, mass_g: 5, colors: [yellow, orange], count: 3}
+face:
+  color: silver-gray
+  tilt_deg: [0, 30]
+  relief_mm: [0, 1.5]
+  holes: {diameter_mm: [12, 14], depth_mm: 100, rows: 2, cols: 3, spacing_mm: 50}
+lighting: {lux: [90, 120]}
+camera: {depth_noise: d435i}
