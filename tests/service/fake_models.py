@@ -47,7 +47,7 @@ class DarkBlobHoleDetector:
         ]
 
 
-def centre_depth_localizer(frame: RGBDFrame, det: HoleDetection) -> HoleEstimate:
+def centre_depth_localizer(det: HoleDetection, frame: RGBDFrame) -> HoleEstimate:
     """Deproject the box centre at the depth there; no depth -> LocalizationError."""
     u, v = det.center
     z = float(frame.depth[round(v), round(u)])

@@ -69,7 +69,7 @@ def test_round_trip_equals_calling_the_detectors_directly(server: InferenceServe
     remote_holes = RemoteHoleDetector(server.address)
     assert remote_holes.detect_holes(frame) == DarkBlobHoleDetector().detect_holes(frame)
     (estimate,) = remote_holes.localize_holes(frame)
-    expected = centre_depth_localizer(frame, DarkBlobHoleDetector().detect_holes(frame)[0])
+    expected = centre_depth_localizer(DarkBlobHoleDetector().detect_holes(frame)[0], frame)
     np.testing.assert_allclose(estimate.point, expected.point, rtol=0, atol=1e-12)
     assert estimate.method == "centre" and estimate.diameter == pytest.approx(0.04)
 

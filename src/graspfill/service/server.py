@@ -30,8 +30,9 @@ from graspfill.service._generated import graspfill_pb2_grpc as pb_grpc
 
 log = logging.getLogger(__name__)
 
-HoleLocalizer = Callable[[RGBDFrame, HoleDetection], HoleEstimate]
-"""Places one detected hole in the camera frame; raises LocalizationError when the depth is not good enough."""
+HoleLocalizer = Callable[[HoleDetection, RGBDFrame], HoleEstimate]
+"""Places one detected hole in the camera frame (e.g. `graspfill.holes.localize.HoleLocalizer().localize`); raises
+LocalizationError when the depth is not good enough."""
 
 MAX_MESSAGE_BYTES = 64 * 1024 * 1024
 """gRPC message cap: a 1920x1200 frame is 16 MiB (RGB + float32 depth), so this leaves room and refuses junk."""
@@ -165,7 +166,7 @@ class InferenceServicer(pb_grpc.InferenceServicer):
                 estimate, error = None, ""
                 if self.hole_localizer is not None:
                     try:
-                        estimate = self.hole_localizer(frame, det)
+                        estimate = self.hole_localizer(det, frame)
                     except LocalizationError as exc:  # one hole without depth must not drop the others
                         error = str(exc)
                 reply.holes.append(codec.detection_to_message(det, estimate, error))
