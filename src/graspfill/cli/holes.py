@@ -2,6 +2,160 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
 import typer
 
+from graspfill.cli.common import console, emit_json
+from graspfill.errors import InputError
+
+if TYPE_CHECKING:
+    from graspfill.frames import Intrinsics
+
 app = typer.Typer(help="Blast-hole detection with YOLOv8: train, eval, detect.", no_args_is_help=True)
+
+
+def _progress(line: str) -> None:
+    console.print(line, highlight=False, soft_wrap=True)
+
+
+@app.command()
+def train(
+    data: Path = typer.Option(..., "--data", help="YOLO dataset folder (data.yaml, images/, labels/)."),
+    model: str = typer.Option("yolov8n.yaml", "--model", help="Any ultralytics detection yaml: yolov8n/s, yolo11n..."),
+    epochs: int = typer.Option(30, "--epochs", min=1),
+    imgsz: int = typer.Option(320, "--imgsz", min=32, help="Training image size (multiple of 32)."),
+    batch: int = typer.Option(16, "--batch", min=1),
+    seed: int = typer.Option(0, "--seed"),
+    out: Path = typer.Option(..., "--out", help="Run folder: ultralytics run, model/ (weights.pt + model.json)."),
+    resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last.pt."),
+    workers: int = typer.Option(2, "--workers", min=0, help="Data-loader worker processes."),
+    patience: int = typer.Option(100, "--patience", min=1, help="Stop after this many epochs without improvement."),
+    as_json: bool = typer.Option(False, "--json", help="Print the result as JSON on stdout."),
+) -> None:
+    """Train a hole detector from a model yaml (no pretrained weights) and export a model folder."""
+    from graspfill.holes.train import TrainConfig
+    from graspfill.holes.train import train as run_training
+
+    config = TrainConfig(
+        data=data,
+        model=model,
+        epochs=epochs,
+        imgsz=imgsz,
+        batch=batch,
+        seed=seed,
+        out=out,
+        workers=workers,
+        patience=patience,
+        resume=resume,
+    )
+    result = run_training(config, emit=_progress)
+    if as_json:
+        emit_json(result)
+    else:
+        typer.echo(f"model folder: {result['model_dir']}")
+
+
+@app.command("eval")
+def evaluate(
+    data: Path = typer.Option(..., "--data", help="YOLO dataset folder (meta.jsonl adds colour/tilt breakdowns)."),
+    weights: Path = typer.Option(..., "--weights", help="A .pt or a model folder."),
+    split: str = typer.Option("val", "--split", help="Which split of data.yaml to evaluate."),
+    conf: float | None = typer.Option(None, "--conf", help="Operating confidence (default: the model's, 0.6)."),
+    iou: float | None = typer.Option(None, "--iou", help="NMS and matching IoU (default: the model's, 0.45)."),
+    imgsz: int | None = typer.Option(None, "--imgsz", help="Inference size (default: the training size)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
+    out: Path | None = typer.Option(None, "--out", help="Also write the JSON here."),
+) -> None:
+    """mAP50, mAP50-95, precision, recall, fps, and the same by face colour and inclination."""
+    from graspfill.holes.detector import YoloHoleDetector
+    from graspfill.holes.evaluate import evaluate as run_eval
+
+    detector = YoloHoleDetector.from_path(weights, conf=conf, iou=iou, imgsz=imgsz)
+    report = run_eval(detector, data, split=split, emit=_progress)
+    if as_json:
+        emit_json(report, out)
+    else:
+        if out is not None:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+        typer.echo(
+            f"{report['n_images']} images: mAP50 {report['map50']:.4f}  mAP50-95 {report['map50_95']:.4f}  "
+            f"P {report['precision']:.3f}  R {report['recall']:.3f}  {report['fps']:.1f} fps"
+        )
+        for group in ("by_face_color", "by_tilt"):
+            for name, row in report.get(group, {}).items():
+                typer.echo(f"  {group[3:]} {name}: mAP50 {row['map50']:.4f} ({row['n_images']} images)")
+
+
+def _read_intrinsics(path: Path) -> Intrinsics:
+    from graspfill.frames import Intrinsics
+
+    try:
+        raw = json.loads(path.read_text(encoding="utf-8"))
+        raw = raw.get("intrinsics", raw)
+        return Intrinsics(**{k: raw[k] for k in ("fx", "fy", "cx", "cy", "width", "height")})
+    except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"cannot read intrinsics from {path} (need fx, fy, cx, cy, width, height): {exc}") from exc
+
+
+@app.command()
+def detect(
+    weights: Path = typer.Option(..., "--weights", help="A .pt or a model folder."),
+    image: Path = typer.Option(..., "--image", help="RGB image file."),
+    out: Path | None = typer.Option(None, "--out", help="Write an overlay PNG with boxes, centres, confidences."),
+    conf: float | None = typer.Option(None, "--conf", help="Confidence threshold (default: the model's, 0.6)."),
+    iou: float | None = typer.Option(None, "--iou", help="NMS IoU (default 0.45)."),
+    inclined: bool = typer.Option(False, "--inclined", help="Use the inclined-face threshold (0.7)."),
+    depth: Path | None = typer.Option(None, "--depth", help="Aligned float32 depth TIFF (metres) to place holes."),
+    intrinsics: Path | None = typer.Option(None, "--intrinsics", help="JSON with fx, fy, cx, cy, width, height."),
+    method: str = typer.Option("plane", "--method", help="Localisation: plane (robust) or paper."),
+    as_json: bool = typer.Option(False, "--json", help="Print the detections as JSON on stdout."),
+) -> None:
+    """Detect holes in one image; with --depth and --intrinsics also place them in the camera frame."""
+    import cv2
+
+    from graspfill.errors import LocalizationError
+    from graspfill.holes.detector import YoloHoleDetector, draw_detections
+    from graspfill.holes.localize import LocalizerOptions, localize
+
+    bgr = cv2.imread(str(image), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise InputError(f"cannot read image {image}")
+    rgb = bgr[..., ::-1].copy()
+    detector = YoloHoleDetector.from_path(weights, conf=conf, iou=iou)
+    if inclined:
+        detector = detector.with_options(conf=detector.options.inclined_conf)
+    detections = detector.detect(rgb)
+    rows: list[dict[str, Any]] = [
+        {"box": list(d.box), "center": list(d.center), "confidence": d.confidence} for d in detections
+    ]
+    if (depth is None) != (intrinsics is None):
+        raise InputError("--depth and --intrinsics go together")
+    if depth is not None and intrinsics is not None:
+        depth_image = cv2.imread(str(depth), cv2.IMREAD_UNCHANGED)
+        if depth_image is None or depth_image.ndim != 2:
+            raise InputError(f"cannot read a single-channel depth image from {depth}")
+        if method not in ("plane", "paper"):
+            raise InputError(f"--method must be plane or paper, got {method}")
+        options = LocalizerOptions(method="plane" if method == "plane" else "paper")
+        camera = _read_intrinsics(intrinsics)
+        for row, det in zip(rows, detections, strict=True):
+            try:
+                est = localize(det, depth_image.astype("float32"), camera, options)
+                row.update(point_m=est.point, axis=est.axis, diameter_m=est.diameter, method=est.method)
+            except LocalizationError as exc:
+                row["localization_error"] = str(exc)
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(out), draw_detections(rgb, detections)[..., ::-1])
+        console.print(f"overlay written to {out}", highlight=False)
+    if as_json:
+        emit_json({"image": str(image), "weights": str(detector.source), "detections": rows})
+    else:
+        typer.echo(f"{len(detections)} holes")
+        for row in rows:
+            u, v = row["center"]
+            typer.echo(f"  conf {row['confidence']:.3f} centre ({u:.1f}, {v:.1f})")
