@@ -76,6 +76,7 @@ def export_grasp_onnx(model_path: str | Path, out: str | Path, opset: int = DEFA
     entry.key, entry.value = METADATA_KEY, json.dumps(meta)
     onnx.checker.check_model(proto)
     onnx.save(proto, str(out))
+    max_diff = _compare_with_torch(model, out, (2, config.in_channels, size, size))
     return {
         "kind": "grasp",
         "source": str(model_path),
@@ -84,8 +85,25 @@ def export_grasp_onnx(model_path: str | Path, out: str | Path, opset: int = DEFA
         "input_shape": ["batch", config.in_channels, size, size],
         "bytes": out.stat().st_size,
         "export_s": round(time.perf_counter() - start, 2),
+        "max_abs_diff_vs_torch": max_diff,
         "model_config": config.to_dict(),
     }
+
+
+def _compare_with_torch(model: Any, onnx_path: Path, shape: tuple[int, ...]) -> float:
+    """Largest |ONNX Runtime - torch| on a random batch: an export that changed the numbers is refused."""
+    import onnxruntime as ort
+    import torch
+
+    x = np.random.default_rng(0).standard_normal(shape).astype(np.float32)
+    with torch.inference_mode():
+        expected = model(torch.from_numpy(x)).numpy()
+    session = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+    got = session.run(None, {session.get_inputs()[0].name: x})[0]
+    diff = float(np.abs(got - expected).max())
+    if not diff < 1e-3:
+        raise ModelError(f"ONNX export of {onnx_path} disagrees with torch by {diff:.2e} (more than 1e-3)")
+    return diff
 
 
 def export_yolo_onnx(model_path: str | Path, out: str | Path, imgsz: int | None = None) -> dict[str, Any]:
