@@ -192,18 +192,27 @@ def fit_plane(
     return PlaneFit(normal=normal, centroid=centroid, inliers=inliers, points=n, rms_m=rms)
 
 
-def circle_box_size(
+def circle_image_box(
     center: NDArray[np.float64], normal: NDArray[np.float64], diameter: float, intrinsics: Intrinsics
-) -> tuple[float, float]:
-    """Width and height in pixels of the image bounding box of a circle lying in a plane with `normal`."""
+) -> tuple[float, float, float, float]:
+    """Image bounding box (x1, y1, x2, y2) of a circle of `diameter` at `center` in a plane with `normal`."""
+    normal = np.asarray(normal, dtype=float) / np.linalg.norm(normal)
     helper = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     e1 = np.cross(normal, helper)
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(normal, e1)
     t = np.linspace(0.0, 2.0 * np.pi, 90, endpoint=False)
-    rim = center + 0.5 * diameter * (np.outer(np.cos(t), e1) + np.outer(np.sin(t), e2))
+    rim = np.asarray(center, dtype=float) + 0.5 * diameter * (np.outer(np.cos(t), e1) + np.outer(np.sin(t), e2))
     uv = intrinsics.project(rim)
-    return float(np.ptp(uv[:, 0])), float(np.ptp(uv[:, 1]))
+    return (float(uv[:, 0].min()), float(uv[:, 1].min()), float(uv[:, 0].max()), float(uv[:, 1].max()))
+
+
+def circle_box_size(
+    center: NDArray[np.float64], normal: NDArray[np.float64], diameter: float, intrinsics: Intrinsics
+) -> tuple[float, float]:
+    """Width and height in pixels of the image bounding box of a circle lying in a plane with `normal`."""
+    x1, y1, x2, y2 = circle_image_box(center, normal, diameter, intrinsics)
+    return x2 - x1, y2 - y1
 
 
 def diameter_on_plane(
