@@ -43,6 +43,12 @@ FACE_HALF = (0.70, 0.60)
 FACE_PLATE = 0.015
 """Thickness of the face plate that the bores are cut through; the bore rings continue behind it."""
 RING_PIECES = 16
+COLLISION_GROUP = 3
+"""Geom group of collision-only geoms (MuJoCo renders groups 0-2 by default)."""
+SKIN_OFFSET = 0.0002
+"""The face's visual skin sits this far in front of the collision surface."""
+TEXTURE_TILE = 0.5
+"""Metres per repeat of the rock texture."""
 CARTRIDGE_FRICTION = (0.5, 0.005, 0.0001)
 CONTACT_SOLREF = (0.004, 1.0)
 CONTACT_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
@@ -224,6 +230,48 @@ def _hole_layout(scenario: Scenario) -> list[tuple[int, int, float, float, float
     return out
 
 
+def _add_face_skin(spec: mujoco.MjSpec, face: mujoco.MjsBody, holes: list[tuple[float, float, float]]) -> None:
+    """One visual mesh over the whole face with 16-gon openings matching the bore rings: a tiled texture
+    crosses the plate boxes' borders without a seam (each box would restart the texture)."""
+    import shapely
+    from shapely.geometry import Polygon, box
+
+    W, H = FACE_HALF
+    k = np.arange(RING_PIECES) + 0.5  # polygon vertices between the ring boxes' tangent points
+    openings = []
+    for x, y, r in holes:
+        rc = r / math.cos(math.pi / RING_PIECES)
+        a = 2.0 * math.pi * k / RING_PIECES
+        openings.append(Polygon(np.column_stack([x + rc * np.cos(a), y + rc * np.sin(a)])))
+    sheet = box(-W, -H, W, H).difference(shapely.union_all(openings))
+    triangles = shapely.constrained_delaunay_triangles(sheet)
+    verts: list[list[float]] = []
+    faces: list[int] = []
+    index: dict[tuple[float, float], int] = {}
+    for tri in triangles.geoms:
+        pts = list(tri.exterior.coords)[:3]
+        (x0, y0), (x1, y1), (x2, y2) = pts
+        if (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0) > 0:
+            pts = [pts[0], pts[2], pts[1]]  # clockwise in (x, y) so the normal is -z: towards the robot
+        for px, py in pts:
+            key = (round(px, 7), round(py, 7))
+            if key not in index:
+                index[key] = len(verts)
+                verts.append([px, py])
+            faces.append(index[key])
+    v = np.asarray(verts)
+    mesh = spec.add_mesh(name="face_skin")
+    mesh.uservert = np.column_stack([v, np.full(len(v), -SKIN_OFFSET)]).reshape(-1).tolist()
+    mesh.usertexcoord = (v / TEXTURE_TILE).reshape(-1).tolist()
+    mesh.userface = faces
+    mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
+    g = face.add_geom(name="face_skin", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="face_skin")
+    g.material = "face_skin"
+    g.contype = 0
+    g.conaffinity = 0
+    g.mass = 0.0
+
+
 def _add_face(
     spec: mujoco.MjSpec, scenario: Scenario, T_world_face: Matrix4, relief: float, rng: np.random.Generator
 ) -> list[HoleTruth]:
@@ -263,10 +311,12 @@ def _add_face(
         cuts = [-W] + [v for gap in sorted(gaps or []) for v in gap] + [W]
         for left, right in zip(cuts[::2], cuts[1::2], strict=True):
             if right - left > 1e-6:
-                _static_box(
+                box = _static_box(
                     face, f"face_plate_{n}", [(left + right) / 2, cy, t / 2], [(right - left) / 2, hy, t / 2], "face"
                 )
+                box.group = COLLISION_GROUP  # the skin below is what the camera sees: no seams between boxes
                 n += 1
+    _add_face_skin(spec, face, [(x, y, d / 2.0) for _r, _c, x, y, d in layout])
 
     holes = []
     for k, (r, c, x, y, d) in enumerate(layout):
@@ -448,7 +498,8 @@ def build_cell(scenario: Scenario, seed: int, *, with_arm: bool = True, calibrat
     # Materials and textures (textures are grey; the material colour tints them).
     _add_texture(spec, "rock", textures.rock_texture(rng["face"]))
     _add_texture(spec, "mat", textures.mat_texture(rng["platform"]))
-    _add_material(spec, "face", _rgba(face_rgb), texture="rock", texrepeat=(2.0, 2.0))
+    _add_material(spec, "face", _rgba(face_rgb), texture="rock", texrepeat=(1 / TEXTURE_TILE, 1 / TEXTURE_TILE))
+    _add_material(spec, "face_skin", _rgba(face_rgb), texture="rock", texuniform=False)
     _add_material(spec, "hole_rim", _rgba(np.asarray(face_rgb) * 0.35), texture="rock", texrepeat=(2.0, 2.0))
     _add_material(spec, "hole_dark", [0.035, 0.033, 0.03, 1.0], specular=0.0)
     _add_material(spec, "platform", _rgba(platform_rgb), texture="mat", texrepeat=(4.0, 4.0))
