@@ -145,11 +145,11 @@ class InferenceServicer(pb_grpc.InferenceServicer):
         frame = self._frame(request, context)
         reply = pb.DetectGraspsReply()
         with self._model_errors(context, "grasp detection"):
-            start = time.perf_counter()
-            with self._model_lock:
+            with self._model_lock:  # compute_s counts the model only, not the wait for the lock
+                start = time.perf_counter()
                 grasps = self.grasp_detector.detect_grasps(frame)  # type: ignore[union-attr]
+                reply.compute_s = time.perf_counter() - start
             reply.grasps.extend(codec.grasp_to_message(g, frame) for g in grasps)
-            reply.compute_s = time.perf_counter() - start
         self._served()
         return reply
 
@@ -159,9 +159,10 @@ class InferenceServicer(pb_grpc.InferenceServicer):
         frame = self._frame(request, context)
         reply = pb.DetectHolesReply()
         with self._model_errors(context, "hole detection"):
-            start = time.perf_counter()
             with self._model_lock:
+                start = time.perf_counter()
                 detections = self.hole_detector.detect_holes(frame)  # type: ignore[union-attr]
+                reply.compute_s = time.perf_counter() - start
             for det in detections:
                 estimate, error = None, ""
                 if self.hole_localizer is not None:
@@ -170,7 +171,6 @@ class InferenceServicer(pb_grpc.InferenceServicer):
                     except LocalizationError as exc:  # one hole without depth must not drop the others
                         error = str(exc)
                 reply.holes.append(codec.detection_to_message(det, estimate, error))
-            reply.compute_s = time.perf_counter() - start
         self._served()
         return reply
 
