@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -59,23 +60,42 @@ def write_cornell_sample(folder: Path, number: int, rgb: np.ndarray, depth: np.n
     Path(f"{base}cpos.txt").write_text("\n".join(lines) + "\n")
 
 
+def make_jacquard_set(
+    root: Path, n_objects: int = 4, images_per_object: int = 2, size: int = 80, nested: bool = True, seed: int = 0
+) -> dict[str, list[GraspRectangle]]:
+    """Write a Jacquard-format set under `root`; returns the rectangles per sample key."""
+    rng = np.random.default_rng(seed)
+    truth = {}
+    for obj in range(n_objects):
+        object_id = f"obj{obj:02d}"
+        for n in range(images_per_object):
+            key = f"{n}_{object_id}"
+            rgb, depth, rects = bar_scene(rng, size)
+            folder = root / object_id if nested else root
+            write_jacquard_sample(folder, key, rgb, depth, rects)
+            truth[f"{object_id}/{key}" if nested else key] = rects
+    return truth
+
+
+@pytest.fixture(autouse=True)
+def one_torch_thread(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
+    """Tiny networks on a shared 2-core machine: more than one thread per process makes them 10-40x slower."""
+    import torch
+
+    monkeypatch.setenv("GRASPFILL_THREADS", "1")
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 @pytest.fixture
 def jacquard_set(tmp_path: Path) -> Callable[..., tuple[Path, dict[str, list[GraspRectangle]]]]:
     """Factory: write a Jacquard-format set; returns its root and the rectangles per sample key."""
 
     def make(n_objects: int = 4, images_per_object: int = 2, size: int = 80, nested: bool = True, seed: int = 0):
-        rng = np.random.default_rng(seed)
         root = tmp_path / f"jacquard_{seed}_{'nested' if nested else 'flat'}"
-        truth = {}
-        for obj in range(n_objects):
-            object_id = f"obj{obj:02d}"
-            for n in range(images_per_object):
-                key = f"{n}_{object_id}"
-                rgb, depth, rects = bar_scene(rng, size)
-                folder = root / object_id if nested else root
-                write_jacquard_sample(folder, key, rgb, depth, rects)
-                truth[f"{object_id}/{key}" if nested else key] = rects
-        return root, truth
+        return root, make_jacquard_set(root, n_objects, images_per_object, size, nested, seed)
 
     return make
 
@@ -93,3 +113,32 @@ def cornell_set(tmp_path: Path) -> Callable[..., tuple[Path, dict[str, list[Gras
         return root, truth
 
     return make
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, dict[str, Any]]:
+    """(data root, run folder, summary) of a tiny training run shared by the eval, predict and detector tests."""
+    import torch
+
+    from graspfill.grasp.train import TrainConfig, train
+
+    base = tmp_path_factory.mktemp("grasp_run")
+    data = base / "data"
+    make_jacquard_set(data, n_objects=4, images_per_object=2, size=80)
+    cfg = TrainConfig(
+        data=str(data),
+        out=str(base / "run"),
+        input_size=64,
+        channels=8,
+        epochs=2,
+        batches_per_epoch=6,
+        batch_size=4,
+        val_fraction=0.25,
+        augment=True,
+    )
+    before = torch.get_num_threads()
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("GRASPFILL_THREADS", "1")
+        summary = train(cfg, progress=False)
+    torch.set_num_threads(before)
+    return data, base / "run", summary
