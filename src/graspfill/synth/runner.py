@@ -43,9 +43,10 @@ def run_groups(
 ) -> tuple[list[dict[str, Any]], RunStats]:
     """Call `work(job, group, indices)` for every group, in this process (workers <= 1) or in a pool of spawned
     processes (spawn: each worker gets its own fresh GL context). Returns the records sorted by image index."""
+    from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from graspfill.cli.common import console
+    console = Console(stderr=True)  # progress on stderr: stdout carries only results
 
     todo = groups(count)
     records: list[dict[str, Any]] = []
