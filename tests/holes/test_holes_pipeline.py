@@ -30,7 +30,6 @@ def _cli(*args: str) -> dict:
     return json.loads(result.stdout)
 
 
-@pytest.mark.slow
 def test_train_eval_detect_offline(no_network: None, hole_dataset: Path, tmp_path: Path) -> None:
     out = tmp_path / "run"
     trained = _cli(
@@ -42,6 +41,7 @@ def test_train_eval_detect_offline(no_network: None, hole_dataset: Path, tmp_pat
     assert (model_dir / "weights.pt").stat().st_size > 100_000
     assert card["arch"] == "yolov8n.yaml" and card["imgsz"] == 64 and card["names"] == ["hole"]
     assert card["thresholds"] == {"conf": 0.6, "iou": 0.45, "inclined_conf": 0.7}
+    assert 2_000_000 < card["parameters"] < 4_000_000  # YOLOv8n with one class
     assert (out / "ultralytics" / "weights" / "last.pt").is_file()
     assert "epoch 1/1" in (out / "train.log").read_text()
 
@@ -70,7 +70,7 @@ def test_train_eval_detect_offline(no_network: None, hole_dataset: Path, tmp_pat
     rgb = cv2.imread(str(image))[..., ::-1].copy()
     frame = RGBDFrame(rgb, np.full((128, 128), 0.3, np.float32), Intrinsics(**INTRINSICS), np.eye(4))
     holes = detector.detect_holes(frame)
-    assert [h.confidence for h in holes] == confidences[: len(holes)] or len(holes) == len(confidences)
+    assert [h.confidence for h in holes] == pytest.approx(confidences)  # same model, same image as the CLI
     assert all(0 <= h.center[0] <= 128 for h in holes)
 
 

@@ -174,10 +174,16 @@ class YoloHoleDetector:
         """Holes in the colour image of an RGB-D frame, most confident first."""
         return self.detect(frame.rgb)
 
+    @property
+    def parameters(self) -> int:
+        """Number of parameters of the network (the paper's Table 3 column)."""
+        net = getattr(self.model, "model", None)
+        return int(sum(p.numel() for p in net.parameters())) if hasattr(net, "parameters") else 0
+
     def describe(self) -> dict[str, Any]:
         """What was loaded and how it runs (for logs and JSON output)."""
         weights = str(self.source) if self.source else None
-        return {"weights": weights, "classes": self.class_names, **asdict(self.options)}
+        return {"weights": weights, "classes": self.class_names, "parameters": self.parameters, **asdict(self.options)}
 
 
 def draw_detections(rgb: NDArray[np.uint8], detections: list[HoleDetection]) -> NDArray[np.uint8]:

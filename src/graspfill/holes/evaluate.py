@@ -265,6 +265,7 @@ def evaluate(
                 "split": split,
                 "data": str(root),
                 "weights": str(detector.source) if detector.source else None,
+                "parameters": detector.parameters,
                 "imgsz": detector.options.imgsz,
                 "conf": detector.options.conf,
                 "iou": detector.options.iou,

@@ -163,9 +163,11 @@ def train(config: TrainConfig, emit: Callable[[str], None] | None = None, verbos
         if not str(config.model).endswith((".yaml", ".yml")):
             raise ModelError(f"--model must be an ultralytics model yaml such as yolov8n.yaml, got {config.model}")
         try:
-            model = ultralytics.YOLO(config.model, task="detect")
+            model = ultralytics.YOLO(config.model)
         except Exception as exc:
             raise ModelError(f"cannot build model {config.model}: {_one_line(exc)}") from exc
+        if model.task != "detect":
+            raise ModelError(f"{config.model} is a '{model.task}' model; the hole detector needs a detection yaml")
         emit(f"training {config.model} from scratch on {root} ({config.epochs} epochs, {config.imgsz} px)")
 
     out.mkdir(parents=True, exist_ok=True)
@@ -202,12 +204,14 @@ def train(config: TrainConfig, emit: Callable[[str], None] | None = None, verbos
     trainer = model.trainer
     best = Path(trainer.best) if Path(trainer.best).is_file() else Path(trainer.last)
     metrics = {k: float(v) for k, v in (trainer.metrics or {}).items()}
+    parameters = int(sum(p.numel() for p in model.model.parameters())) if hasattr(model, "model") else None
     info = export_model_folder(
         best,
         out / MODEL_DIR,
         arch=str(trainer.args.model if not config.resume else _arch_from_run(run_dir, config.model)),
         imgsz=int(trainer.args.imgsz),
         names=class_names(desc),
+        parameters=parameters,
         training={
             "data": str(root),
             "epochs": int(trainer.args.epochs),
@@ -245,6 +249,7 @@ def export_model_folder(
     arch: str,
     imgsz: int,
     names: list[str],
+    parameters: int | None = None,
     training: dict[str, Any] | None = None,
     metrics: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
@@ -257,6 +262,7 @@ def export_model_folder(
         "arch": Path(arch).name,
         "imgsz": imgsz,
         "names": names,
+        "parameters": parameters,
         "thresholds": {"conf": PAPER_CONFIDENCE, "iou": PAPER_IOU, "inclined_conf": PAPER_INCLINED_CONFIDENCE},
         "weights_bytes": target.stat().st_size,
         "training": training or {},
