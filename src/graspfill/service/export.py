@@ -121,7 +121,9 @@ def export_yolo_onnx(model_path: str | Path, out: str | Path, imgsz: int | None 
         shutil.copyfile(weights, scratch)
         model = load_yolo(scratch)
         try:
-            written = model.export(format="onnx", imgsz=size, dynamic=False, simplify=True, device="cpu")
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", category=DeprecationWarning)  # ultralytics uses the legacy exporter
+                written = model.export(format="onnx", imgsz=size, dynamic=False, simplify=True, device="cpu")
         except Exception as exc:
             raise ModelError(f"YOLO ONNX export of {model_path} failed: {_one_line(exc)}") from exc
         shutil.move(str(written), out)
