@@ -205,3 +205,21 @@ def test_server_in_another_process_answers_and_stops_cleanly_on_sigint() -> None
     assert proc.returncode == 0, err
     assert "STOPPED" in out
     assert "Traceback" not in err
+
+
+def test_the_project_hole_localiser_plugs_into_the_server() -> None:
+    from graspfill.holes.localize import HoleLocalizer
+
+    localizer = HoleLocalizer()
+    frame = make_frame(seed=4, width=96, height=72)
+    detections = DarkBlobHoleDetector().detect_holes(frame)
+    expected = localizer.localize_all(detections, frame)
+    with InferenceServer(hole_detector=DarkBlobHoleDetector(), hole_localizer=localizer.localize, port=0) as srv:
+        client = ServiceClient(srv.address)
+        pairs = client.detect_holes(frame)
+    assert [det for det, _ in pairs] == detections
+    placed = [est for _, est in pairs if est is not None]
+    assert len(placed) == len(expected) == 1
+    for got, want in zip(placed, expected, strict=True):
+        np.testing.assert_allclose(got.point, want.point, atol=1e-12)
+        np.testing.assert_allclose(got.axis, want.axis, atol=1e-12)
