@@ -1,0 +1,664 @@
+"""The task controller: detect, match, plan, check, execute, verify, retry, record.
+
+It sees only the protocols of `graspfill.interfaces` (Robot, Gripper, Camera, GraspDetector, HoleDetector), a
+localiser that places a hole box in 3-D, and the calibrated camera mount. Per cartridge it records what happened
+in a `CartridgeOutcome`; nothing raises out of a cycle. Scoring against ground truth is the caller's business,
+through the `Hooks` called after the lift and after the push.
+
+Beyond the paper (which runs the waypoints open loop):
+- every grasp is verified by the width the gripper closed to (against the opening the network asked for, which
+  is the cartridge's diameter) and again after the lift (a slipped cartridge lets the fingers close);
+- the cartridge's pose in the hand is measured with the wrist camera and the insertion is re-aimed with it;
+- a failed grasp is re-detected and retried, a blocked insertion is backed out, the hole re-detected and retried,
+  up to limits; what cannot succeed is skipped with a recorded reason;
+- every sequence is safety-checked before its first motion, and a protective stop ends the run at once.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from graspfill.config import CellSpec, Scenario
+from graspfill.control.chain import BaseGrasp, BaseHole, grasps_to_base, hole_to_base
+from graspfill.control.inhand import InHandMeasurement, measure_in_hand
+from graspfill.control.plan import (
+    CycleParams,
+    CyclePlan,
+    GripperGeometry,
+    InfeasiblePlan,
+    InHand,
+    Match,
+    Step,
+    face_view_pose,
+    limit_rotation_rate,
+    match_grasps_to_holes,
+    nominal_in_hand,
+    pick_steps,
+    plan_cycle,
+    platform_view_pose,
+    suppress_duplicate_grasps,
+    transfer_and_fill_steps,
+)
+from graspfill.control.safety import check_steps
+from graspfill.errors import GraspfillError, LocalizationError, SafetyViolation
+from graspfill.frames import Matrix4
+from graspfill.interfaces import (
+    Camera,
+    GraspDetector,
+    Gripper,
+    HoleDetection,
+    HoleDetector,
+    HoleEstimate,
+    RGBDFrame,
+    Robot,
+)
+
+Localiser = Callable[[HoleDetection, RGBDFrame], HoleEstimate]
+"""Places a hole box in 3-D in the camera frame (e.g. graspfill.holes.localize)."""
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    geometry: GripperGeometry = field(default_factory=GripperGeometry)
+    params: CycleParams = field(default_factory=CycleParams)
+    max_grasp_attempts: int = 3
+    max_insert_attempts: int = 2
+    width_tolerance: float = 0.006
+    """A grasp is good when the gripper closes to within this of the expected cartridge diameter."""
+    min_grasp_width: float = 0.004
+    """Closing below this means the fingers met each other: nothing was grasped."""
+    slip_tolerance: float = 0.003
+    """The width may change at most this much during the lift."""
+    close_force: float | None = None
+    cartridge_sizes: tuple[tuple[float, float], ...] = ()
+    """(diameter, length) of the cartridge kinds in the cell, metres; the length is looked up by diameter."""
+    default_length: float = 0.20
+    measure_in_hand: bool = True
+    max_in_hand_tilt_deg: float = 10.0
+    max_in_hand_offset: float = 0.015
+    reach_tolerance: float = 0.004
+    """A move that ends farther than this from its target was blocked (e.g. a cartridge against the hole rim)."""
+    hole_match_distance: float = 0.03
+    """A re-detected hole within this distance of the old estimate replaces it."""
+    max_cycles: int | None = None
+    max_failed_cycles_in_a_row: int = 2
+
+    @classmethod
+    def for_scenario(cls, scenario: Scenario, **overrides: Any) -> ControllerConfig:
+        """Cartridge sizes and the charge depth from a scenario (task data, not ground truth)."""
+        sizes = tuple((c.diameter, c.length) for c in scenario.cartridges)
+        params = overrides.pop("params", CycleParams())
+        depth_mm = scenario.face.holes.charge_depth_mm
+        if depth_mm is not None:
+            params = replace(params, charge_depth=depth_mm / 1000.0)
+        return cls(cartridge_sizes=sizes, params=params, **overrides)
+
+    def length_for(self, diameter: float) -> float:
+        if not self.cartridge_sizes:
+            return self.default_length
+        return min(self.cartridge_sizes, key=lambda s: abs(s[0] - diameter))[1]
+
+
+@dataclass
+class CycleEvent:
+    """What a hook is told: the cycle, the target hole, the chosen grasp and the width the gripper reached."""
+
+    index: int
+    hole_index: int
+    hole: BaseHole
+    grasp: BaseGrasp
+    width: float | None
+    T_base_tool: Matrix4
+
+
+Hook = Callable[[CycleEvent], Mapping[str, Any] | None]
+
+
+@dataclass
+class Hooks:
+    """Callbacks for the caller; what `after_lift`/`after_push` return is stored in the outcome's `scores`."""
+
+    after_lift: Hook | None = None
+    after_push: Hook | None = None
+    on_detections: Callable[[str, RGBDFrame, list[Any]], None] | None = None
+    """Called with ("holes" | "grasps", frame, detections) for drawing the detections."""
+    on_outcome: Callable[[CartridgeOutcome], None] | None = None
+
+
+@dataclass
+class CartridgeOutcome:
+    """What happened to one cartridge (one cycle)."""
+
+    index: int
+    hole_index: int | None = None
+    grasp_ok: bool = False
+    """By the controller's own check (width reached, no slip in the lift)."""
+    fill_done: bool = False
+    """The push to depth ran to its end (whether the fill succeeded is for a judge to say)."""
+    grasp_retries: int = 0
+    insert_retries: int = 0
+    reason: str | None = None
+    """Why the cycle did not complete; None when it did."""
+    cycle_robot_s: float = 0.0
+    compute_s: float = 0.0
+    width_reached: float | None = None
+    expected_diameter: float | None = None
+    grasp: dict[str, Any] | None = None
+    hole: dict[str, Any] | None = None
+    in_hand: dict[str, Any] | None = None
+    scores: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass
+class RunReport:
+    outcomes: list[CartridgeOutcome] = field(default_factory=list)
+    holes: list[BaseHole] = field(default_factory=list)
+    filled_holes: list[int] = field(default_factory=list)
+    stopped: str | None = None
+    """Why the run ended before every hole was charged (None when all were)."""
+    protective_stop: bool = False
+    robot_s: float = 0.0
+    compute_s: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "outcomes": [o.to_dict() for o in self.outcomes],
+            "holes": [h.to_dict() for h in self.holes],
+            "filled_holes": self.filled_holes,
+            "stopped": self.stopped,
+            "protective_stop": self.protective_stop,
+            "robot_s": self.robot_s,
+            "compute_s": self.compute_s,
+        }
+
+
+@dataclass
+class DryRun:
+    """What would run: the viewing waypoints, the planned cycles, and every safety problem found."""
+
+    view_steps: list[Step]
+    cycles: list[CyclePlan]
+    violations: list[str]
+    holes: list[BaseHole] = field(default_factory=list)
+    grasps: list[BaseGrasp] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.violations
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "ok": self.ok,
+            "violations": self.violations,
+            "view_steps": [s.to_dict() for s in self.view_steps],
+            "cycles": [c.to_dict() for c in self.cycles],
+            "holes": [h.to_dict() for h in self.holes],
+            "grasps": [g.to_dict() for g in self.grasps],
+        }
+
+    def format(self) -> str:
+        """A plain-text listing of every step, for a person to read."""
+        lines = ["views:"] + [_format_step(s) for s in self.view_steps]
+        for i, c in enumerate(self.cycles):
+            lines.append(f"cycle {i}: hole {c.match.hole_index}, grasp q={c.match.grasp.quality:.2f}")
+            lines += [_format_step(s) for s in c.steps]
+        lines += [f"VIOLATION: {v}" for v in self.violations] or ["safety: all steps pass"]
+        return "\n".join(lines)
+
+
+def _format_step(step: Step) -> str:
+    if step.action == "move" and step.T_base_tool is not None:
+        p = step.T_base_tool[:3, 3]
+        return f"  {step.name:<18} move to ({p[0]:+.3f}, {p[1]:+.3f}, {p[2]:+.3f}) m at {step.speed:.3f} m/s"
+    width = f" to {step.width * 1000:.1f} mm" if step.width is not None else ""
+    return f"  {step.name:<18} gripper {step.action}{width}"
+
+
+class _ProtectiveStop(Exception):
+    def __init__(self, step: str) -> None:
+        super().__init__(f"protective stop during step '{step}'")
+        self.step = step
+
+
+class _Blocked(Exception):
+    """A move ended short of its target."""
+
+
+class TaskController:
+    """Charges holes with cartridges: one call of `run` does every cycle until the holes or cartridges run out."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        gripper: Gripper,
+        camera: Camera,
+        grasp_detector: GraspDetector,
+        hole_detector: HoleDetector,
+        localiser: Localiser,
+        T_tool_camera: Matrix4,
+        cell: CellSpec,
+        config: ControllerConfig | None = None,
+        hooks: Hooks | None = None,
+        T_home: Matrix4 | None = None,
+    ) -> None:
+        self.robot = robot
+        self.gripper = gripper
+        self.camera = camera
+        self.grasp_detector = grasp_detector
+        self.hole_detector = hole_detector
+        self.localiser = localiser
+        self.T_tool_camera = np.asarray(T_tool_camera, dtype=float)
+        self.cell = cell
+        self.config = config or ControllerConfig()
+        self.hooks = hooks or Hooks()
+        self.T_home = None if T_home is None else np.asarray(T_home, dtype=float)
+        self.geometry = self.config.geometry
+        self.params = self.config.params
+        self.P1 = face_view_pose(cell, self.T_tool_camera)
+        self.P2 = platform_view_pose(cell, self.T_tool_camera)
+        self._compute = 0.0
+        self._last_clearance: Matrix4 | None = None
+        self._p3: Matrix4 | None = None
+
+    # ------------------------------------------------------------------ motion primitives
+
+    def _move_step(self, name: str, T: Matrix4, speed: float | None = None) -> Step:
+        limits = self.cell.limits
+        return Step(
+            name=name,
+            action="move",
+            T_base_tool=np.asarray(T, dtype=float),
+            speed=min(speed or limits.max_tcp_speed, limits.max_tcp_speed),
+            acceleration=limits.max_tcp_acceleration,
+        )
+
+    def _checked(self, steps: Sequence[Step]) -> list[Step]:
+        """Slow rotation-heavy moves and safety-check the steps from the current pose, before any motion."""
+        t0 = time.perf_counter()
+        start = self.robot.tool_pose()
+        out = limit_rotation_rate(steps, start, self.params.max_rotation_rate)
+        check_steps(out, start, self.cell, self.geometry, self.robot)
+        self._compute += time.perf_counter() - t0
+        return out
+
+    def _execute(self, steps: Sequence[Step], check_reached: Sequence[str] = ()) -> float | None:
+        """Run checked steps; returns the last width a gripper action reached."""
+        width = None
+        for step in steps:
+            if step.action == "move":
+                self.robot.move_linear(step.target, step.speed, step.acceleration)
+            elif step.action == "open":
+                width = self.gripper.open(step.width)
+            else:
+                width = self.gripper.close(self.config.close_force)
+            if self.robot.is_protective_stopped():
+                raise _ProtectiveStop(step.name)
+            if step.action == "move" and step.name in check_reached:
+                miss = float(np.linalg.norm(self.robot.tool_pose()[:3, 3] - step.target[:3, 3]))
+                if miss > self.config.reach_tolerance:
+                    raise _Blocked(f"step '{step.name}' stopped {miss * 1000:.1f} mm short of its target")
+        return width
+
+    def _go(self, steps: Sequence[Step], check_reached: Sequence[str] = ()) -> float | None:
+        return self._execute(self._checked(steps), check_reached)
+
+    def _clearance(self) -> Matrix4:
+        if self._p3 is None:
+            raise SafetyViolation("no clearance waypoint P3 has been planned in this cycle")
+        return self._p3
+
+    def _route_to(self, name: str, T: Matrix4) -> None:
+        """Move to a viewing pose, through the last clearance waypoint when coming back from the face."""
+        steps = []
+        if self._last_clearance is not None:
+            steps.append(self._move_step("clearance_P3", self._last_clearance))
+            self._last_clearance = None
+        steps.append(self._move_step(name, T))
+        self._go(steps)
+
+    # ------------------------------------------------------------------ perception
+
+    def _timed(self, fn: Callable[[], Any]) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return fn()
+        finally:
+            self._compute += time.perf_counter() - t0
+
+    def holes_from_frame(self, frame: RGBDFrame) -> list[BaseHole]:
+        """Detect, localise and place every hole of a face frame in the base frame (unplaceable ones are left out)."""
+
+        def work() -> list[BaseHole]:
+            detections = self.hole_detector.detect_holes(frame)
+            if self.hooks.on_detections:
+                self.hooks.on_detections("holes", frame, list(detections))
+            holes = []
+            for det in detections:
+                try:
+                    estimate = self.localiser(det, frame)
+                    holes.append(hole_to_base(estimate, frame.T_base_tool, self.T_tool_camera))
+                except LocalizationError:
+                    continue
+            return holes
+
+        return self._timed(work)
+
+    def grasps_from_frame(self, frame: RGBDFrame) -> list[BaseGrasp]:
+        """Detect grasps, place them in the base frame and keep one per cartridge."""
+
+        def work() -> list[BaseGrasp]:
+            detections = self.grasp_detector.detect_grasps(frame)
+            if self.hooks.on_detections:
+                self.hooks.on_detections("grasps", frame, list(detections))
+            placed, _ = grasps_to_base(list(detections), frame, self.T_tool_camera)
+            return suppress_duplicate_grasps(placed, axis_reach=max(s[1] for s in self._sizes()) / 2 + 0.02)
+
+        return self._timed(work)
+
+    def _sizes(self) -> tuple[tuple[float, float], ...]:
+        return self.config.cartridge_sizes or ((0.0, self.config.default_length),)
+
+    def detect_holes(self) -> list[BaseHole]:
+        """Move to P1, look at the face, return the holes in the base frame."""
+        self._route_to("face_view_P1", self.P1)
+        return self.holes_from_frame(self.camera.capture())
+
+    def detect_grasps(self) -> list[BaseGrasp]:
+        """Move to P2, look at the platform, return one grasp per cartridge, best first."""
+        self._route_to("platform_view_P2", self.P2)
+        return self.grasps_from_frame(self.camera.capture())
+
+    # ------------------------------------------------------------------ dry run
+
+    def dry_run(self, face_frame: RGBDFrame | None = None, platform_frame: RGBDFrame | None = None) -> DryRun:
+        """Plan and safety-check without moving anything.
+
+        The viewing waypoints are always planned and checked. With a face frame and a platform frame (captured
+        earlier at P1 and P2, or rendered there), the cycles for the matched grasps and holes are planned and
+        checked too. Every violation is collected rather than raised.
+        """
+        violations: list[str] = []
+        start = self.robot.tool_pose()
+        views = [self._move_step("face_view_P1", self.P1), self._move_step("platform_view_P2", self.P2)]
+        views = limit_rotation_rate(views, start, self.params.max_rotation_rate)
+        try:
+            check_steps(views, start, self.cell, self.geometry, self.robot)
+        except SafetyViolation as exc:
+            violations.append(str(exc))
+        holes = self.holes_from_frame(face_frame) if face_frame is not None else []
+        grasps = self.grasps_from_frame(platform_frame) if platform_frame is not None else []
+        cycles = []
+        T_prev = self.P2
+        for match in match_grasps_to_holes(grasps, holes, self.params, self.geometry):
+            try:
+                plan = plan_cycle(
+                    match,
+                    self.config.length_for(match.grasp.opening),
+                    self.cell,
+                    self.T_tool_camera,
+                    self.geometry,
+                    self.params,
+                    T_start=T_prev,
+                )
+            except InfeasiblePlan as exc:
+                violations.append(f"hole {match.hole_index}: {exc}")
+                continue
+            try:
+                check_steps(plan.steps, T_prev, self.cell, self.geometry, self.robot)
+            except SafetyViolation as exc:
+                violations.append(f"hole {match.hole_index}: {exc}")
+            cycles.append(plan)
+            T_prev = plan.steps[-1].target
+        return DryRun(view_steps=views, cycles=cycles, violations=violations, holes=holes, grasps=grasps)
+
+    # ------------------------------------------------------------------ run
+
+    def run(self, max_cycles: int | None = None) -> RunReport:
+        """Charge every detected hole; never raises for what happens in a cycle."""
+        report = RunReport()
+        robot_t0 = self.robot.elapsed()
+        self._compute = 0.0
+        limit = max_cycles if max_cycles is not None else self.config.max_cycles
+        try:
+            if self.T_home is None:
+                self.T_home = self.robot.tool_pose()
+            report.holes = self.detect_holes()
+        except _ProtectiveStop as exc:
+            report.stopped, report.protective_stop = str(exc), True
+            return self._finish(report, robot_t0, go_home=False)
+        except GraspfillError as exc:
+            report.stopped = f"could not look at the face: {exc}"
+            return self._finish(report, robot_t0, go_home=False)
+        if not report.holes:
+            report.stopped = "no hole detected on the face"
+            return self._finish(report, robot_t0)
+        skipped: set[int] = set()
+        index, failed_in_a_row = 0, 0
+        while limit is None or index < limit:
+            free = [i for i in range(len(report.holes)) if i not in set(report.filled_holes) | skipped]
+            if not free:
+                break
+            outcome = self._cycle(index, report.holes, set(report.filled_holes) | skipped)
+            report.outcomes.append(outcome)
+            if self.hooks.on_outcome:
+                self.hooks.on_outcome(outcome)
+            index += 1
+            if outcome.fill_done and outcome.hole_index is not None:
+                report.filled_holes.append(outcome.hole_index)
+            elif outcome.hole_index is not None and outcome.grasp_ok:
+                skipped.add(outcome.hole_index)  # the insertion failed for this hole: do not try it again
+            if outcome.reason and outcome.reason.startswith("protective stop"):
+                report.stopped, report.protective_stop = outcome.reason, True
+                return self._finish(report, robot_t0, go_home=False)
+            if outcome.reason and outcome.reason.startswith(("no grasp", "no detected cartridge", "stopped:")):
+                report.stopped = outcome.reason
+                break
+            failed_in_a_row = 0 if outcome.fill_done else failed_in_a_row + 1
+            if failed_in_a_row >= self.config.max_failed_cycles_in_a_row:
+                report.stopped = f"{failed_in_a_row} cycles in a row charged nothing (last: {outcome.reason})"
+                break
+        else:
+            report.stopped = f"stopped after {limit} cycles (limit)"
+        if report.stopped is None and len(report.filled_holes) < len(report.holes):
+            report.stopped = f"{len(report.holes) - len(report.filled_holes)} hole(s) left uncharged"
+        return self._finish(report, robot_t0)
+
+    def _finish(self, report: RunReport, robot_t0: float, go_home: bool = True) -> RunReport:
+        if go_home and self.T_home is not None:
+            try:
+                self._route_to("home", self.T_home)
+            except _ProtectiveStop as exc:
+                report.stopped, report.protective_stop = str(exc), True
+            except GraspfillError as exc:
+                report.stopped = (report.stopped or "") + f"; could not return home: {exc}"
+        report.robot_s = self.robot.elapsed() - robot_t0
+        report.compute_s = self._compute
+        return report
+
+    def _cycle(self, index: int, holes: list[BaseHole], unavailable: set[int]) -> CartridgeOutcome:
+        outcome = CartridgeOutcome(index=index)
+        t_robot, c0 = self.robot.elapsed(), self._compute
+        try:
+            self._grasp_and_fill(outcome, holes, unavailable)
+        except _ProtectiveStop as exc:
+            outcome.reason = str(exc)
+        except _Blocked as exc:
+            outcome.reason = f"stopped: {exc}"
+        except SafetyViolation as exc:
+            outcome.reason = f"stopped: safety check refused a recovery move: {exc}"
+        except GraspfillError as exc:
+            outcome.reason = f"stopped: {type(exc).__name__}: {exc}"
+        except Exception as exc:  # a bug or a driver fault: record it, end the run, keep the cell still
+            outcome.reason = f"stopped: internal error {type(exc).__name__}: {exc}"
+        outcome.cycle_robot_s = self.robot.elapsed() - t_robot
+        outcome.compute_s = self._compute - c0
+        return outcome
+
+    def _grasp_and_fill(self, outcome: CartridgeOutcome, holes: list[BaseHole], unavailable: set[int]) -> None:
+        cfg = self.config
+        failures: list[str] = []
+        for attempt in range(cfg.max_grasp_attempts):
+            outcome.grasp_retries = attempt
+            grasps = self.detect_grasps()
+            if not grasps:
+                outcome.reason = "no grasp detected on the platform"
+                return
+            matches = self._timed(
+                lambda g=grasps: match_grasps_to_holes(g, holes, self.params, self.geometry, sorted(unavailable))
+            )
+            if not matches:
+                outcome.reason = "no detected cartridge fits a free hole"
+                return
+            match = matches[0]
+            outcome.hole_index, outcome.expected_diameter = match.hole_index, match.grasp.opening
+            outcome.grasp, outcome.hole = match.grasp.to_dict(), match.hole.to_dict()
+            try:
+                planned = pick_steps(match.grasp, self.geometry, self.params, self.cell.limits, self.P2[:3, :3])
+                pick = self._checked(planned)
+            except (SafetyViolation, InfeasiblePlan) as exc:
+                outcome.reason = f"pick refused before moving: {exc}"
+                return
+            close_at = next(i for i, s in enumerate(pick) if s.action == "close")
+            width = self._execute(pick[: close_at + 1])
+            outcome.width_reached = width
+            problem = self._check_width(width, match.grasp.opening)
+            if problem is None:
+                self._execute(pick[close_at + 1 :])
+                after = self.gripper.state().width
+                if abs(after - (width or 0.0)) > cfg.slip_tolerance or after < cfg.min_grasp_width:
+                    before_mm = (width or 0.0) * 1000
+                    problem = f"the cartridge slipped in the lift (width {before_mm:.1f} -> {after * 1000:.1f} mm)"
+            outcome.scores.update(self._hook(self.hooks.after_lift, outcome, match, width))
+            if problem is None:
+                assert width is not None
+                in_hand, problem = self._to_clearance_and_measure(outcome, match.hole, width, pick[-1].target)
+            if problem is None:
+                outcome.grasp_ok = True
+                self._fill(outcome, match, in_hand, width, pick)
+                return
+            failures.append(problem)
+            self._put_back(pick)
+        outcome.reason = f"grasp failed {cfg.max_grasp_attempts} times: " + "; ".join(failures)
+
+    def _check_width(self, width: float | None, expected: float) -> str | None:
+        if width is None:
+            return "the gripper reported no width"
+        if width < self.config.min_grasp_width:
+            return f"the fingers closed to {width * 1000:.1f} mm: nothing was grasped"
+        if abs(width - expected) > self.config.width_tolerance:
+            return f"closed to {width * 1000:.1f} mm, expected {expected * 1000:.1f} mm"
+        return None
+
+    def _put_back(self, pick: Sequence[Step]) -> None:
+        """After a failed grasp or fill: set down whatever is held where it was picked, open, go back up."""
+        by_name = {s.name: s for s in pick}
+        current = self.robot.tool_pose()
+        low = by_name["pick"].target
+        if float(np.linalg.norm(current[:3, 3] - low[:3, 3])) > 0.01:
+            self._go([by_name["above_pick"], by_name["near_pick"], by_name["pick"]])
+        self._execute([Step(name="open_to_put_back", action="open", width=by_name["open_for_pick"].width)])
+        self._go([by_name["lift"]])
+
+    def _hook(self, hook: Hook | None, outcome: CartridgeOutcome, match: Match, width: float | None) -> dict[str, Any]:
+        if hook is None:
+            return {}
+        event = CycleEvent(outcome.index, match.hole_index, match.hole, match.grasp, width, self.robot.tool_pose())
+        try:
+            return dict(hook(event) or {})
+        except Exception as exc:  # a scoring hook must not break the cell's cycle
+            return {"hook_error": f"{type(exc).__name__}: {exc}"}
+
+    def _to_clearance_and_measure(
+        self, outcome: CartridgeOutcome, hole: BaseHole, width: float, T_lift: Matrix4
+    ) -> tuple[InHand, str | None]:
+        """Carry the cartridge to P3 and measure it in the hand there. Returns the in-hand pose and a problem
+        (held too far off to insert) or None."""
+        length = self.config.length_for(width)
+        nominal = nominal_in_hand(width, length, self.geometry)
+        _, planned = self._timed(
+            lambda: transfer_and_fill_steps(hole, nominal, T_lift, self.geometry, self.params, self.cell.limits)
+        )
+        self._p3 = planned[0].target
+        self._go([planned[0]])
+        in_hand, info = self._measure(width, length)
+        outcome.in_hand = info
+        if info.get("measured") and (
+            info["tilt_deg"] > self.config.max_in_hand_tilt_deg
+            or info["offset_mm"] > self.config.max_in_hand_offset * 1000
+        ):
+            return in_hand, f"cartridge held {info['tilt_deg']:.1f} deg / {info['offset_mm']:.1f} mm off in the hand"
+        return in_hand, None
+
+    def _measure(self, width: float, length: float) -> tuple[InHand, dict[str, Any]]:
+        nominal = nominal_in_hand(width, length, self.geometry)
+        if not self.config.measure_in_hand:
+            return nominal, {"measured": False}
+        frame = self.camera.capture()
+        try:
+            m: InHandMeasurement = self._timed(
+                lambda: measure_in_hand(frame, self.T_tool_camera, self.geometry, width, expected_length=length)
+            )
+        except LocalizationError as exc:
+            return nominal, {"measured": False, "note": str(exc)}
+        return m.in_hand, {"measured": True, **m.to_dict()}
+
+    def _fill(
+        self, outcome: CartridgeOutcome, match: Match, in_hand: InHand, width: float, pick: Sequence[Step]
+    ) -> None:
+        """From P3: re-aimed approach, insertion, release, back off, close, push to depth, retract."""
+        cfg = self.config
+        hole = match.hole
+        T_lift = pick[-1].target
+        for attempt in range(cfg.max_insert_attempts):
+            outcome.insert_retries = attempt
+            try:
+                _, planned = self._timed(
+                    lambda h=hole, ih=in_hand: transfer_and_fill_steps(
+                        h, ih, T_lift, self.geometry, self.params, self.cell.limits
+                    )
+                )
+                steps = self._checked(planned[1:])
+            except (SafetyViolation, InfeasiblePlan) as exc:
+                outcome.reason = f"fill refused before moving: {exc}"
+                self._put_back(pick)
+                return
+            self._last_clearance = self._p3
+            release = next(i for i, s in enumerate(steps) if s.name == "release")
+            try:
+                self._execute(steps[:release], check_reached=("insert",))
+            except _Blocked as exc:
+                back = self._move_step("back_out", steps[0].target, self.cell.limits.approach_speed * 2)
+                self._go([back, self._move_step("clearance_P3", self._clearance())])
+                self._last_clearance = None
+                if attempt + 1 >= cfg.max_insert_attempts:
+                    outcome.reason = f"insertion failed {cfg.max_insert_attempts} times: {exc}"
+                    self._put_back(pick)
+                    return
+                hole = self._redetect(hole)
+                self._go([self._move_step("clearance_P3", self._clearance())])
+                in_hand, outcome.in_hand = self._measure(width, cfg.length_for(width))
+                continue
+            self._execute(steps[release:])
+            outcome.fill_done = True
+            event_match = Match(match.grasp, hole, match.grasp_index, match.hole_index)
+            outcome.scores.update(self._hook(self.hooks.after_push, outcome, event_match, None))
+            return
+
+    def _redetect(self, hole: BaseHole) -> BaseHole:
+        """Look at the face again and take the detection nearest the old estimate, if close enough."""
+        self._route_to("face_view_P1", self.P1)
+        fresh = self.holes_from_frame(self.camera.capture())
+        if not fresh:
+            return hole
+        nearest = min(fresh, key=lambda h: float(np.linalg.norm(h.point - hole.point)))
+        if float(np.linalg.norm(nearest.point - hole.point)) <= self.config.hole_match_distance:
+            return nearest
+        return hole

@@ -1,0 +1,135 @@
+"""Where the cartridge really sits in the gripper, from the wrist camera's near depth pixels.
+
+A cartridge gripped 1.5 degrees off misses the hole by millimetres at its tip, so before inserting, the wrist
+camera (which looks along the flange axis past the fingers) sees the held cartridge as the nearest surface. Its
+pixels near the TCP, between the fingers (|x| below 0.7 of the radius, so the finger pads are left out), are
+placed in the TCP frame and a cylinder of the known diameter (the width the gripper closed to) is fitted to them
+(`scipy.optimize.least_squares`, robust loss). The axis gives the tilt and offset; the visible extent along the
+axis gives how far each end sticks out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from graspfill.control.plan import GripperGeometry, InHand
+from graspfill.errors import LocalizationError
+from graspfill.frames import Matrix4, compose, invert, make_transform, transform_points
+from graspfill.interfaces import RGBDFrame
+
+
+@dataclass(frozen=True)
+class InHandMeasurement:
+    in_hand: InHand
+    n_points: int
+    rms_mm: float
+    tilt_deg: float
+    """Angle between the fitted axis and the TCP y-axis (where it should be)."""
+    offset_mm: float
+    """Distance of the fitted axis from the TCP."""
+
+    @property
+    def T_tool_cartridge(self) -> Matrix4:
+        return self.in_hand.T_tool_cartridge
+
+    def to_dict(self) -> dict[str, float | int]:
+        return {
+            "n_points": self.n_points,
+            "rms_mm": round(self.rms_mm, 3),
+            "tilt_deg": round(self.tilt_deg, 3),
+            "offset_mm": round(self.offset_mm, 3),
+            "front_mm": round(self.in_hand.front_length * 1000, 1),
+            "rear_mm": round(self.in_hand.rear_length * 1000, 1),
+        }
+
+
+def _line_residuals(params: np.ndarray, points: np.ndarray, radius: float) -> np.ndarray:
+    x0, z0, ax, az = params
+    d = np.array([ax, 1.0, az])
+    d /= np.linalg.norm(d)
+    rel = points - np.array([x0, 0.0, z0])
+    perp = rel - np.outer(rel @ d, d)
+    return np.linalg.norm(perp, axis=1) - radius
+
+
+def measure_in_hand(
+    frame: RGBDFrame,
+    T_tool_camera: Matrix4,
+    geometry: GripperGeometry,
+    diameter: float,
+    expected_length: float | None = None,
+    max_length: float = 0.5,
+    min_points: int = 40,
+    stride: int = 2,
+) -> InHandMeasurement:
+    """Fit the held cartridge's axis in a wrist-camera frame; `diameter` is the width the gripper closed to.
+
+    Raises LocalizationError when too few cartridge pixels are seen or the fit is poor (the caller then falls
+    back to the nominal in-hand pose or regrasps).
+    """
+    if not diameter > 0:
+        raise LocalizationError(f"cannot fit a cartridge of diameter {diameter}")
+    r = diameter / 2.0
+    depth = frame.depth[::stride, ::stride]
+    vs, us = np.nonzero(depth > 0)
+    if vs.size == 0:
+        raise LocalizationError("the in-hand frame has no valid depth")
+    pixels = np.column_stack([us * stride, vs * stride]).astype(float)
+    points_camera = frame.intrinsics.deproject(pixels, depth[vs, us])
+    T_tcp_camera = compose(invert(geometry.T_tool_tcp), T_tool_camera)
+    p = transform_points(T_tcp_camera, points_camera)
+    # Between the fingers, around the expected axis height, within one cartridge length of the TCP.
+    keep = (np.abs(p[:, 0]) < 0.7 * r) & (p[:, 2] > -2.0 * r - 0.01) & (p[:, 2] < 0.01) & (np.abs(p[:, 1]) < max_length)
+    pts = p[keep]
+    if len(pts) < min_points:
+        raise LocalizationError(
+            f"only {len(pts)} cartridge pixels near the gripper (need {min_points}): the cartridge is not in view"
+        )
+    # Start from straight lines through the visible surface, then fit the cylinder.
+    A = np.column_stack([np.ones(len(pts)), pts[:, 1]])
+    (x0, ax), *_ = np.linalg.lstsq(A, pts[:, 0], rcond=None)
+    (z0, az), *_ = np.linalg.lstsq(A, pts[:, 2], rcond=None)
+    start = np.array([x0, z0 + r, ax, az])
+    fit = least_squares(_line_residuals, start, args=(pts, r), loss="soft_l1", f_scale=0.001)
+    x0, z0, ax, az = fit.x
+    residuals = _line_residuals(fit.x, pts, r)
+    rms = float(np.sqrt(np.mean(residuals**2)))
+    if rms > 0.3 * r:
+        raise LocalizationError(f"the cylinder fit to the held cartridge is poor (RMS {rms * 1000:.1f} mm)")
+    d = np.array([ax, 1.0, az])
+    d /= np.linalg.norm(d)
+    p0 = np.array([x0, 0.0, z0])
+    origin = p0 - np.dot(p0, d) * d  # the axis point level with the TCP
+    t = (pts - origin) @ d
+    front, rear = float(t.max()), float(-t.min())
+    if expected_length is not None and front + rear < expected_length - 0.006:
+        # One end is hidden (by a finger or the image border): trust the shorter visible side, which ends in view.
+        if front >= rear:
+            front = max(front, expected_length - rear)
+        else:
+            rear = max(rear, expected_length - front)
+    y = d if front >= rear else -d
+    if front < rear:
+        front, rear = rear, front
+    z = np.array([0.0, 0.0, 1.0]) - y[2] * y
+    z /= np.linalg.norm(z)
+    x = np.cross(y, z)
+    T_tcp_cartridge = make_transform(np.column_stack([x, y, z]), origin)
+    in_hand = InHand(
+        T_tool_cartridge=np.asarray(geometry.T_tool_tcp) @ T_tcp_cartridge,
+        front_length=front,
+        rear_length=rear,
+        diameter=diameter,
+        measured=True,
+    )
+    tilt = float(np.rad2deg(np.arccos(min(1.0, abs(d[1])))))
+    return InHandMeasurement(
+        in_hand=in_hand,
+        n_points=len(pts),
+        rms_mm=rms * 1000,
+        tilt_deg=tilt,
+        offset_mm=float(np.linalg.norm(origin) * 1000),
+    )

@@ -1,0 +1,481 @@
+"""Matching grasps to holes and the waypoints of one charging cycle, as data. Pure functions: no robot needed.
+
+Frames used here:
+- tool: the flange (what `Robot.move_linear` moves); every step's target is a flange pose `T_base_tool`.
+- TCP: the point between the finger pads; z is the approach direction (out of the fingers), x the opening
+  direction, y across the jaws, so a cylinder held across its diameter has its axis along TCP y. The flange pose
+  of a TCP target is `T_base_tcp @ inv(T_tool_tcp)` with `T_tool_tcp` from the gripper's geometry.
+- cartridge (held): origin on the cartridge axis level with the TCP, y along the axis towards the end that goes
+  into the hole first, z as close to the TCP z as the axis allows. Nominally it coincides with the TCP frame;
+  the wrist camera measures the real one (`graspfill.control.inhand`) and the fill is re-aimed with it.
+
+Waypoints, with the paper's names (Fig. 4): P_home -> P1 (view the face) -> P2 (view the platform) -> above the
+pick (P_pick + 0.2 m) -> pick -> lift -> P3 (clearance) -> 0.2 m in front of the hole (P_fill - 0.2 m along the
+hole axis) -> insert -> release -> back off -> close -> push to depth -> retract.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from graspfill.config import CellSpec, MotionLimits
+from graspfill.control.chain import BaseGrasp, BaseHole
+from graspfill.errors import GraspfillError
+from graspfill.frames import Matrix4, invert, look_at, make_transform, rotation_angle_between, transform_to_pose
+
+DOWN = np.array([0.0, 0.0, -1.0])
+
+
+class InfeasiblePlan(GraspfillError):
+    """No cycle can be planned for this grasp and hole (the cartridge does not fit, or is held too near its end)."""
+
+
+@dataclass(frozen=True)
+class GripperGeometry:
+    """What the planner must know about the gripper. Take the values from the arm's `tcp` site and finger model."""
+
+    T_tool_tcp: Matrix4 = field(default_factory=lambda: make_transform(translation=(0.0, 0.0, 0.15)))
+    """TCP in the flange frame (default: 0.15 m along the flange axis, a Robotiq 2F-85's pad centre)."""
+    max_opening: float = 0.085
+    pad_half_length: float = 0.011
+    """Half the finger pad's size along TCP y: how far the fingers reach along a held cartridge."""
+    fingertip_below_tcp: float = 0.010
+    """How far the fingertips extend past the TCP along its z-axis (kept clear of the platform)."""
+
+
+@dataclass(frozen=True)
+class CycleParams:
+    """Distances and margins of one cycle, metres."""
+
+    approach_height: float = 0.20
+    """Height above the pick point of the approach and lift points (the paper: 0.2 m)."""
+    standoff: float = 0.20
+    """Distance of the cartridge tip in front of the face before insertion (the paper: 0.2 m)."""
+    slow_distance: float = 0.03
+    """The last part of a pick or an insertion that is run at the approach speed."""
+    open_margin: float = 0.015
+    """Open this much wider than the cartridge before picking or releasing."""
+    platform_clearance: float = 0.003
+    """Fingertips stay this far above the platform."""
+    face_clearance: float = 0.008
+    """Insertion stops with the finger pads this far in front of the face surface."""
+    back_off_margin: float = 0.010
+    """After the release, the pads back off this far behind the cartridge's rear end before closing."""
+    charge_depth: float = 0.005
+    """Target depth of the cartridge's rear face below the face surface (the push ends there)."""
+    min_clearance: float = 0.002
+    """The hole diameter must exceed the cartridge diameter by at least this much."""
+    max_clearance: float | None = None
+    """Holes wider than the cartridge by more than this are not used for it (None: no limit)."""
+    min_insertion: float = 0.02
+    """The held cartridge must reach at least this far into the hole before the release."""
+    clearance_tcp: tuple[float, float, float] | None = None
+    """P3 as a TCP position in the base frame; None: above the midpoint between the lift and the hole approach."""
+    clearance_rise: float = 0.05
+    max_rotation_rate: float = 1.0
+    """rad/s of tool rotation the planner allows on any straight move (it slows the move to keep it)."""
+
+
+StepAction = Literal["move", "open", "close"]
+
+
+@dataclass(frozen=True)
+class Step:
+    """One step of a cycle: a straight flange move, or a gripper action."""
+
+    name: str
+    action: StepAction
+    T_base_tool: Matrix4 | None = None
+    speed: float = 0.0
+    acceleration: float = 0.0
+    width: float | None = None
+    """Opening for an `open` step, metres."""
+    enters_hole: bool = False
+    """The fingers enter the hole mouth on purpose (keep-out zones do not apply to the TCP on this step)."""
+
+    @property
+    def target(self) -> Matrix4:
+        """The target flange pose of a move step."""
+        if self.T_base_tool is None:
+            raise ValueError(f"step {self.name!r} is a gripper action, it has no target pose")
+        return np.asarray(self.T_base_tool)
+
+    def to_dict(self) -> dict[str, object]:
+        out: dict[str, object] = {"name": self.name, "action": self.action}
+        if self.T_base_tool is not None:
+            T = np.asarray(self.T_base_tool)
+            out["pose"] = [round(float(v), 5) for v in transform_to_pose(T)]
+            out["speed"] = self.speed
+            out["acceleration"] = self.acceleration
+        if self.width is not None:
+            out["width"] = round(float(self.width), 5)
+        return out
+
+
+@dataclass(frozen=True)
+class InHand:
+    """How a cartridge sits in the gripper."""
+
+    T_tool_cartridge: Matrix4
+    front_length: float
+    """From the cartridge frame's origin (level with the TCP) to the end that goes in first, metres."""
+    rear_length: float
+    diameter: float
+    measured: bool = False
+
+
+@dataclass(frozen=True)
+class Match:
+    """A grasp chosen for a hole."""
+
+    grasp: BaseGrasp
+    hole: BaseHole
+    grasp_index: int
+    hole_index: int
+
+
+# ---------------------------------------------------------------------------------------------- matching
+
+
+def suppress_duplicate_grasps(grasps: Sequence[BaseGrasp], axis_reach: float = 0.15) -> list[BaseGrasp]:
+    """Non-maximum suppression on cartridges: keep grasps by descending quality and drop any grasp whose centre
+    lies on an already kept cartridge, i.e. within the kept grasp's half-opening of its axis line and within
+    `axis_reach` along it. Two grasps on one long cartridge are then never both used."""
+    kept: list[BaseGrasp] = []
+    for g in sorted(grasps, key=lambda g: -g.quality):
+        duplicate = False
+        for k in kept:
+            offset = g.position - k.position
+            along = abs(float(np.dot(offset[:2], k.axis_direction[:2])))
+            across = abs(float(np.dot(offset[:2], k.opening_direction[:2])))
+            if along <= axis_reach and across <= max(k.opening, g.opening) / 2.0:
+                duplicate = True
+                break
+        if not duplicate:
+            kept.append(g)
+    return kept
+
+
+def fits(cartridge_diameter: float, hole: BaseHole, params: CycleParams) -> bool:
+    """A cartridge fits a hole with at least the minimum clearance (and at most the maximum, if one is set).
+    A hole whose diameter the localiser could not estimate is accepted."""
+    if hole.diameter is None:
+        return True
+    slack = hole.diameter - cartridge_diameter
+    if slack < params.min_clearance:
+        return False
+    return params.max_clearance is None or slack <= params.max_clearance
+
+
+def match_grasps_to_holes(
+    grasps: Sequence[BaseGrasp],
+    holes: Sequence[BaseHole],
+    params: CycleParams = CycleParams(),
+    geometry: GripperGeometry = GripperGeometry(),
+    skip_holes: Sequence[int] = (),
+) -> list[Match]:
+    """One-to-one matching as the paper does: grasps in descending quality each take the nearest free hole that
+    the cartridge (diameter estimated from the grasp opening) fits. Grasps wider than the gripper are left out."""
+    free = [i for i in range(len(holes)) if i not in set(skip_holes)]
+    order = sorted(range(len(grasps)), key=lambda i: -grasps[i].quality)
+    matches = []
+    for gi in order:
+        g = grasps[gi]
+        if g.opening + 1e-6 >= geometry.max_opening:
+            continue
+        feasible = [hi for hi in free if fits(g.opening, holes[hi], params)]
+        if not feasible:
+            continue
+        hi = min(feasible, key=lambda i: float(np.linalg.norm(holes[i].point - g.position)))
+        free.remove(hi)
+        matches.append(Match(grasp=g, hole=holes[hi], grasp_index=gi, hole_index=hi))
+    return matches
+
+
+# ---------------------------------------------------------------------------------------------- poses
+
+
+def tool_from_tcp(T_base_tcp: Matrix4, geometry: GripperGeometry) -> Matrix4:
+    return np.asarray(T_base_tcp) @ invert(geometry.T_tool_tcp)
+
+
+def tcp_from_tool(T_base_tool: Matrix4, geometry: GripperGeometry) -> Matrix4:
+    return np.asarray(T_base_tool) @ geometry.T_tool_tcp
+
+
+def view_pose(
+    target: Sequence[float], look_direction: Sequence[float], distance: float, T_tool_camera: Matrix4
+) -> Matrix4:
+    """Flange pose that puts the camera `distance` from `target`, looking along `look_direction`.
+
+    Image up points away from the robot base (for a horizontal view: up), so the arm is not twisted.
+    """
+    d = np.asarray(look_direction, dtype=float)
+    d = d / np.linalg.norm(d)
+    t = np.asarray(target, dtype=float)
+    horizontal = np.array([t[0], t[1], 0.0])
+    up = horizontal / np.linalg.norm(horizontal) if abs(d[2]) > 0.9 and np.linalg.norm(horizontal) > 1e-6 else None
+    T_base_camera = look_at(t - distance * d, t, up if up is not None else (0.0, 0.0, 1.0))
+    return T_base_camera @ invert(T_tool_camera)
+
+
+def face_view_pose(cell: CellSpec, T_tool_camera: Matrix4) -> Matrix4:
+    """P1: the camera `view_distance` in front of the face centre, looking into the face (+x before tilt)."""
+    return view_pose(cell.face_center, (1.0, 0.0, 0.0), cell.view_distance, T_tool_camera)
+
+
+def platform_view_pose(cell: CellSpec, T_tool_camera: Matrix4) -> Matrix4:
+    """P2: the camera `view_distance` above the platform centre, looking down."""
+    return view_pose(cell.platform_center, DOWN, cell.view_distance, T_tool_camera)
+
+
+def _pick_rotation(yaw: float) -> NDArray[np.float64]:
+    x = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    y = np.cross(DOWN, x)
+    return np.column_stack([x, y, DOWN])
+
+
+def pick_tcp_pose(
+    grasp: BaseGrasp, geometry: GripperGeometry, params: CycleParams, R_ref: NDArray[np.float64] | None = None
+) -> Matrix4:
+    """TCP at the grasp: level with the axis of a cylinder as wide as the opening, fingertips clear of the
+    platform, pointing down, opening along the grasp's yaw (or the same grasp turned half a turn, whichever is
+    nearer the reference orientation of the flange)."""
+    radius = grasp.opening / 2.0
+    axis_z = grasp.position[2] - radius
+    platform_z = grasp.position[2] - grasp.opening
+    z = max(axis_z, platform_z + geometry.fingertip_below_tcp + params.platform_clearance)
+    position = np.array([grasp.position[0], grasp.position[1], z])
+    candidates = [make_transform(_pick_rotation(grasp.yaw + k * np.pi), position) for k in (0, 1)]
+    if R_ref is None:
+        return candidates[0]
+    R_tcp_tool = invert(geometry.T_tool_tcp)[:3, :3]
+    return min(candidates, key=lambda T: rotation_angle_between(T[:3, :3] @ R_tcp_tool, R_ref))
+
+
+def nominal_in_hand(diameter: float, length: float, geometry: GripperGeometry, flip: bool = False) -> InHand:
+    """A cartridge held as planned: axis along TCP y through the TCP, grasped at its middle."""
+    T = np.asarray(geometry.T_tool_tcp, dtype=float)
+    if flip:  # the other end goes in first: half a turn about the TCP z-axis
+        T = T @ make_transform(np.diag([-1.0, -1.0, 1.0]))
+    return InHand(T_tool_cartridge=T, front_length=length / 2.0, rear_length=length / 2.0, diameter=diameter)
+
+
+def cartridge_frame_on_hole(hole: BaseHole, s: float) -> Matrix4:
+    """The held cartridge's frame with its axis on the hole axis, origin `s` along the axis from the filling
+    point (negative: in front of the face), z as close to straight down as the axis allows."""
+    y = hole.axis / np.linalg.norm(hole.axis)
+    z = DOWN - np.dot(DOWN, y) * y
+    if np.linalg.norm(z) < 1e-6:  # a vertical hole: any z perpendicular to it
+        z = np.array([1.0, 0.0, 0.0]) - y[0] * y
+    z /= np.linalg.norm(z)
+    x = np.cross(y, z)
+    return make_transform(np.column_stack([x, y, z]), hole.point + s * y)
+
+
+def fill_tool_pose(hole: BaseHole, in_hand: InHand, s: float) -> Matrix4:
+    """Flange pose that puts the held cartridge's axis on the hole axis, its origin `s` along it."""
+    return cartridge_frame_on_hole(hole, s) @ invert(in_hand.T_tool_cartridge)
+
+
+def choose_insertion_end(
+    hole: BaseHole, in_hand: InHand, R_ref: NDArray[np.float64] | None, geometry: GripperGeometry
+) -> InHand:
+    """For a cartridge held at its middle, insert the end that needs the least wrist rotation; otherwise the
+    longer end (it reaches deeper before the fingers meet the face)."""
+    flipped = replace(
+        in_hand,
+        T_tool_cartridge=np.asarray(in_hand.T_tool_cartridge) @ make_transform(np.diag([-1.0, -1.0, 1.0])),
+        front_length=in_hand.rear_length,
+        rear_length=in_hand.front_length,
+    )
+    if abs(in_hand.front_length - in_hand.rear_length) > 0.01:
+        return in_hand if in_hand.front_length >= in_hand.rear_length else flipped
+    if R_ref is None:
+        return in_hand
+    a = fill_tool_pose(hole, in_hand, -0.2)[:3, :3]
+    b = fill_tool_pose(hole, flipped, -0.2)[:3, :3]
+    return in_hand if rotation_angle_between(a, R_ref) <= rotation_angle_between(b, R_ref) else flipped
+
+
+# ---------------------------------------------------------------------------------------------- steps
+
+
+def _move(name: str, T: Matrix4, speed: float, limits: MotionLimits, enters_hole: bool = False) -> Step:
+    return Step(
+        name=name,
+        action="move",
+        T_base_tool=np.asarray(T, dtype=float),
+        speed=float(min(speed, limits.max_tcp_speed)),
+        acceleration=float(limits.max_tcp_acceleration),
+        enters_hole=enters_hole,
+    )
+
+
+def pick_steps(
+    grasp: BaseGrasp,
+    geometry: GripperGeometry = GripperGeometry(),
+    params: CycleParams = CycleParams(),
+    limits: MotionLimits = MotionLimits(),
+    R_ref: NDArray[np.float64] | None = None,
+) -> list[Step]:
+    """above_pick -> open -> near_pick -> pick (slow) -> close -> lift (back to above_pick)."""
+    if grasp.opening + params.open_margin / 2 > geometry.max_opening:
+        raise InfeasiblePlan(
+            f"grasp opening {grasp.opening * 1000:.1f} mm is too wide for the gripper "
+            f"({geometry.max_opening * 1000:.0f} mm)"
+        )
+    T_pick = pick_tcp_pose(grasp, geometry, params, R_ref)
+    up = np.array([0.0, 0.0, 1.0])
+    T_above = T_pick.copy()
+    T_above[:3, 3] += params.approach_height * up
+    T_near = T_pick.copy()
+    T_near[:3, 3] += min(params.slow_distance, params.approach_height) * up
+    width = min(geometry.max_opening, grasp.opening + params.open_margin)
+    fast, slow = limits.max_tcp_speed, limits.approach_speed
+    return [
+        _move("above_pick", tool_from_tcp(T_above, geometry), fast, limits),
+        Step(name="open_for_pick", action="open", width=width),
+        _move("near_pick", tool_from_tcp(T_near, geometry), fast, limits),
+        _move("pick", tool_from_tcp(T_pick, geometry), slow, limits),
+        Step(name="close_on_cartridge", action="close"),
+        _move("lift", tool_from_tcp(T_above, geometry), fast * 0.6, limits),
+    ]
+
+
+def clearance_step(
+    T_lift_tool: Matrix4,
+    T_front_tool: Matrix4,
+    geometry: GripperGeometry = GripperGeometry(),
+    params: CycleParams = CycleParams(),
+    limits: MotionLimits = MotionLimits(),
+) -> Step:
+    """P3: a waypoint above both the lift point and the hole approach, with the insertion orientation."""
+    p_lift = tcp_from_tool(T_lift_tool, geometry)[:3, 3]
+    T_front_tcp = tcp_from_tool(T_front_tool, geometry)
+    if params.clearance_tcp is not None:
+        p = np.asarray(params.clearance_tcp, dtype=float)
+    else:
+        p = 0.5 * (p_lift + T_front_tcp[:3, 3])
+        p[2] = max(p_lift[2], T_front_tcp[2, 3]) + params.clearance_rise
+    T = make_transform(T_front_tcp[:3, :3], p)
+    return _move("clearance_P3", tool_from_tcp(T, geometry), limits.max_tcp_speed, limits)
+
+
+def fill_steps(
+    hole: BaseHole,
+    in_hand: InHand,
+    geometry: GripperGeometry = GripperGeometry(),
+    params: CycleParams = CycleParams(),
+    limits: MotionLimits = MotionLimits(),
+) -> list[Step]:
+    """in_front_of_hole -> near_hole -> insert (slow) -> release -> back_off -> close -> push (slow) -> retract.
+
+    The insertion stops with the pads `face_clearance` in front of the face; the cartridge is then released, the
+    open fingers slide back past its rear end, close, and push the rear face to `charge_depth`.
+    """
+    pad = geometry.pad_half_length
+    s_insert = -(pad + params.face_clearance)
+    reach = in_hand.front_length + s_insert
+    if reach < params.min_insertion:
+        raise InfeasiblePlan(
+            f"the cartridge sticks out only {in_hand.front_length * 1000:.0f} mm ahead of the fingers: it would "
+            f"enter the hole {max(reach, 0) * 1000:.0f} mm (need {params.min_insertion * 1000:.0f} mm); grasp it "
+            "nearer its middle"
+        )
+    s_front = -(params.standoff + in_hand.front_length)
+    s_near = min(-(params.slow_distance + in_hand.front_length), s_insert)
+    s_back = s_insert - (in_hand.rear_length + pad + params.back_off_margin)
+    s_push = params.charge_depth - pad
+    release_width = min(geometry.max_opening, in_hand.diameter + params.open_margin)
+    fast, slow = limits.max_tcp_speed, limits.approach_speed
+    return [
+        _move("in_front_of_hole", fill_tool_pose(hole, in_hand, s_front), fast, limits),
+        _move("near_hole", fill_tool_pose(hole, in_hand, s_near), fast * 0.6, limits),
+        _move("insert", fill_tool_pose(hole, in_hand, s_insert), slow, limits),
+        Step(name="release", action="open", width=release_width),
+        _move("back_off", fill_tool_pose(hole, in_hand, s_back), slow * 2, limits),
+        Step(name="close_for_push", action="close"),
+        _move("push", fill_tool_pose(hole, in_hand, s_push), slow, limits, enters_hole=True),
+        _move("retract", fill_tool_pose(hole, in_hand, s_push - params.standoff), fast * 0.6, limits),
+    ]
+
+
+def limit_rotation_rate(steps: Sequence[Step], T_start: Matrix4, max_rate: float) -> list[Step]:
+    """Slow down any straight move whose rotation would turn the tool faster than `max_rate` rad/s."""
+    out, T_prev = [], np.asarray(T_start, dtype=float)
+    for step in steps:
+        if step.action == "move" and step.T_base_tool is not None:
+            length = float(np.linalg.norm(step.T_base_tool[:3, 3] - T_prev[:3, 3]))
+            angle = rotation_angle_between(T_prev[:3, :3], step.T_base_tool[:3, :3])
+            if angle > 1e-6 and length > 1e-6 and length / step.speed < angle / max_rate:
+                step = replace(step, speed=max(length * max_rate / angle, 1e-3))
+            T_prev = step.T_base_tool
+        out.append(step)
+    return out
+
+
+@dataclass(frozen=True)
+class CyclePlan:
+    """Every step of one cycle, from the face view to the retract, with what it was planned from."""
+
+    match: Match
+    in_hand: InHand
+    steps: list[Step]
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "grasp": self.match.grasp.to_dict(),
+            "hole": self.match.hole.to_dict(),
+            "hole_index": self.match.hole_index,
+            "steps": [s.to_dict() for s in self.steps],
+        }
+
+
+def transfer_and_fill_steps(
+    hole: BaseHole,
+    in_hand: InHand,
+    T_lift_tool: Matrix4,
+    geometry: GripperGeometry,
+    params: CycleParams,
+    limits: MotionLimits,
+) -> tuple[InHand, list[Step]]:
+    """P3 and the fill steps for a cartridge held as `in_hand` (the insertion end chosen here)."""
+    chosen = choose_insertion_end(hole, in_hand, np.asarray(T_lift_tool)[:3, :3], geometry)
+    fill = fill_steps(hole, chosen, geometry, params, limits)
+    p3 = clearance_step(T_lift_tool, fill[0].target, geometry, params, limits)
+    return chosen, [p3, *fill]
+
+
+def plan_cycle(
+    match: Match,
+    cartridge_length: float,
+    cell: CellSpec,
+    T_tool_camera: Matrix4,
+    geometry: GripperGeometry = GripperGeometry(),
+    params: CycleParams = CycleParams(),
+    T_start: Matrix4 | None = None,
+) -> CyclePlan:
+    """The whole cycle for one matched grasp and hole, with the cartridge assumed held as planned.
+
+    P1 face view -> P2 platform view -> pick -> P3 -> fill; the executor re-plans the fill after measuring the
+    cartridge in the hand, and the safety check runs on every step before anything moves.
+    """
+    limits = cell.limits
+    P1 = face_view_pose(cell, T_tool_camera)
+    P2 = platform_view_pose(cell, T_tool_camera)
+    views = [
+        _move("face_view_P1", P1, limits.max_tcp_speed, limits),
+        _move("platform_view_P2", P2, limits.max_tcp_speed, limits),
+    ]
+    pick = pick_steps(match.grasp, geometry, params, limits, R_ref=P2[:3, :3])
+    in_hand = nominal_in_hand(match.grasp.opening, cartridge_length, geometry)
+    chosen, rest = transfer_and_fill_steps(match.hole, in_hand, pick[-1].target, geometry, params, limits)
+    steps = [*views, *pick, *rest]
+    start = T_start if T_start is not None else P1
+    return CyclePlan(match=match, in_hand=chosen, steps=limit_rotation_rate(steps, start, params.max_rotation_rate))

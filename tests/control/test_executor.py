@@ -1,0 +1,174 @@
+"""The task controller against a kinematic fake cell (see fakes.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from fakes import (
+    CELL,
+    GEOMETRY,
+    T_TOOL_CAMERA,
+    FakeCamera,
+    FakeGraspDetector,
+    FakeGripper,
+    FakeHoleDetector,
+    FakeRobot,
+    face_localiser,
+    make_world,
+)
+
+from graspfill.config import Box
+from graspfill.control.executor import ControllerConfig, CycleEvent, Hooks, TaskController
+from graspfill.interfaces import Camera, Gripper, Robot
+
+
+def build(world, robot=None, fail_closes=0, hooks=None, cell=CELL, **config):
+    robot = robot or FakeRobot()
+    gripper = FakeGripper(world, robot, fail_closes=fail_closes)
+    camera = FakeCamera(world, robot)
+    cfg = ControllerConfig(geometry=GEOMETRY, cartridge_sizes=((0.032, 0.12),), **config)
+    controller = TaskController(
+        robot, gripper, camera, FakeGraspDetector(world), FakeHoleDetector(world), face_localiser,
+        T_TOOL_CAMERA, cell, cfg, hooks,
+    )  # fmt: skip
+    return controller, robot, gripper
+
+
+def test_fakes_satisfy_the_protocols() -> None:
+    world = make_world(1)
+    robot = FakeRobot()
+    assert isinstance(robot, Robot)
+    assert isinstance(FakeGripper(world, robot), Gripper)
+    assert isinstance(FakeCamera(world, robot), Camera)
+
+
+def test_run_charges_every_hole_and_calls_the_hooks() -> None:
+    world = make_world(2)
+    events: list[tuple[str, CycleEvent]] = []
+
+    def after_lift(e: CycleEvent) -> dict:
+        events.append(("lift", e))
+        return {"grasp_offset_mm": 0.5}
+
+    def after_push(e: CycleEvent) -> dict:
+        events.append(("push", e))
+        return {"fill_ok": True}
+
+    controller, robot, _ = build(world, hooks=Hooks(after_lift=after_lift, after_push=after_push))
+    report = controller.run()
+    assert [c.state for c in world.cartridges] == ["inserted", "inserted"]
+    assert sorted(report.filled_holes) == [0, 1]
+    assert report.stopped is None and not report.protective_stop
+    assert [name for name, _ in events] == ["lift", "push", "lift", "push"]
+    for outcome in report.outcomes:
+        assert outcome.grasp_ok and outcome.fill_done and outcome.reason is None
+        assert outcome.width_reached == pytest.approx(0.032)
+        assert outcome.scores == {"grasp_offset_mm": 0.5, "fill_ok": True}
+        assert outcome.cycle_robot_s > 1.0 and outcome.compute_s > 0.0
+        assert outcome.in_hand is not None and outcome.in_hand["measured"]
+    # The two grasps the detector gives on the first cartridge were not both used: one cartridge per hole.
+    assert len({o.hole_index for o in report.outcomes}) == 2
+    # The run ends at home, where it started.
+    np.testing.assert_allclose(robot.moves[-1][1], FakeRobot().pose, atol=1e-9)
+
+
+def test_in_hand_measurement_re_aims_a_tilted_cartridge() -> None:
+    # Gripped 1.5 deg off and 2 mm low: without the wrist-camera measurement the tip misses the hole axis.
+    errors = {}
+    for measure in (True, False):
+        world = make_world(1, grip_tilt_deg=1.5)
+        controller, _, _ = build(world, measure_in_hand=measure)
+        report = controller.run()
+        assert report.outcomes[0].fill_done
+        errors[measure] = world.cartridges[0].tip_error
+    assert errors[True] < 0.5e-3, errors
+    assert errors[False] > 2e-3, errors
+
+
+def test_a_failing_grasp_is_retried_then_skipped_with_a_reason() -> None:
+    world = make_world(1)
+    controller, _, gripper = build(world, fail_closes=100, max_grasp_attempts=3)
+    report = controller.run()
+    assert len(report.outcomes) == 2  # two cycles in a row failed: the run stops
+    first = report.outcomes[0]
+    assert not first.grasp_ok and not first.fill_done
+    assert first.grasp_retries == 2
+    assert first.reason.startswith("grasp failed 3 times")
+    assert "nothing was grasped" in first.reason
+    assert "cycles in a row charged nothing" in report.stopped
+    assert gripper.actions.count("close") == 6
+    assert world.cartridges[0].state == "platform"
+
+
+def test_a_grasp_that_fails_once_succeeds_on_the_retry() -> None:
+    world = make_world(1)
+    controller, _, _ = build(world, fail_closes=1)
+    report = controller.run()
+    assert report.outcomes[0].grasp_ok and report.outcomes[0].fill_done
+    assert report.outcomes[0].grasp_retries == 1
+    assert world.cartridges[0].state == "inserted"
+
+
+def test_a_protective_stop_ends_the_run_cleanly() -> None:
+    world = make_world(2)
+    robot = FakeRobot(stop_after_moves=6)
+    controller, robot, _ = build(world, robot=robot)
+    report = controller.run()  # must not raise
+    assert report.protective_stop
+    assert report.stopped.startswith("protective stop during step")
+    assert len(robot.moves) == 6  # nothing moved after the stop, not even the way home
+
+
+def test_dry_run_moves_nothing_and_lists_the_cycle() -> None:
+    world = make_world(2)
+    # Frames captured at P1 and P2 by another robot instance: the one under test never moves.
+    scout = FakeRobot()
+    controller, robot, gripper = build(world)
+    scout_camera = FakeCamera(world, scout)
+    scout.move_linear(controller.P1, 0.1, 1.0)
+    face = scout_camera.capture()
+    scout.move_linear(controller.P2, 0.1, 1.0)
+    platform = scout_camera.capture()
+    plan = controller.dry_run(face, platform)
+    assert robot.moves == [] and gripper.actions == []
+    assert plan.ok, plan.violations
+    assert len(plan.cycles) == 2
+    names = [s.name for s in plan.cycles[0].steps]
+    assert names[:3] == ["face_view_P1", "platform_view_P2", "above_pick"]
+    for a, b in [("pick", "lift"), ("lift", "clearance_P3"), ("in_front_of_hole", "insert"), ("push", "retract")]:
+        assert names.index(a) < names.index(b)
+    text = plan.format()
+    assert "insert" in text and "safety: all steps pass" in text
+    assert plan.to_dict()["cycles"][0]["steps"][0]["name"] == "face_view_P1"
+
+
+def test_dry_run_without_frames_checks_the_viewing_points() -> None:
+    world = make_world(1)
+    controller, robot, _ = build(world)
+    plan = controller.dry_run()
+    assert plan.ok and [s.name for s in plan.view_steps] == ["face_view_P1", "platform_view_P2"]
+    assert plan.cycles == [] and robot.moves == []
+
+
+def test_a_view_outside_the_workspace_is_refused_before_any_motion() -> None:
+    world = make_world(1)
+    small = CELL.model_copy(update={"workspace": Box(min=(-0.5, -0.5, -0.05), max=(0.2, 0.5, 0.75))})
+    controller, robot, gripper = build(world, cell=small)
+    report = controller.run()
+    assert robot.moves == [] and gripper.actions == []
+    assert "face_view_P1" in report.stopped and "workspace" in report.stopped
+
+
+def test_a_pick_in_a_keep_out_zone_is_refused_and_recorded() -> None:
+    world = make_world(1)
+    # A keep-out box over the platform where the cartridge lies (but below the platform viewing point).
+    keep_out = Box(min=(-0.2, -0.45, -0.05), max=(0.2, -0.15, 0.10))
+    cell = CELL.model_copy(update={"keep_out": [keep_out]})
+    controller, robot, gripper = build(world, cell=cell)
+    report = controller.run()
+    first = report.outcomes[0]
+    assert first.reason.startswith("pick refused before moving")
+    assert "keep-out zone 0" in first.reason
+    assert gripper.actions == []
+    # Nothing went down to the platform: every TCP stayed above the keep-out box.
+    assert robot.moves and all((move[1] @ GEOMETRY.T_tool_tcp)[2, 3] > 0.10 for move in robot.moves)

@@ -1,0 +1,162 @@
+"""Matching and planning on hand-made detections."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from graspfill.config import CellSpec
+from graspfill.control.chain import BaseGrasp, BaseHole
+from graspfill.control.plan import (
+    CycleParams,
+    GripperGeometry,
+    InfeasiblePlan,
+    Match,
+    face_view_pose,
+    fill_steps,
+    match_grasps_to_holes,
+    nominal_in_hand,
+    pick_steps,
+    plan_cycle,
+    platform_view_pose,
+    suppress_duplicate_grasps,
+    tcp_from_tool,
+)
+from graspfill.frames import look_at, make_transform, rot_y
+
+GEOMETRY = GripperGeometry(T_tool_tcp=make_transform(translation=(0.0, 0.0, 0.16)), pad_half_length=0.01)
+PARAMS = CycleParams()
+
+
+def grasp(x: float, y: float, quality: float, opening: float = 0.032, yaw: float = 0.0) -> BaseGrasp:
+    return BaseGrasp(position=np.array([x, y, opening]), yaw=yaw, opening=opening, quality=quality, depth=0.3)
+
+
+def hole(y: float, diameter: float | None = 0.045, axis=(1.0, 0.0, 0.0)) -> BaseHole:
+    return BaseHole(point=np.array([0.42, y, 0.2]), axis=np.asarray(axis, dtype=float), diameter=diameter)
+
+
+def test_matching_takes_grasps_by_quality_one_to_one_to_the_nearest_fitting_hole() -> None:
+    grasps = [grasp(0.0, -0.30, 0.5), grasp(0.0, 0.05, 0.9), grasp(0.05, 0.0, 0.7)]
+    holes = [hole(-0.10), hole(0.06), hole(0.0, diameter=0.030)]  # the last is narrower than any cartridge
+    matches = match_grasps_to_holes(grasps, holes, PARAMS, GEOMETRY)
+    assert [(m.grasp_index, m.hole_index) for m in matches] == [(1, 1), (2, 0)]
+    # The best grasp took the hole nearest to it; the weakest found no free hole that fits.
+    assert all(m.hole_index != 2 for m in matches)
+
+
+def test_matching_respects_clearance_limits_and_unknown_diameters() -> None:
+    g = [grasp(0.0, 0.0, 0.9, opening=0.040)]
+    assert match_grasps_to_holes(g, [hole(0.0, diameter=0.041)], PARAMS, GEOMETRY) == []  # 1 mm < 2 mm clearance
+    assert len(match_grasps_to_holes(g, [hole(0.0, diameter=None)], PARAMS, GEOMETRY)) == 1
+    tight = CycleParams(max_clearance=0.01)
+    assert match_grasps_to_holes(g, [hole(0.0, diameter=0.070)], tight, GEOMETRY) == []
+    # Filled holes are not offered again; a grasp wider than the gripper is never used.
+    assert match_grasps_to_holes(g, [hole(0.0)], PARAMS, GEOMETRY, skip_holes=[0]) == []
+    assert match_grasps_to_holes([grasp(0, 0, 0.9, opening=0.09)], [hole(0.0, 0.2)], PARAMS, GEOMETRY) == []
+
+
+def test_duplicate_grasps_on_one_cartridge_are_suppressed() -> None:
+    # yaw 0: opening along x, the cartridge axis along y. Two grasps 8 cm apart along the same axis are one
+    # cartridge; a grasp 4 cm to the side is the neighbouring cartridge.
+    a = grasp(0.0, 0.00, 0.9)
+    same = grasp(0.002, 0.08, 0.8)
+    neighbour = grasp(0.04, 0.00, 0.7)
+    kept = suppress_duplicate_grasps([same, neighbour, a], axis_reach=0.1)
+    assert kept == [a, neighbour]
+
+
+def test_pick_steps_follow_the_paper_and_hang_the_flange_above_the_tcp() -> None:
+    g = grasp(0.05, -0.30, 0.9, yaw=0.3)
+    steps = pick_steps(g, GEOMETRY, PARAMS)
+    assert [s.name for s in steps] == ["above_pick", "open_for_pick", "near_pick", "pick", "close_on_cartridge", "lift"]
+    by = {s.name: s for s in steps}
+    pick_tcp = tcp_from_tool(by["pick"].target, GEOMETRY)
+    above_tcp = tcp_from_tool(by["above_pick"].target, GEOMETRY)
+    # TCP at the cylinder's axis (top surface minus the radius), pointing down, opening along the yaw.
+    np.testing.assert_allclose(pick_tcp[:3, 3], [0.05, -0.30, 0.016], atol=1e-12)
+    np.testing.assert_allclose(pick_tcp[:3, 2], [0, 0, -1], atol=1e-12)
+    assert abs(np.dot(pick_tcp[:3, 0], [np.cos(0.3), np.sin(0.3), 0.0])) == pytest.approx(1.0)
+    np.testing.assert_allclose(above_tcp[:3, 3] - pick_tcp[:3, 3], [0, 0, 0.2], atol=1e-12)
+    # The flange is the TCP moved back 0.16 m along the approach axis: straight above it.
+    np.testing.assert_allclose(by["pick"].target[:3, 3], [0.05, -0.30, 0.176], atol=1e-12)
+    assert by["pick"].speed == CellSpec().limits.approach_speed
+    assert by["open_for_pick"].width == pytest.approx(0.032 + PARAMS.open_margin)
+    with pytest.raises(InfeasiblePlan, match="too wide"):
+        pick_steps(grasp(0, 0, 0.9, opening=0.084), GEOMETRY, PARAMS)
+
+
+def test_fingertips_stay_above_the_platform_for_a_thin_cartridge() -> None:
+    thin = grasp(0.0, -0.3, 0.9, opening=0.012)  # axis 6 mm up; fingertips reach 10 mm below the TCP
+    pick_tcp = tcp_from_tool(pick_steps(thin, GEOMETRY, PARAMS)[3].target, GEOMETRY)
+    assert pick_tcp[2, 3] == pytest.approx(GEOMETRY.fingertip_below_tcp + PARAMS.platform_clearance)
+
+
+@pytest.mark.parametrize("tilt_deg", [0.0, 20.0])
+def test_fill_steps_put_the_cartridge_axis_on_the_hole_axis(tilt_deg: float) -> None:
+    # A hole drilled into the face and tilted down by tilt_deg.
+    axis = rot_y(np.deg2rad(tilt_deg)) @ np.array([1.0, 0.0, 0.0])
+    h = hole(0.05, axis=axis)
+    in_hand = nominal_in_hand(0.032, 0.12, GEOMETRY)
+    steps = fill_steps(h, in_hand, GEOMETRY, PARAMS)
+    names = [s.name for s in steps]
+    assert names == ["in_front_of_hole", "near_hole", "insert", "release", "back_off", "close_for_push", "push",
+                     "retract"]  # fmt: skip
+    by = {s.name: s for s in steps}
+    for name in ("in_front_of_hole", "near_hole", "insert", "back_off", "push", "retract"):
+        tcp = tcp_from_tool(by[name].target, GEOMETRY)
+        np.testing.assert_allclose(tcp[:3, 1], axis, atol=1e-12)  # cartridge axis (TCP y) along the hole axis
+        offset = tcp[:3, 3] - h.point
+        np.testing.assert_allclose(offset - np.dot(offset, axis) * axis, 0.0, atol=1e-12)  # TCP on the hole axis
+    along = {
+        n: float(np.dot(tcp_from_tool(by[n].target, GEOMETRY)[:3, 3] - h.point, axis))
+        for n in by
+        if by[n].T_base_tool is not None
+    }
+    # 0.2 m in front: the tip (60 mm ahead of the TCP) is 0.2 m before the face surface.
+    assert along["in_front_of_hole"] + 0.06 == pytest.approx(-0.2)
+    # Insertion stops with the pads (10 mm half-length) 8 mm before the face; the push puts the pads' front at
+    # the charge depth; the back-off clears the cartridge's rear end.
+    assert along["insert"] == pytest.approx(-(0.010 + PARAMS.face_clearance))
+    assert along["push"] + 0.010 == pytest.approx(PARAMS.charge_depth)
+    assert along["back_off"] + 0.010 < along["insert"] - 0.06
+    assert by["insert"].speed == by["push"].speed == CellSpec().limits.approach_speed
+    assert by["push"].enters_hole and not by["insert"].enters_hole
+    # Pointing as close to down as the hole allows.
+    tcp_z = tcp_from_tool(by["insert"].target, GEOMETRY)[:3, 2]
+    assert tcp_z[2] < -0.9
+
+
+def test_a_cartridge_held_at_its_end_cannot_be_inserted() -> None:
+    in_hand = nominal_in_hand(0.032, 0.12, GEOMETRY)
+    stub = in_hand.__class__(in_hand.T_tool_cartridge, front_length=0.025, rear_length=0.095, diameter=0.032)
+    with pytest.raises(InfeasiblePlan, match="grasp it nearer its middle"):
+        fill_steps(hole(0.0), stub, GEOMETRY, PARAMS)
+
+
+def test_viewing_points_look_at_the_face_and_the_platform() -> None:
+    cell = CellSpec()
+    T_tool_camera = look_at((-0.06, 0.0, 0.03), (0.0, 0.0, 0.15), up=(-1.0, 0.0, 0.0))
+    for T_tool, target, direction in (
+        (face_view_pose(cell, T_tool_camera), cell.face_center, (1.0, 0.0, 0.0)),
+        (platform_view_pose(cell, T_tool_camera), cell.platform_center, (0.0, 0.0, -1.0)),
+    ):
+        T_cam = T_tool @ T_tool_camera
+        np.testing.assert_allclose(T_cam[:3, 2], direction, atol=1e-12)
+        np.testing.assert_allclose(T_cam[:3, 3] + cell.view_distance * np.asarray(direction), target, atol=1e-12)
+
+
+def test_plan_cycle_lists_every_waypoint_in_order() -> None:
+    cell = CellSpec()
+    T_tool_camera = look_at((-0.06, 0.0, 0.03), (0.0, 0.0, 0.15), up=(-1.0, 0.0, 0.0))
+    m = Match(grasp(0.0, -0.3, 0.9, yaw=np.pi / 2), hole(0.0), 0, 0)
+    plan = plan_cycle(m, 0.12, cell, T_tool_camera, GEOMETRY, PARAMS)
+    names = [s.name for s in plan.steps]
+    expected = ["face_view_P1", "platform_view_P2", "above_pick", "open_for_pick", "near_pick", "pick",
+                "close_on_cartridge", "lift", "clearance_P3", "in_front_of_hole", "near_hole", "insert", "release",
+                "back_off", "close_for_push", "push", "retract"]  # fmt: skip
+    assert names == expected
+    # P3 is above both the lift point and the hole approach.
+    z = {s.name: tcp_from_tool(s.target, GEOMETRY)[2, 3] for s in plan.steps if s.action == "move"}
+    assert z["clearance_P3"] > max(z["lift"], z["in_front_of_hole"])
+    assert plan.to_dict()["steps"][5]["name"] == "pick"

@@ -1,0 +1,118 @@
+"""The safety check refuses bad waypoints and segments before anything moves."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from graspfill.config import Box, CellSpec, MotionLimits
+from graspfill.control.plan import GripperGeometry, Step
+from graspfill.control.safety import check_steps
+from graspfill.errors import SafetyViolation
+from graspfill.frames import make_transform, rot_z
+
+GEOMETRY = GripperGeometry(T_tool_tcp=make_transform(translation=(0.0, 0.0, 0.15)))
+DOWN = np.diag([1.0, -1.0, -1.0])
+START = make_transform(DOWN, (0.1, -0.2, 0.4))
+
+
+def move(name: str, xyz, speed: float = 0.1, R=DOWN, **kw) -> Step:
+    return Step(name=name, action="move", T_base_tool=make_transform(R, xyz), speed=speed, acceleration=1.0, **kw)
+
+
+class Reach:
+    """is_reachable only; records any motion so a test can prove nothing moved."""
+
+    def __init__(self, radius: float = 0.6) -> None:
+        self.radius = radius
+        self.moves = 0
+        self.queries = 0
+
+    def is_reachable(self, T) -> bool:
+        self.queries += 1
+        return bool(np.linalg.norm(np.asarray(T)[:3, 3]) < self.radius)
+
+    def move_linear(self, *args) -> None:
+        self.moves += 1
+
+
+def test_a_good_sequence_passes() -> None:
+    check_steps([move("a", (0.2, -0.2, 0.3)), Step("open", "open", width=0.05), move("b", (0.2, 0.1, 0.3))],
+                START, CellSpec(), GEOMETRY, Reach())  # fmt: skip
+
+
+def test_a_waypoint_outside_the_box_is_refused_naming_the_step() -> None:
+    robot = Reach()
+    steps = [move("above_pick", (0.2, -0.2, 0.3)), move("far_away", (0.75, 0.0, 0.3))]
+    with pytest.raises(SafetyViolation, match=r"step 'far_away': the (flange|TCP) .* leaves the workspace box"):
+        check_steps(steps, START, CellSpec(), GEOMETRY, robot)
+    assert robot.moves == 0
+
+
+def test_the_tcp_below_the_floor_is_refused_though_the_flange_is_inside() -> None:
+    # Flange at z = 0.1, TCP 0.15 m below it at -0.05 - 0.0: below the box floor (-0.05).
+    with pytest.raises(SafetyViolation, match=r"step 'pick': the TCP .* leaves the workspace"):
+        check_steps([move("pick", (0.2, -0.2, 0.09))], START, CellSpec(), GEOMETRY)
+
+
+def test_a_segment_crossing_a_keep_out_box_is_refused_though_both_ends_are_clear() -> None:
+    pillar = Box(min=(0.15, -0.05, 0.0), max=(0.25, 0.05, 0.7))
+    cell = CellSpec(keep_out=[pillar])
+    steps = [move("a", (0.2, -0.2, 0.4)), move("across", (0.2, 0.2, 0.4))]
+    with pytest.raises(SafetyViolation, match=r"step 'across': the .* enters keep-out zone 0"):
+        check_steps(steps, START, cell, GEOMETRY)
+
+
+def test_the_tcp_may_enter_a_keep_out_only_on_a_step_marked_so() -> None:
+    face = Box(min=(0.40, -0.3, 0.0), max=(0.6, 0.3, 0.5))
+    cell = CellSpec(keep_out=[face])
+    R = np.column_stack([[0, 0, -1.0], [0, 1.0, 0], [1.0, 0, 0]])  # TCP z (approach) along +x
+    start = make_transform(R, (0.15, 0.0, 0.2))
+    push = move("push", (0.26, 0.0, 0.2), R=R)  # TCP at x = 0.41, 1 cm inside
+    with pytest.raises(SafetyViolation, match="step 'push'"):
+        check_steps([push], start, cell, GEOMETRY)
+    check_steps([move("push", (0.26, 0.0, 0.2), R=R, enters_hole=True)], start, cell, GEOMETRY)
+    # ... never the flange.
+    deep = move("push", (0.45, 0.0, 0.2), R=R, enters_hole=True)
+    with pytest.raises(SafetyViolation, match="the flange"):
+        check_steps([deep], start, cell, GEOMETRY)
+
+
+def test_speed_and_acceleration_caps() -> None:
+    cell = CellSpec(limits=MotionLimits(max_tcp_speed=0.2, max_tcp_acceleration=1.0))
+    with pytest.raises(SafetyViolation, match=r"step 'fast': speed 0.300 m/s .*max_tcp_speed"):
+        check_steps([move("fast", (0.2, -0.2, 0.3), speed=0.3)], START, cell, GEOMETRY)
+    hard = Step("hard", "move", make_transform(DOWN, (0.2, -0.2, 0.3)), speed=0.1, acceleration=2.0)
+    with pytest.raises(SafetyViolation, match="max_tcp_acceleration"):
+        check_steps([hard], START, cell, GEOMETRY)
+
+
+def test_turning_faster_than_the_joint_cap_is_refused() -> None:
+    cell = CellSpec(limits=MotionLimits(max_joint_speed=1.0))
+    # 90 deg over 1 cm at 0.2 m/s: 31 rad/s.
+    twist = move("twist", (0.11, -0.2, 0.4), speed=0.2, R=DOWN @ rot_z(np.pi / 2))
+    with pytest.raises(SafetyViolation, match="step 'twist': the tool turns at"):
+        check_steps([twist], START, cell, GEOMETRY)
+    spin = move("spin", (0.1, -0.2, 0.4), R=DOWN @ rot_z(np.pi / 2))
+    with pytest.raises(SafetyViolation, match="rotation speed is unbounded"):
+        check_steps([spin], START, cell, GEOMETRY)
+
+
+def test_unreachable_targets_and_midpoints_are_refused() -> None:
+    robot = Reach(radius=0.5)
+    with pytest.raises(SafetyViolation, match=r"step 'reach': the target .* is not reachable"):
+        check_steps([move("reach", (0.45, 0.0, 0.3))], START, CellSpec(), GEOMETRY, robot)
+    # Both ends reachable, but the straight line between them passes through the unreachable column over the base.
+
+    class Donut(Reach):
+        def is_reachable(self, T) -> bool:
+            return bool(np.linalg.norm(np.asarray(T)[:3, 3]) > 0.25)
+
+    with pytest.raises(SafetyViolation, match=r"of the way .* is not reachable"):
+        check_steps([move("through_base", (-0.1, 0.2, 0.2))], make_transform(DOWN, (0.1, -0.2, 0.2)), CellSpec(),
+                    GEOMETRY, Donut())  # fmt: skip
+
+
+def test_gripper_width_outside_the_stroke_is_refused() -> None:
+    with pytest.raises(SafetyViolation, match="outside the gripper's stroke"):
+        check_steps([Step("open_wide", "open", width=0.2)], START, CellSpec(), GEOMETRY)
