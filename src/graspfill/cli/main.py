@@ -8,7 +8,7 @@ import typer
 
 from graspfill import __version__
 from graspfill._runtime import configure
-from graspfill.cli import data, doctor, grasp, holes, job, models, service, sim
+from graspfill.cli import campaign, data, doctor, grasp, holes, job, models, service, sim
 from graspfill.cli.common import console
 from graspfill.errors import GraspfillError
 
@@ -25,7 +25,7 @@ for _name, _module in (("grasp", grasp), ("holes", holes), ("sim", sim), ("data"
     if _module.app.registered_commands or _module.app.registered_groups:
         app.add_typer(_module.app, name=_name)
 
-for _module in (doctor, job, models, service):
+for _module in (doctor, job, campaign, models, service):
     _module.register(app)
 
 
