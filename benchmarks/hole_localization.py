@@ -5,10 +5,13 @@ camera frame, depth/<split>/<stem>.tiff in metres), places every hole with the p
 plane fit, and prints JSON: median and 95th-percentile point error (mm), axis error (deg) and diameter error (mm)
 per method and inclination.
 
-Boxes come from the truth (the rim circle projected into the image, optionally jittered: this isolates the
-localiser) or, with --weights, from the detector (matched to the truth by IoU; unmatched holes count as misses).
-Depth noise: `--noise d435i` adds graspfill.sim.noise.D435iNoise to the stored depth, `none` uses it as stored,
-`auto` (default) adds it unless the record says the stored depth is already noisy (`depth_noise` != "none").
+Boxes come from the truth (the record's `box`, else the rim circle projected into the image; optionally jittered:
+this isolates the localiser) or, with --weights, from the detector (matched to the truth by IoU; unmatched holes
+count as misses). Holes whose record `box` is null (outside the image or hidden) are left out, and so are images
+with a geometric augmentation (their pixels no longer match the record's intrinsics).
+Depth noise: `graspfill data holes` stores depth with the D435i noise model already applied, so `auto` (default)
+uses the depth as stored unless a record says `depth_noise: none`; `d435i` always adds
+graspfill.sim.noise.D435iNoise (for exact-depth sets), `none` never does.
 
     .venv/bin/python benchmarks/hole_localization.py DATASET [--tilts 0,15,30,45 | --bins] [--split val]
 """
@@ -114,11 +117,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     counts: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
     axis_sign = []
     n_images = 0
+    skipped_augmented = 0
     for image_path, record in sorted(meta.items()):
         if args.split and record.get("split") != args.split:
             continue
         key = group_key(float(record.get("tilt_deg", 0.0)), tilts, args.tolerance)
         if key is None or not record.get("holes"):
+            continue
+        if (record.get("augment") or {}).get("affine") is not None:
+            skipped_augmented += 1
             continue
         if args.max_images and n_images >= args.max_images:
             break
@@ -126,17 +133,17 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         depth = load_depth(depth_path(root, record))
         intrinsics = record_intrinsics(record, depth.shape)
         rgb = load_rgb(image_path, depth.shape)
-        add_noise = args.noise == "d435i" or (args.noise == "auto" and record.get("depth_noise", "none") == "none")
+        add_noise = args.noise == "d435i" or (args.noise == "auto" and record.get("depth_noise") == "none")
         if noise_model is not None and add_noise:
             depth = noise_model.apply(depth, rgb, rng)
         detections = detector.detect(rgb) if detector is not None else []
         for hole in record["holes"]:
             center = np.asarray(hole["center_cam"], dtype=float)
             axis = np.asarray(hole["axis_cam"], dtype=float)
-            diameter = float(hole["diameter_m"])
-            if center[2] <= 0:
+            diameter = float(hole["diameter_m"] if "diameter_m" in hole else hole["diameter"])
+            if center[2] <= 0 or ("box" in hole and hole["box"] is None):
                 continue
-            truth_box = circle_image_box(center, axis, diameter, intrinsics)
+            truth_box = tuple(hole["box"]) if hole.get("box") else circle_image_box(center, axis, diameter, intrinsics)
             if truth_box[2] < 0 or truth_box[3] < 0 or truth_box[0] >= depth.shape[1] or truth_box[1] >= depth.shape[0]:
                 continue
             counts[key]["holes"] += 1
@@ -170,6 +177,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "dataset": str(root),
         "n_images": n_images,
         "n_holes": sum(c["holes"] for c in counts.values()),
+        "skipped_augmented_images": skipped_augmented,
         "noise": args.noise,
         "boxes": "detector" if detector else f"truth (jitter {args.box_jitter_px} px)",
         "grouping": "tilt bins (closed above)" if tilts is None else f"nearest of {tilts} within {args.tolerance} deg",

@@ -74,7 +74,7 @@ def test_benchmark_on_exact_depth(tmp_path: Path, capsys: pytest.CaptureFixture[
 def test_benchmark_with_d435i_noise_and_bins(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     dataset = _make_dataset(tmp_path / "holes")
     bench = _load_benchmark()
-    assert bench.main([str(dataset), "--bins"]) == 0  # auto: the stored depth is exact, so noise is added
+    assert bench.main([str(dataset), "--bins", "--noise", "d435i"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["n_images"] == 9
     assert set(result["methods"]["plane"]) == {"0-15", "15-30", "30-45", "all"}
