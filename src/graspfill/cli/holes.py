@@ -62,7 +62,7 @@ def train(
 def evaluate(
     data: Path = typer.Option(..., "--data", help="YOLO dataset folder (meta.jsonl adds colour/tilt breakdowns)."),
     weights: Path = typer.Option(..., "--weights", help="A .pt or a model folder."),
-    split: str = typer.Option("val", "--split", help="Which split of data.yaml to evaluate."),
+    split: str = typer.Option("val", "--split", help="Split of data.yaml to evaluate: val, train, test or all."),
     conf: float | None = typer.Option(None, "--conf", help="Operating confidence (default: the model's, 0.6)."),
     iou: float | None = typer.Option(None, "--iou", help="NMS and matching IoU (default: the model's, 0.45)."),
     imgsz: int | None = typer.Option(None, "--imgsz", help="Inference size (default: the training size)."),

@@ -217,12 +217,16 @@ def evaluate(
 
     emit = emit or log.info
     root, desc = resolve_dataset(data)
-    if split not in desc:
-        raise DatasetError(f"{root / 'data.yaml'} has no '{split}' split")
-    images = list_images(root, desc[split])
+    if split == "all":  # a held-out set generated with another seed: every image of it is unseen
+        entries = [e for key in ("train", "val", "test") if key in desc for e in _as_list(desc[key])]
+    elif split in desc:
+        entries = _as_list(desc[split])
+    else:
+        raise DatasetError(f"{root / 'data.yaml'} has no '{split}' split (use train, val, test or all)")
+    images = list_images(root, entries)
     if not images:
         raise DatasetError(f"no images in the '{split}' split of {root}")
-    desc = {**desc, "val": desc[split]}
+    desc = {**desc, "val": entries}
     meta = read_meta(root)
 
     overall = _Tally()
@@ -300,6 +304,10 @@ def _breakdown(
             "operating": tallies[name].summary(),
         }
     return out
+
+
+def _as_list(entry: str | list[str]) -> list[str]:
+    return list(entry) if isinstance(entry, list) else [entry]
 
 
 def _ordered(names: Iterable[str]) -> list[str]:
