@@ -2,7 +2,17 @@ import pytest
 import torch
 
 from graspfill.errors import ModelError
-from graspfill.grasp.model import CBAM, PRESETS, GraspNet, ModelConfig, SimAM, build_model, count_macs, parameter_count
+from graspfill.grasp.model import (
+    CBAM,
+    PRESETS,
+    GraspNet,
+    ModelConfig,
+    SimAM,
+    build_model,
+    count_macs,
+    fuse_for_inference,
+    parameter_count,
+)
 
 
 @pytest.mark.parametrize("name", list(PRESETS))
@@ -62,3 +72,19 @@ def test_mac_count_scales_with_the_image_area() -> None:
     model = GraspNet(ModelConfig.preset("grcnn", channels=8))
     small, large = count_macs(model, 32), count_macs(model, 64)
     assert small > 0 and large == pytest.approx(4 * small, rel=0.01)
+
+
+@pytest.mark.parametrize("name", list(PRESETS))
+def test_fused_inference_copy_gives_the_same_maps(name: str) -> None:
+    torch.manual_seed(1)
+    model = build_model(name, channels=8)
+    model.train()
+    with torch.no_grad():
+        model(torch.randn(4, 4, 48, 48) * 2 + 0.5)  # move the batch-norm statistics away from identity
+    model.eval()
+    fused = fuse_for_inference(model)
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in fused.modules())
+    x = torch.randn(2, 4, 48, 48)
+    with torch.no_grad():
+        assert torch.allclose(fused(x), model(x), atol=1e-4)
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in model.modules())  # the original is untouched

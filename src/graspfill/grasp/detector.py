@@ -18,7 +18,7 @@ import torch  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
 from graspfill.grasp.checkpoint import load_model  # noqa: E402
-from graspfill.grasp.model import GraspNet, ModelConfig  # noqa: E402
+from graspfill.grasp.model import GraspNet, ModelConfig, fuse_for_inference  # noqa: E402
 from graspfill.grasp.postprocess import PostprocessSettings, grasps_from_maps  # noqa: E402
 from graspfill.grasp.preprocess import View, network_input, prepare_view  # noqa: E402
 from graspfill.interfaces import ImageGrasp, RGBDFrame, validate_rgbd  # noqa: E402
@@ -39,7 +39,9 @@ class GrcnnGraspDetector:
         self.config = config
         self.settings = settings or PostprocessSettings()
         self.device = torch.device(device)
-        self.model = model.to(self.device).eval().to(memory_format=torch.channels_last)
+        # BatchNorm folded into the convolutions: same maps within 1e-5, faster (benchmarks/grasp_speed.py).
+        net = fuse_for_inference(model) if isinstance(model, GraspNet) else model.eval()
+        self.model = net.to(self.device).to(memory_format=torch.channels_last)
         self.source = source
 
     @classmethod

@@ -12,6 +12,7 @@ and the outputs are cropped back, so the four maps always have the input's resol
 
 from __future__ import annotations
 
+import copy
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
@@ -186,6 +187,23 @@ def build_model(
         name, in_channels=in_channels, channels=channels, dropout=dropout, input_size=input_size, **overrides
     )
     return GraspNet(config)
+
+
+def fuse_for_inference(model: GraspNet) -> GraspNet:
+    """A copy of `model` in eval mode with every BatchNorm folded into the convolution before it (same outputs
+    up to float rounding, fewer passes over memory: the fast path for live inference)."""
+    from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+    fused = copy.deepcopy(model).eval()
+    for block in [*fused.encoder, *fused.decoder]:
+        if isinstance(block, nn.Sequential) and isinstance(block[1], nn.BatchNorm2d):
+            block[0] = fuse_conv_bn_eval(block[0], block[1], transpose=isinstance(block[0], nn.ConvTranspose2d))
+            block[1] = nn.Identity()
+    for res in fused.residuals:
+        assert isinstance(res, ResidualBlock)
+        res.conv1, res.bn1 = fuse_conv_bn_eval(res.conv1, res.bn1), nn.Identity()
+        res.conv2, res.bn2 = fuse_conv_bn_eval(res.conv2, res.bn2), nn.Identity()
+    return fused
 
 
 def parameter_count(model: nn.Module) -> int:
