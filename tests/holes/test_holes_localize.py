@@ -28,6 +28,10 @@ def test_plane_method_recovers_point_and_axis(tilt: float, azimuth: float) -> No
     assert _angle_deg(estimate.axis, normal) < 1.0
     assert abs(plane.tilt_deg - _angle_deg(normal, np.array([0.0, 0.0, 1.0]))) < 1.0
     assert estimate.axis[2] > 0  # into the face, away from the camera
+    deeper, _ = localize_plane(
+        HoleDetection(box=box, confidence=0.9), depth, INTR, LocalizerOptions(compensation_m=0.05)
+    )
+    np.testing.assert_allclose(deeper.point, estimate.point + 0.05 * estimate.axis, atol=1e-9)
     assert estimate.diameter == pytest.approx(0.014, abs=0.5e-3)
     assert estimate.method == "plane"
 

@@ -32,7 +32,8 @@ OPTICAL_AXIS = np.array([0.0, 0.0, 1.0])
 class LocalizerOptions:
     method: Method = "plane"
     compensation_m: float = 0.0
-    """Added to the surface depth by the paper's estimate (0: the filling point is the hole mouth)."""
+    """The paper's compensation depth: added to the surface depth by `paper`, and along the axis by `plane`
+    (0: the filling point is the hole mouth)."""
     corner_window_px: int = 2
     """Half-size of the window whose valid depths give each box corner's depth (median)."""
     min_valid_corners: int = 3
@@ -247,8 +248,9 @@ def localize_plane(
             f"the face around hole {_fmt_box(detection)} is seen almost edge-on "
             f"({np.degrees(np.arccos(np.clip(cos_incidence, -1, 1))):.0f} deg from the ray)"
         )
-    point = ray * float(plane.centroid @ plane.normal) / cos_incidence
-    diameter = diameter_on_plane(detection, point, plane.normal, intrinsics)
+    mouth = ray * float(plane.centroid @ plane.normal) / cos_incidence
+    diameter = diameter_on_plane(detection, mouth, plane.normal, intrinsics)
+    point = mouth + opts.compensation_m * plane.normal
     estimate = HoleEstimate(point=point, axis=plane.normal, detection=detection, method="plane", diameter=diameter)
     return estimate, plane
 
