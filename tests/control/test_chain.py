@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from fakes import raycast_cylinders
 
-from graspfill.control.chain import depth_at, grasp_to_base, hole_to_base, wrap_half_turn
+from graspfill.control.chain import depth_at, extent_along_axis, grasp_to_base, hole_to_base, wrap_half_turn
 from graspfill.errors import LocalizationError
-from graspfill.frames import Intrinsics, make_transform, rot_x, rot_z
-from graspfill.interfaces import HoleDetection, HoleEstimate, ImageGrasp
+from graspfill.frames import Intrinsics, invert, make_transform, rot_x, rot_z
+from graspfill.interfaces import HoleDetection, HoleEstimate, ImageGrasp, RGBDFrame
 
 K = Intrinsics(fx=600.0, fy=600.0, cx=319.5, cy=239.5, width=640, height=480)
 # Flange 0.5 m up, tool z pointing down; the camera 0.1 m further along the tool z-axis, same axes as the tool.
@@ -92,3 +93,25 @@ def test_wrap_half_turn() -> None:
     assert wrap_half_turn(np.pi) == pytest.approx(0.0)
     assert wrap_half_turn(-np.pi / 2) == pytest.approx(np.pi / 2)
     assert wrap_half_turn(3 * np.pi / 4) == pytest.approx(-np.pi / 4)
+
+
+def test_extent_along_the_axis_finds_the_cartridge_ends_in_the_depth_image() -> None:
+    K_small = Intrinsics.from_fovy(np.deg2rad(42.5), 320, 240)
+    T_base_camera = T_BASE_TOOL_DOWN @ T_TOOL_CAMERA  # 0.4 m up, looking down
+    T_camera_base = invert(T_base_camera)
+    # A 32 mm cartridge lying along base y from y = -0.04 to 0.08 on the platform (z = 0).
+    centre = T_camera_base @ np.array([0.1, -0.3 + 0.02, 0.016, 1.0])
+    axis = T_camera_base[:3, :3] @ np.array([0.0, 1.0, 0.0])
+    plane = (T_camera_base[:3, 3], T_camera_base[:3, 2])
+    depth = raycast_cylinders(K_small, [(centre[:3], axis, 0.016, 0.06)], plane)
+    frame = RGBDFrame(np.zeros((240, 320, 3), np.uint8), depth, K_small, T_BASE_TOOL_DOWN)
+    u, v = K_small.project((T_camera_base @ np.array([0.1, -0.3, 0.032, 1.0]))[:3])
+    g = grasp_to_base(ImageGrasp(u, v, 0.0, 20.0, 0.9), depth, K_small, T_BASE_TOOL_DOWN, T_TOOL_CAMERA)
+    np.testing.assert_allclose(g.position, [0.1, -0.3, 0.032], atol=1.5e-3)
+    back, forward = extent_along_axis(g, frame, T_TOOL_CAMERA)
+    # axis_direction for yaw 0 is +y: 4 cm to the end behind, 8 cm to the end ahead (2 mm sampling).
+    assert back == pytest.approx(0.04, abs=0.004)
+    assert forward == pytest.approx(0.08, abs=0.004)
+    # A line that runs out of the image before the cartridge ends gives no extent.
+    long_depth = raycast_cylinders(K_small, [(centre[:3], axis, 0.016, 0.5)], plane)
+    assert extent_along_axis(g, RGBDFrame(frame.rgb, long_depth, K_small, T_BASE_TOOL_DOWN), T_TOOL_CAMERA) is None

@@ -14,17 +14,24 @@ from graspfill.control.plan import (
     Match,
     face_view_pose,
     fill_steps,
+    grasp_shift,
     match_grasps_to_holes,
     nominal_in_hand,
     pick_steps,
     plan_cycle,
+    plan_pick,
     platform_view_pose,
     suppress_duplicate_grasps,
     tcp_from_tool,
 )
 from graspfill.frames import look_at, make_transform, rot_y
 
-GEOMETRY = GripperGeometry(T_tool_tcp=make_transform(translation=(0.0, 0.0, 0.16)), pad_half_length=0.01)
+GEOMETRY = GripperGeometry(
+    T_tool_tcp=make_transform(translation=(0.0, 0.0, 0.16)),
+    pad_half_length=0.01,
+    hand_ahead=0.03,
+    fingertip_below_tcp=0.01,
+)
 PARAMS = CycleParams()
 
 
@@ -100,37 +107,57 @@ def test_fill_steps_put_the_cartridge_axis_on_the_hole_axis(tilt_deg: float) -> 
     in_hand = nominal_in_hand(0.032, 0.12, GEOMETRY)
     steps = fill_steps(h, in_hand, GEOMETRY, PARAMS)
     names = [s.name for s in steps]
-    assert names == ["in_front_of_hole", "near_hole", "insert", "release", "back_off", "close_for_push", "push",
-                     "retract"]  # fmt: skip
+    assert names == ["in_front_of_hole", "near_hole", "insert", "release", "back_off", "close_for_push",
+                     "turn_for_push", "push", "retract"]  # fmt: skip
     by = {s.name: s for s in steps}
-    for name in ("in_front_of_hole", "near_hole", "insert", "back_off", "push", "retract"):
-        tcp = tcp_from_tool(by[name].target, GEOMETRY)
-        np.testing.assert_allclose(tcp[:3, 1], axis, atol=1e-12)  # cartridge axis (TCP y) along the hole axis
-        offset = tcp[:3, 3] - h.point
+    tcp = {n: tcp_from_tool(by[n].target, GEOMETRY) for n in by if by[n].action == "move"}
+    for name, T in tcp.items():
+        offset = T[:3, 3] - h.point
         np.testing.assert_allclose(offset - np.dot(offset, axis) * axis, 0.0, atol=1e-12)  # TCP on the hole axis
-    along = {
-        n: float(np.dot(tcp_from_tool(by[n].target, GEOMETRY)[:3, 3] - h.point, axis))
-        for n in by
-        if by[n].T_base_tool is not None
-    }
+        # Holding the cartridge: its axis (TCP y) along the hole axis; pushing: the fingertips (TCP z) along it.
+        pushing = name in ("turn_for_push", "push", "retract")
+        np.testing.assert_allclose(T[:3, 2 if pushing else 1], axis, atol=1e-12)
+    along = {n: float(np.dot(T[:3, 3] - h.point, axis)) for n, T in tcp.items()}
     # 0.2 m in front: the tip (60 mm ahead of the TCP) is 0.2 m before the face surface.
     assert along["in_front_of_hole"] + 0.06 == pytest.approx(-0.2)
-    # Insertion stops with the pads (10 mm half-length) 8 mm before the face; the push puts the pads' front at
-    # the charge depth; the back-off clears the cartridge's rear end.
-    assert along["insert"] == pytest.approx(-(0.010 + PARAMS.face_clearance))
-    assert along["push"] + 0.010 == pytest.approx(PARAMS.charge_depth)
-    assert along["back_off"] + 0.010 < along["insert"] - 0.06
+    # Insertion stops with the hand (30 mm ahead of the TCP) 8 mm before the face.
+    assert along["insert"] == pytest.approx(-(0.030 + PARAMS.face_clearance))
+    rear = along["insert"] - 0.06  # the released cartridge's rear face
+    assert along["back_off"] + 0.010 < rear  # the pads clear the rear end before closing
+    assert along["turn_for_push"] + 0.01 == pytest.approx(rear - PARAMS.push_gap)
+    assert along["push"] + 0.01 == pytest.approx(PARAMS.charge_depth)  # fingertips at the charge depth
+    assert along["retract"] < along["push"] - 0.15
     assert by["insert"].speed == by["push"].speed == CellSpec().limits.approach_speed
     assert by["push"].enters_hole and not by["insert"].enters_hole
-    # Pointing as close to down as the hole allows.
-    tcp_z = tcp_from_tool(by["insert"].target, GEOMETRY)[:3, 2]
-    assert tcp_z[2] < -0.9
+    # Inserting, the gripper points as close to down as the hole allows.
+    assert tcp["insert"][2, 2] < -0.9
+
+
+def test_the_pick_moves_to_the_cartridge_middle_and_back_from_it() -> None:
+    # Detected 4 cm off the middle: the depth image says the cartridge goes on 2 cm one way, 10 cm the other.
+    g = grasp(0.0, -0.3, 0.9, yaw=0.0)
+    g = BaseGrasp(g.position, g.yaw, g.opening, g.quality, g.depth, extent=(0.02, 0.10))
+    fixed = CycleParams(grasp_shift=0.0)
+    steps, in_hand = plan_pick(g, 0.12, GEOMETRY, fixed)
+    pick = tcp_from_tool(steps[3].target, GEOMETRY)
+    np.testing.assert_allclose(pick[:3, 3], [0.0, -0.26, 0.016], atol=1e-12)  # axis_direction is +y for yaw 0
+    assert in_hand.front_length == in_hand.rear_length == pytest.approx(0.06)
+    # Automatic shift: back from the middle so that 35 % of the length can go in before the hand meets the face.
+    steps, in_hand = plan_pick(g, 0.12, GEOMETRY, PARAMS)
+    shift = grasp_shift(0.12, GEOMETRY, PARAMS)
+    assert shift == pytest.approx(0.030 + 0.008 + 0.35 * 0.12 - 0.06)
+    assert in_hand.front_length == pytest.approx(0.06 + shift)
+    front = tcp_from_tool(steps[3].target, GEOMETRY)[:3, 1]
+    moved = tcp_from_tool(steps[3].target, GEOMETRY)[:3, 3] - pick[:3, 3]
+    np.testing.assert_allclose(moved, -shift * front, atol=1e-12)  # towards the rear end
+    # ... never so far that the pads would slip off the end.
+    assert grasp_shift(0.05, GEOMETRY, PARAMS) == pytest.approx(0.025 - 0.01 - PARAMS.end_margin)
 
 
 def test_a_cartridge_held_at_its_end_cannot_be_inserted() -> None:
     in_hand = nominal_in_hand(0.032, 0.12, GEOMETRY)
     stub = in_hand.__class__(in_hand.T_tool_cartridge, front_length=0.025, rear_length=0.095, diameter=0.032)
-    with pytest.raises(InfeasiblePlan, match="grasp it nearer its middle"):
+    with pytest.raises(InfeasiblePlan, match="grasp it nearer its rear end"):
         fill_steps(hole(0.0), stub, GEOMETRY, PARAMS)
 
 
@@ -154,7 +181,7 @@ def test_plan_cycle_lists_every_waypoint_in_order() -> None:
     names = [s.name for s in plan.steps]
     expected = ["face_view_P1", "platform_view_P2", "above_pick", "open_for_pick", "near_pick", "pick",
                 "close_on_cartridge", "lift", "clearance_P3", "in_front_of_hole", "near_hole", "insert", "release",
-                "back_off", "close_for_push", "push", "retract"]  # fmt: skip
+                "back_off", "close_for_push", "turn_for_push", "push", "retract"]  # fmt: skip
     assert names == expected
     # P3 is above both the lift point and the hole approach.
     z = {s.name: tcp_from_tool(s.target, GEOMETRY)[2, 3] for s in plan.steps if s.action == "move"}

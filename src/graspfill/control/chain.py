@@ -8,13 +8,13 @@ hand-eye calibration, never from the simulator.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
 from graspfill.errors import InputError, LocalizationError
-from graspfill.frames import Intrinsics, Matrix4, compose, transform_points, transform_vectors
+from graspfill.frames import Intrinsics, Matrix4, compose, invert, transform_points, transform_vectors
 from graspfill.interfaces import HoleEstimate, ImageGrasp, RGBDFrame
 
 
@@ -32,6 +32,9 @@ class BaseGrasp:
     depth: float
     """Camera depth read at the grasp centre, metres."""
     image: ImageGrasp | None = field(default=None, compare=False)
+    extent: tuple[float, float] | None = None
+    """How far the grasped object continues from `position` along -axis_direction and +axis_direction (its
+    ends), metres, read from the depth image; None when unknown."""
 
     @property
     def opening_direction(self) -> NDArray[np.float64]:
@@ -49,6 +52,7 @@ class BaseGrasp:
             "opening": float(self.opening),
             "quality": float(self.quality),
             "depth": float(self.depth),
+            "extent": None if self.extent is None else [float(v) for v in self.extent],
         }
 
 
@@ -133,16 +137,60 @@ def grasp_to_base(
     )
 
 
+def extent_along_axis(
+    grasp: BaseGrasp,
+    frame: RGBDFrame,
+    T_tool_camera: Matrix4,
+    max_reach: float = 0.40,
+    step: float = 0.002,
+    tolerance: float | None = None,
+) -> tuple[float, float] | None:
+    """Where the object under a grasp ends, each way along its axis (the direction across the jaws).
+
+    Points are stepped along the top ridge of a lying cylinder (the grasp point's height) and projected into the
+    depth image; the object goes on while the measured depth matches the ridge's expected depth within
+    `tolerance` (default: a third of the opening, at least 4 mm). Two misses in a row end it. Returns None when
+    the line leaves the image before an end is found.
+    """
+    T_camera_base = invert(compose(frame.T_base_tool, T_tool_camera))
+    tol = tolerance if tolerance is not None else max(0.004, grasp.opening / 3.0)
+    ts = np.arange(step, max_reach, step)
+    h, w = frame.depth.shape
+    ends = []
+    for sign in (-1.0, 1.0):
+        points = grasp.position + sign * ts[:, None] * grasp.axis_direction
+        cam = transform_points(T_camera_base, points)
+        if np.any(cam[:, 2] <= 0):
+            return None
+        uv = np.rint(frame.intrinsics.project(cam)).astype(int)
+        inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+        measured = np.zeros(len(ts))
+        measured[inside] = frame.depth[uv[inside, 1], uv[inside, 0]]
+        on = (measured > 0) & (np.abs(measured - cam[:, 2]) < tol)
+        off = inside & ~on
+        misses = np.flatnonzero(off[:-1] & off[1:])
+        first_outside = np.flatnonzero(~inside)
+        if misses.size == 0 or (first_outside.size and first_outside[0] < misses[0]):
+            return None
+        ends.append(float(ts[misses[0]] - step))
+    return ends[0], ends[1]
+
+
 def grasps_to_base(
-    grasps: list[ImageGrasp], frame: RGBDFrame, T_tool_camera: Matrix4, radius_px: int = 3
+    grasps: list[ImageGrasp], frame: RGBDFrame, T_tool_camera: Matrix4, radius_px: int = 3, with_extent: bool = True
 ) -> tuple[list[BaseGrasp], list[str]]:
-    """Every image grasp of a frame in the base frame; grasps without valid depth are left out with a reason."""
+    """Every image grasp of a frame in the base frame, with the object's extent along its axis; grasps without
+    valid depth are left out with a reason."""
     placed, dropped = [], []
     for g in grasps:
         try:
-            placed.append(grasp_to_base(g, frame.depth, frame.intrinsics, frame.T_base_tool, T_tool_camera, radius_px))
+            b = grasp_to_base(g, frame.depth, frame.intrinsics, frame.T_base_tool, T_tool_camera, radius_px)
         except LocalizationError as exc:
             dropped.append(str(exc))
+            continue
+        if with_extent:
+            b = replace(b, extent=extent_along_axis(b, frame, T_tool_camera))
+        placed.append(b)
     return placed, dropped
 
 

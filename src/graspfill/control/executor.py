@@ -37,9 +37,8 @@ from graspfill.control.plan import (
     face_view_pose,
     limit_rotation_rate,
     match_grasps_to_holes,
-    nominal_in_hand,
-    pick_steps,
     plan_cycle,
+    plan_pick,
     platform_view_pose,
     suppress_duplicate_grasps,
     transfer_and_fill_steps,
@@ -521,7 +520,10 @@ class TaskController:
             outcome.hole_index, outcome.expected_diameter = match.hole_index, match.grasp.opening
             outcome.grasp, outcome.hole = match.grasp.to_dict(), match.hole.to_dict()
             try:
-                planned = pick_steps(match.grasp, self.geometry, self.params, self.cell.limits, self.P2[:3, :3])
+                length = cfg.length_for(match.grasp.opening)
+                planned, planned_hand = plan_pick(
+                    match.grasp, length, self.geometry, self.params, self.cell.limits, self.P2[:3, :3]
+                )
                 pick = self._checked(planned)
             except (SafetyViolation, InfeasiblePlan) as exc:
                 outcome.reason = f"pick refused before moving: {exc}"
@@ -539,7 +541,8 @@ class TaskController:
             outcome.scores.update(self._hook(self.hooks.after_lift, outcome, match, width))
             if problem is None:
                 assert width is not None
-                in_hand, problem = self._to_clearance_and_measure(outcome, match.hole, width, pick[-1].target)
+                planned_hand = replace(planned_hand, diameter=width)
+                in_hand, problem = self._to_clearance_and_measure(outcome, match.hole, planned_hand, pick[-1].target)
             if problem is None:
                 outcome.grasp_ok = True
                 self._fill(outcome, match, in_hand, width, pick)
@@ -577,18 +580,16 @@ class TaskController:
             return {"hook_error": f"{type(exc).__name__}: {exc}"}
 
     def _to_clearance_and_measure(
-        self, outcome: CartridgeOutcome, hole: BaseHole, width: float, T_lift: Matrix4
+        self, outcome: CartridgeOutcome, hole: BaseHole, nominal: InHand, T_lift: Matrix4
     ) -> tuple[InHand, str | None]:
         """Carry the cartridge to P3 and measure it in the hand there. Returns the in-hand pose and a problem
         (held too far off to insert) or None."""
-        length = self.config.length_for(width)
-        nominal = nominal_in_hand(width, length, self.geometry)
         _, planned = self._timed(
             lambda: transfer_and_fill_steps(hole, nominal, T_lift, self.geometry, self.params, self.cell.limits)
         )
         self._p3 = planned[0].target
         self._go([planned[0]])
-        in_hand, info = self._measure(width, length)
+        in_hand, info = self._measure(nominal)
         outcome.in_hand = info
         if info.get("measured") and (
             info["tilt_deg"] > self.config.max_in_hand_tilt_deg
@@ -597,8 +598,9 @@ class TaskController:
             return in_hand, f"cartridge held {info['tilt_deg']:.1f} deg / {info['offset_mm']:.1f} mm off in the hand"
         return in_hand, None
 
-    def _measure(self, width: float, length: float) -> tuple[InHand, dict[str, Any]]:
-        nominal = nominal_in_hand(width, length, self.geometry)
+    def _measure(self, nominal: InHand) -> tuple[InHand, dict[str, Any]]:
+        """The cartridge's pose in the hand from the wrist camera, or the nominal one if it cannot be seen."""
+        width, length = nominal.diameter, nominal.front_length + nominal.rear_length
         if not self.config.measure_in_hand:
             return nominal, {"measured": False}
         frame = self.camera.capture()
@@ -644,7 +646,7 @@ class TaskController:
                     return
                 hole = self._redetect(hole)
                 self._go([self._move_step("clearance_P3", self._clearance())])
-                in_hand, outcome.in_hand = self._measure(width, cfg.length_for(width))
+                in_hand, outcome.in_hand = self._measure(in_hand)
                 continue
             self._execute(steps[release:])
             outcome.fill_done = True

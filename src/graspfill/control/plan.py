@@ -37,15 +37,28 @@ class InfeasiblePlan(GraspfillError):
 
 @dataclass(frozen=True)
 class GripperGeometry:
-    """What the planner must know about the gripper. Take the values from the arm's `tcp` site and finger model."""
+    """What the planner must know about the gripper. Take the values from the arm's `tcp` site and finger model
+    (`GripperGeometry.with_opening_along` builds one from a TCP offset given in the flange's own axes)."""
 
     T_tool_tcp: Matrix4 = field(default_factory=lambda: make_transform(translation=(0.0, 0.0, 0.15)))
-    """TCP in the flange frame (default: 0.15 m along the flange axis, a Robotiq 2F-85's pad centre)."""
+    """TCP in the flange frame, in this module's TCP convention (x = opening direction, z = approach)."""
     max_opening: float = 0.085
     pad_half_length: float = 0.011
-    """Half the finger pad's size along TCP y: how far the fingers reach along a held cartridge."""
+    """Half the finger pad's size along a held cartridge's axis: how far the fingers reach along it."""
     fingertip_below_tcp: float = 0.010
-    """How far the fingertips extend past the TCP along its z-axis (kept clear of the platform)."""
+    """How far the fingertips extend past the TCP along its z-axis (kept clear of the platform; they push)."""
+    hand_ahead: float = 0.011
+    """How far any part of the hand (fingers, palm, coupling) reaches ahead of the TCP along a held cartridge's
+    axis: the insertion stops before this meets the face."""
+
+    @classmethod
+    def with_opening_along(cls, opening_axis: Literal["x", "y"], tcp_offset: float, **kw: float) -> GripperGeometry:
+        """A gripper whose fingers open along the flange's x or y axis, TCP `tcp_offset` out along flange z.
+
+        The simulated UR3's 2F-85 opens along tool y (a held cylinder's axis along tool x): use "y".
+        """
+        R = np.eye(3) if opening_axis == "x" else np.column_stack([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0, 1]])
+        return cls(T_tool_tcp=make_transform(R, (0.0, 0.0, tcp_offset)), **kw)
 
 
 @dataclass(frozen=True)
@@ -66,6 +79,8 @@ class CycleParams:
     """Insertion stops with the finger pads this far in front of the face surface."""
     back_off_margin: float = 0.010
     """After the release, the pads back off this far behind the cartridge's rear end before closing."""
+    push_gap: float = 0.010
+    """The closed fingertips turn to face the rear end this far behind it, then push."""
     charge_depth: float = 0.005
     """Target depth of the cartridge's rear face below the face surface (the push ends there)."""
     min_clearance: float = 0.002
@@ -74,6 +89,12 @@ class CycleParams:
     """Holes wider than the cartridge by more than this are not used for it (None: no limit)."""
     min_insertion: float = 0.02
     """The held cartridge must reach at least this far into the hole before the release."""
+    grasp_shift: float | None = None
+    """Grasp this far behind the cartridge's middle; None: as far as `insert_fraction` asks (see grasp_shift)."""
+    insert_fraction: float = 0.35
+    """Share of the cartridge's length to have in the hole before the release (it must not tip out)."""
+    end_margin: float = 0.005
+    """The finger pads stay this far from the cartridge's end."""
     clearance_tcp: tuple[float, float, float] | None = None
     """P3 as a TCP position in the base frame; None: above the midpoint between the lift and the hole approach."""
     clearance_rise: float = 0.05
@@ -258,12 +279,32 @@ def pick_tcp_pose(
     return min(candidates, key=lambda T: rotation_angle_between(T[:3, :3] @ R_tcp_tool, R_ref))
 
 
-def nominal_in_hand(diameter: float, length: float, geometry: GripperGeometry, flip: bool = False) -> InHand:
-    """A cartridge held as planned: axis along TCP y through the TCP, grasped at its middle."""
+def grasp_shift(length: float, geometry: GripperGeometry, params: CycleParams) -> float:
+    """How far from the cartridge's middle to grasp it, towards its rear end.
+
+    The hand meets the face `hand_ahead + face_clearance` ahead of the TCP, so a cartridge held at its middle
+    goes in only `length / 2` minus that before the release; holding it further back puts more of it in the hole
+    (it must not tip out when let go), within `end_margin` of the pads reaching its end.
+    """
+    most = max(0.0, length / 2 - geometry.pad_half_length - params.end_margin)
+    if params.grasp_shift is not None:
+        return float(np.clip(params.grasp_shift, 0.0, most))
+    ahead = max(geometry.hand_ahead, geometry.pad_half_length) + params.face_clearance
+    need = ahead + params.insert_fraction * length - length / 2
+    return float(np.clip(need, 0.0, most))
+
+
+def nominal_in_hand(
+    diameter: float, length: float, geometry: GripperGeometry, flip: bool = False, shift: float = 0.0
+) -> InHand:
+    """A cartridge held as planned: axis along TCP y through the TCP, `shift` behind its middle (so the end
+    along TCP +y is `length / 2 + shift` ahead)."""
     T = np.asarray(geometry.T_tool_tcp, dtype=float)
     if flip:  # the other end goes in first: half a turn about the TCP z-axis
         T = T @ make_transform(np.diag([-1.0, -1.0, 1.0]))
-    return InHand(T_tool_cartridge=T, front_length=length / 2.0, rear_length=length / 2.0, diameter=diameter)
+    return InHand(
+        T_tool_cartridge=T, front_length=length / 2.0 + shift, rear_length=length / 2.0 - shift, diameter=diameter
+    )
 
 
 def cartridge_frame_on_hole(hole: BaseHole, s: float) -> Matrix4:
@@ -317,20 +358,32 @@ def _move(name: str, T: Matrix4, speed: float, limits: MotionLimits, enters_hole
     )
 
 
-def pick_steps(
+def plan_pick(
     grasp: BaseGrasp,
+    length: float,
     geometry: GripperGeometry = GripperGeometry(),
     params: CycleParams = CycleParams(),
     limits: MotionLimits = MotionLimits(),
     R_ref: NDArray[np.float64] | None = None,
-) -> list[Step]:
-    """above_pick -> open -> near_pick -> pick (slow) -> close -> lift (back to above_pick)."""
+) -> tuple[list[Step], InHand]:
+    """above_pick -> open -> near_pick -> pick (slow) -> close -> lift (back to above_pick), and how the
+    cartridge will sit in the hand if the grasp goes as planned.
+
+    The pick point is the cartridge's middle (from the grasp's measured extent along the axis when known, else
+    the grasp centre) moved `grasp_shift` towards the end that will be the rear.
+    """
     if grasp.opening + params.open_margin / 2 > geometry.max_opening:
         raise InfeasiblePlan(
             f"grasp opening {grasp.opening * 1000:.1f} mm is too wide for the gripper "
             f"({geometry.max_opening * 1000:.0f} mm)"
         )
     T_pick = pick_tcp_pose(grasp, geometry, params, R_ref)
+    if grasp.extent is not None:
+        back, forward = grasp.extent
+        T_pick[:3, 3] += grasp.axis_direction * (forward - back) / 2.0
+    shift = grasp_shift(length, geometry, params)
+    front = T_pick[:3, 1]  # TCP y: the end that goes in first
+    T_pick[:3, 3] -= shift * np.array([front[0], front[1], 0.0]) / max(np.linalg.norm(front[:2]), 1e-9)
     up = np.array([0.0, 0.0, 1.0])
     T_above = T_pick.copy()
     T_above[:3, 3] += params.approach_height * up
@@ -338,7 +391,7 @@ def pick_steps(
     T_near[:3, 3] += min(params.slow_distance, params.approach_height) * up
     width = min(geometry.max_opening, grasp.opening + params.open_margin)
     fast, slow = limits.max_tcp_speed, limits.approach_speed
-    return [
+    steps = [
         _move("above_pick", tool_from_tcp(T_above, geometry), fast, limits),
         Step(name="open_for_pick", action="open", width=width),
         _move("near_pick", tool_from_tcp(T_near, geometry), fast, limits),
@@ -346,6 +399,19 @@ def pick_steps(
         Step(name="close_on_cartridge", action="close"),
         _move("lift", tool_from_tcp(T_above, geometry), fast * 0.6, limits),
     ]
+    return steps, nominal_in_hand(grasp.opening, length, geometry, shift=shift)
+
+
+def pick_steps(
+    grasp: BaseGrasp,
+    geometry: GripperGeometry = GripperGeometry(),
+    params: CycleParams = CycleParams(),
+    limits: MotionLimits = MotionLimits(),
+    R_ref: NDArray[np.float64] | None = None,
+    length: float = 0.0,
+) -> list[Step]:
+    """The pick steps of `plan_pick` (with `length` 0 the grasp is taken where it was detected)."""
+    return plan_pick(grasp, length, geometry, params, limits, R_ref)[0]
 
 
 def clearance_step(
@@ -367,6 +433,15 @@ def clearance_step(
     return _move("clearance_P3", tool_from_tcp(T, geometry), limits.max_tcp_speed, limits)
 
 
+def push_tcp_frame(hole: BaseHole, in_hand: InHand, s: float) -> Matrix4:
+    """TCP pose for pushing with the closed fingertips: approach axis along the hole axis, on it, `s` along it,
+    opening direction as it was while inserting (so the turn into it is a quarter turn about that direction)."""
+    T_cart = cartridge_frame_on_hole(hole, 0.0)
+    y = T_cart[:3, 1]
+    x = T_cart[:3, 0]
+    return make_transform(np.column_stack([x, np.cross(y, x), y]), hole.point + s * y)
+
+
 def fill_steps(
     hole: BaseHole,
     in_hand: InHand,
@@ -374,26 +449,31 @@ def fill_steps(
     params: CycleParams = CycleParams(),
     limits: MotionLimits = MotionLimits(),
 ) -> list[Step]:
-    """in_front_of_hole -> near_hole -> insert (slow) -> release -> back_off -> close -> push (slow) -> retract.
+    """in_front_of_hole -> near_hole -> insert (slow) -> release -> back_off -> close -> turn_for_push -> push
+    (slow) -> retract.
 
-    The insertion stops with the pads `face_clearance` in front of the face; the cartridge is then released, the
-    open fingers slide back past its rear end, close, and push the rear face to `charge_depth`.
+    The insertion stops with the hand `face_clearance` in front of the face, the tip part-way in. The cartridge
+    is released, the open fingers slide back past its rear end and close, the hand turns so the closed
+    fingertips point along the hole axis, and they push the rear face to `charge_depth`.
     """
-    pad = geometry.pad_half_length
-    s_insert = -(pad + params.face_clearance)
+    s_insert = -(max(geometry.hand_ahead, geometry.pad_half_length) + params.face_clearance)
     reach = in_hand.front_length + s_insert
     if reach < params.min_insertion:
         raise InfeasiblePlan(
-            f"the cartridge sticks out only {in_hand.front_length * 1000:.0f} mm ahead of the fingers: it would "
-            f"enter the hole {max(reach, 0) * 1000:.0f} mm (need {params.min_insertion * 1000:.0f} mm); grasp it "
-            "nearer its middle"
+            f"the cartridge sticks out only {in_hand.front_length * 1000:.0f} mm ahead of the TCP: it would "
+            f"enter the hole {max(reach, 0) * 1000:.0f} mm before the hand meets the face (need "
+            f"{params.min_insertion * 1000:.0f} mm); grasp it nearer its rear end (CycleParams.grasp_shift)"
         )
     s_front = -(params.standoff + in_hand.front_length)
     s_near = min(-(params.slow_distance + in_hand.front_length), s_insert)
-    s_back = s_insert - (in_hand.rear_length + pad + params.back_off_margin)
-    s_push = params.charge_depth - pad
+    s_rear = s_insert - in_hand.rear_length  # where the released cartridge's rear face is
+    s_back = s_rear - (geometry.pad_half_length + params.back_off_margin)
+    s_turn = s_rear - params.push_gap - geometry.fingertip_below_tcp
+    s_push = params.charge_depth - geometry.fingertip_below_tcp
     release_width = min(geometry.max_opening, in_hand.diameter + params.open_margin)
     fast, slow = limits.max_tcp_speed, limits.approach_speed
+    push_tool = [tool_from_tcp(push_tcp_frame(hole, in_hand, s), geometry) for s in (s_turn, s_push)]
+    retract = tool_from_tcp(push_tcp_frame(hole, in_hand, s_push - params.standoff), geometry)
     return [
         _move("in_front_of_hole", fill_tool_pose(hole, in_hand, s_front), fast, limits),
         _move("near_hole", fill_tool_pose(hole, in_hand, s_near), fast * 0.6, limits),
@@ -401,8 +481,9 @@ def fill_steps(
         Step(name="release", action="open", width=release_width),
         _move("back_off", fill_tool_pose(hole, in_hand, s_back), slow * 2, limits),
         Step(name="close_for_push", action="close"),
-        _move("push", fill_tool_pose(hole, in_hand, s_push), slow, limits, enters_hole=True),
-        _move("retract", fill_tool_pose(hole, in_hand, s_push - params.standoff), fast * 0.6, limits),
+        _move("turn_for_push", push_tool[0], slow * 2, limits),
+        _move("push", push_tool[1], slow, limits, enters_hole=True),
+        _move("retract", retract, fast * 0.6, limits),
     ]
 
 
@@ -473,8 +554,7 @@ def plan_cycle(
         _move("face_view_P1", P1, limits.max_tcp_speed, limits),
         _move("platform_view_P2", P2, limits.max_tcp_speed, limits),
     ]
-    pick = pick_steps(match.grasp, geometry, params, limits, R_ref=P2[:3, :3])
-    in_hand = nominal_in_hand(match.grasp.opening, cartridge_length, geometry)
+    pick, in_hand = plan_pick(match.grasp, cartridge_length, geometry, params, limits, R_ref=P2[:3, :3])
     chosen, rest = transfer_and_fill_steps(match.hole, in_hand, pick[-1].target, geometry, params, limits)
     steps = [*views, *pick, *rest]
     start = T_start if T_start is not None else P1
