@@ -12,3 +12,9 @@ face:
   holes: {diameter_mm: [12, 14], depth_mm: 100, rows: 2, cols: 3, spacing_mm: 50}
 lighting: {lux: [90, 120]}
 camera: {depth_noise: d435i}
+# Cell layout (robot base frame, metres). The face sits to the robot's left of straight ahead and low, so that
+# the face viewing point (0.3 m in front), the insertion approach and the push are all within the UR3's reach
+# and away from its base-axis singularity for tilts up to 30 deg (config.py's default face_center puts the
+# face-viewing flange pose on the base axis, which has no IK solution).
+cell:
+  face_center: [0.35, 0.15, 0.03]

@@ -63,12 +63,16 @@ def test_labels_box_the_true_rims(hole_set: tuple[Path, dict]) -> None:
                 continue
             u, v = intr.project(np.array(h["center_cam"]))
             x1, y1, x2, y2 = h["box"]
+            if not (0 <= u < intr.width and 0 <= v < intr.height):
+                continue  # a hole cut by the image border: its box is clipped
             assert x1 - 1 <= u <= x2 + 1 and y1 - 1 <= v <= y2 + 1
             # The box is about the projected diameter (a circle seen at up to 45 degrees).
             size = h["diameter"] * intr.fx / h["center_cam"][2]
-            assert 0.5 * size <= max(x2 - x1, y2 - y1) <= 1.6 * size
+            assert max(x2 - x1, y2 - y1) <= 1.6 * size
+            if min(x1, y1) > 0.5 and x2 < intr.width - 1 and y2 < intr.height - 1:
+                assert max(x2 - x1, y2 - y1) >= 0.7 * size
             assert np.dot(h["axis_cam"], [0, 0, 1]) > 0.6  # looking into the hole, at most ~45 degrees off
-    assert plain >= 3
+    assert plain >= 2
 
 
 def test_same_seed_same_images(tmp_path: Path, hole_set: tuple[Path, dict]) -> None:

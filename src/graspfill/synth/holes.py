@@ -13,7 +13,7 @@ Layout (`data.yaml` has relative paths only; ultralytics resolves them against t
 Split 8:2 (every fifth image goes to val), as in the paper.
 
 Labels: one `0 cx cy w h` line (normalised) per hole whose rim circle, projected into the image, is at least
-half inside it and not mostly hidden behind relief; the box is the bounding box of the projected rim circle.
+35% inside it (by box area) and not mostly hidden behind relief; the box bounds the projected rim circle.
 `meta.jsonl` has one line per image: conditions (face colour, tilt = angle between the optical axis and the face
 normal, lux, distance), the intrinsics of the render, any augmentation (with the 2x3 pixel affine that maps
 render pixels to image pixels), and per hole its true rim centre, axis (into the hole) and diameter in the
@@ -99,7 +99,7 @@ def _augment(
 
 
 def hole_box(
-    rim_px: NDArray[np.float64], width: int, height: int, min_inside: float = 0.5
+    rim_px: NDArray[np.float64], width: int, height: int, min_inside: float = 0.35
 ) -> tuple[float, float, float, float] | None:
     """Bounding box of a projected rim, clipped to the image; None if less than `min_inside` of it is inside."""
     x1, y1 = rim_px.min(axis=0)
