@@ -33,6 +33,7 @@ def train(
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last.pt."),
     workers: int = typer.Option(2, "--workers", min=0, help="Data-loader worker processes."),
     patience: int = typer.Option(100, "--patience", min=1, help="Stop after this many epochs without improvement."),
+    device: str = typer.Option("cpu", "--device", help="torch device: cpu, 0 (first CUDA GPU), mps."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON on stdout."),
 ) -> None:
     """Train a hole detector from a model yaml (no pretrained weights) and export a model folder."""
@@ -50,6 +51,7 @@ def train(
         workers=workers,
         patience=patience,
         resume=resume,
+        device=device,
     )
     result = run_training(config, emit=_progress)
     if as_json:
@@ -66,6 +68,7 @@ def evaluate(
     conf: float | None = typer.Option(None, "--conf", help="Operating confidence (default: the model's, 0.6)."),
     iou: float | None = typer.Option(None, "--iou", help="NMS and matching IoU (default: the model's, 0.45)."),
     imgsz: int | None = typer.Option(None, "--imgsz", help="Inference size (default: the training size)."),
+    device: str = typer.Option("cpu", "--device", help="torch device: cpu, 0 (first CUDA GPU), mps."),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
     out: Path | None = typer.Option(None, "--out", help="Also write the JSON here."),
 ) -> None:
@@ -73,7 +76,7 @@ def evaluate(
     from graspfill.holes.detector import YoloHoleDetector
     from graspfill.holes.evaluate import evaluate as run_eval
 
-    detector = YoloHoleDetector.from_path(weights, conf=conf, iou=iou, imgsz=imgsz)
+    detector = YoloHoleDetector.from_path(weights, conf=conf, iou=iou, imgsz=imgsz, device=device)
     report = run_eval(detector, data, split=split, emit=_progress)
     if as_json:
         emit_json(report, out)
@@ -109,6 +112,7 @@ def detect(
     conf: float | None = typer.Option(None, "--conf", help="Confidence threshold (default: the model's, 0.6)."),
     iou: float | None = typer.Option(None, "--iou", help="NMS IoU (default 0.45)."),
     inclined: bool = typer.Option(False, "--inclined", help="Use the inclined-face threshold (0.7)."),
+    device: str = typer.Option("cpu", "--device", help="torch device: cpu, 0 (first CUDA GPU), mps."),
     depth: Path | None = typer.Option(None, "--depth", help="Aligned float32 depth TIFF (metres) to place holes."),
     intrinsics: Path | None = typer.Option(None, "--intrinsics", help="JSON with fx, fy, cx, cy, width, height."),
     method: str = typer.Option("plane", "--method", help="Localisation: plane (robust) or paper."),
@@ -125,7 +129,7 @@ def detect(
     if bgr is None:
         raise InputError(f"cannot read image {image}")
     rgb = bgr[..., ::-1].copy()
-    detector = YoloHoleDetector.from_path(weights, conf=conf, iou=iou)
+    detector = YoloHoleDetector.from_path(weights, conf=conf, iou=iou, device=device)
     if inclined:
         detector = detector.with_options(conf=detector.options.inclined_conf)
     detections = detector.detect(rgb)
