@@ -2,8 +2,132 @@
 
 from __future__ import annotations
 
+import inspect
+from pathlib import Path
+from typing import Any
+
 import typer
+
+from graspfill.cli.common import console, emit_json
+from graspfill.errors import ConfigError, InputError
+
+
+def _load_run_job() -> Any:
+    """graspfill.runner.run_job, or a one-line project error when this build does not have it."""
+    try:
+        from graspfill.runner import run_job
+    except ImportError as exc:
+        raise ConfigError(f"`campaign` needs graspfill.runner.run_job, not available in this build ({exc})") from exc
+    return run_job
+
+
+def _check_accepts(run_job: Any, kwargs: dict[str, Any]) -> None:
+    """Fail before any worker starts when the runner does not take an option the user passed."""
+    try:
+        signature = inspect.signature(run_job)
+    except (TypeError, ValueError):
+        return
+    takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in signature.parameters.values())
+    for name in kwargs:
+        if not takes_any and name not in signature.parameters:
+            raise InputError(f"--{name} is not supported by graspfill.runner.run_job in this build")
+
+
+def _print_summary(summary: dict[str, Any]) -> None:
+    from rich.table import Table
+
+    from graspfill.campaign import BREAKDOWNS, PAPER_REFERENCE
+
+    def pct(v: Any) -> str:
+        return "–" if v is None else f"{100 * v:.1f}%"
+
+    def ci(v: Any) -> str:
+        return "" if not v else f"[{100 * v[0]:.1f}, {100 * v[1]:.1f}]"
+
+    def sec(v: Any) -> str:
+        return "–" if v is None else f"{v:.2f}"
+
+    head = Table(title=f"campaign: {summary['n_trials']} trials, {summary['n_attempts']} cartridges")
+    for name in ("", "ours", "Wilson 95% CI", "paper"):
+        head.add_column(name, justify="left" if not name else "right")
+    head.add_row(
+        "grasp success",
+        pct(summary["grasp_success_rate"]),
+        ci(summary["grasp_success_ci95"]),
+        pct(PAPER_REFERENCE["grasp_success_rate"]),
+    )
+    head.add_row(
+        "fill success",
+        pct(summary["fill_success_rate"]),
+        ci(summary["fill_success_ci95"]),
+        pct(PAPER_REFERENCE["fill_success_rate"]),
+    )
+    head.add_row("mean cycle s", sec(summary["mean_cycle_s"]), "", sec(PAPER_REFERENCE["mean_cycle_s"]))
+    head.add_row("median cycle s", sec(summary["median_cycle_s"]), "", "")
+    head.add_row("mean compute s", sec(summary["mean_compute_s"]), "", "")
+    head.add_row("trials with errors", str(summary["n_errors"]), "", "")
+    console.print(head)
+
+    table = Table(title="by condition (form of the paper's Tables 7-9)")
+    for name, justify in (("breakdown", "left"), ("value", "left"), ("attempts", "right")):
+        table.add_column(name, justify=justify)  # type: ignore[arg-type]
+    for name in ("grasp", "fill", "cycle s"):
+        table.add_column(name, justify="right")
+    for key, (title, _, _) in BREAKDOWNS.items():
+        for row in summary["breakdowns"].get(key, []):
+            table.add_row(
+                title,
+                str(row["value"]),
+                str(row["attempts"]),
+                pct(row["grasp_success_rate"]),
+                pct(row["fill_success_rate"]),
+                sec(row["mean_cycle_s"]),
+            )
+    console.print(table)
+    for error in summary.get("errors", [])[:5]:
+        console.print(f"[red]trial {error['trial']} (seed {error['seed']}):[/] {error['error']}", highlight=False)
+
+
+def campaign(
+    scenario: Path = typer.Option(Path("scenarios/field.yaml"), "--scenario", help="Scenario YAML file."),
+    trials: int = typer.Option(10, "--trials", min=1, help="Number of randomised runs."),
+    seed: int = typer.Option(0, "--seed", help="Seed of trial 0; trial i uses seed + i."),
+    workers: int = typer.Option(1, "--workers", min=0, help="Worker processes (0: run in this process)."),
+    out: Path = typer.Option(Path("runs/campaign"), "--out", help="Campaign folder (resumed if it has trials)."),
+    calib: Path | None = typer.Option(None, "--calib", help="Hand-eye calibration YAML passed to every run."),
+    remote: str | None = typer.Option(None, "--remote", help="HOST:PORT of a graspfill inference service."),
+    retry_errors: bool = typer.Option(False, "--retry-errors", help="On resume, run again trials that raised."),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
+) -> None:
+    """Repeat `graspfill run` over seeds; write trials/NNNN/run.json, summary.json and report.html (resumable)."""
+    from graspfill.campaign import load_records, run_campaign
+    from graspfill.config import load_scenario
+    from graspfill.report import write_report
+
+    load_scenario(scenario)  # a bad scenario fails here in one line, not in every worker
+    if calib is not None and not calib.is_file():
+        raise ConfigError(f"calibration file not found: {calib}")
+    if remote is not None and (remote.count(":") != 1 or not remote.rsplit(":", 1)[1].isdigit()):
+        raise InputError(f"--remote must be HOST:PORT, got {remote!r}")
+    run_kwargs: dict[str, Any] = {}
+    if calib is not None:
+        run_kwargs["calib"] = calib
+    if remote is not None:
+        run_kwargs["remote"] = remote
+    run_job = _load_run_job()
+    _check_accepts(run_job, run_kwargs)
+
+    summary = run_campaign(
+        scenario, trials, seed, workers, out, run_job, run_kwargs, retry_errors=retry_errors, progress=True
+    )
+    records = [r for r in load_records(out) if isinstance(r.get("trial"), int) and r["trial"] < trials]
+    report = write_report(summary, records, out)
+    _print_summary(summary)
+    console.print(f"wrote {out / 'summary.json'} and {report}", highlight=False)
+    if as_json:
+        emit_json(summary)
 
 
 def register(app: typer.Typer) -> None:
     """Add this module's top-level commands to the root app."""
+    app.command("campaign")(campaign)

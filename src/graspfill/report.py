@@ -1,0 +1,384 @@
+"""Campaign report: a self-contained report.html (tables + base64 PNG plots) and the per-run rich table.
+
+The plots are drawn with matplotlib's Agg canvas on `Figure` objects (no pyplot state), so a report can be written
+from any process or thread without a display. The paper's reference numbers are shown beside ours, labelled as
+the paper's; they come from a physical UR3 cell, ours from the simulated one.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import math
+from pathlib import Path
+from typing import Any
+
+from rich.table import Table
+
+from graspfill._runtime import configure
+from graspfill.campaign import (
+    BREAKDOWNS,
+    FILL_CENTRE_LIMIT_MM,
+    FILL_DEPTH_LIMIT_MM,
+    GRASP_OFFSET_LIMIT_MM,
+    PAPER_REFERENCE,
+    PROJECT_TARGETS,
+)
+
+REPORT_FILE = "report.html"
+
+
+# ----------------------------------------------------------------------------------------------------------- format
+def _pct(value: Any) -> str:
+    return "–" if not isinstance(value, int | float) or isinstance(value, bool) else f"{100 * value:.1f}%"
+
+
+def _num(value: Any, digits: int = 2) -> str:
+    if not isinstance(value, int | float) or isinstance(value, bool) or not math.isfinite(value):
+        return "–"
+    return f"{value:.{digits}f}"
+
+
+def _ci(interval: Any) -> str:
+    if not interval or len(interval) != 2:
+        return "–"
+    return f"{100 * interval[0]:.1f}–{100 * interval[1]:.1f}%"
+
+
+def _ok(value: Any) -> str:
+    return "yes" if value else "no"
+
+
+# ----------------------------------------------------------------------------------------------------------- run table
+def render_run_summary(record: dict[str, Any]) -> Table:
+    """One row per cartridge of a run record (run.json), for `graspfill run` to print; totals in the caption."""
+    conditions = record.get("conditions") or {}
+    title = f"{record.get('scenario', 'run')} · seed {record.get('seed', '?')}"
+    if conditions:
+        title += (
+            f" · face {conditions.get('face_color', '?')}, tilt {_num(conditions.get('tilt_deg'), 1)}°,"
+            f" {_num(conditions.get('lux'), 0)} lux"
+        )
+    table = Table(title=title)
+    for name, justify in (
+        ("#", "right"),
+        ("colour", "left"),
+        ("Ø mm", "right"),
+        ("hole", "left"),
+        ("grasp", "center"),
+        ("offset mm", "right"),
+        ("fill", "center"),
+        ("depth err mm", "right"),
+        ("centre err mm", "right"),
+        ("retries", "right"),
+        ("cycle s", "right"),
+        ("compute s", "right"),
+        ("reason", "left"),
+    ):
+        table.add_column(name, justify=justify)  # type: ignore[arg-type]
+    cartridges = [c for c in record.get("cartridges") or [] if isinstance(c, dict)]
+    for row, c in enumerate(cartridges):
+        grasped = bool(c.get("grasp_ok"))
+        filled = grasped and bool(c.get("fill_ok"))
+        table.add_row(
+            str(c.get("index", row)),
+            str(c.get("color", "–")),
+            _num(c.get("diameter_mm"), 0),
+            str(c.get("hole") or "–"),
+            "[green]ok[/]" if grasped else "[red]fail[/]",
+            _num(c.get("grasp_offset_mm"), 1),
+            "[green]ok[/]" if filled else "[red]fail[/]",
+            _num(c.get("depth_error_mm"), 1),
+            _num(c.get("centre_error_mm"), 1),
+            str(c.get("retries", "–")),
+            _num(c.get("cycle_s"), 1),
+            _num(c.get("compute_s"), 2),
+            str(c.get("reason") or ""),
+        )
+    n = len(cartridges)
+    grasps = sum(bool(c.get("grasp_ok")) for c in cartridges)
+    fills = sum(bool(c.get("grasp_ok")) and bool(c.get("fill_ok")) for c in cartridges)
+    caption = f"grasped {grasps}/{n}, filled {fills}/{n}"
+    if record.get("wall_s") is not None:
+        caption += f", wall {_num(record.get('wall_s'), 1)} s"
+    if record.get("error"):
+        caption += f" — error: {record['error']}"
+    table.caption = caption
+    return table
+
+
+# ----------------------------------------------------------------------------------------------------------- plots
+def _png(fig: Any) -> str:
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=100, bbox_inches="tight")
+    return base64.b64encode(buffer.getvalue()).decode("ascii")
+
+
+def _figure(width: float, height: float) -> Any:
+    configure()  # MPLCONFIGDIR and the Agg backend before matplotlib loads
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(width, height))
+
+
+def plot_rates_by_condition(summary: dict[str, Any]) -> str:
+    """Grouped bars (grasp, fill) for every breakdown; base64 PNG."""
+    breakdowns = summary.get("breakdowns") or {}
+    names = [name for name in BREAKDOWNS if breakdowns.get(name)]
+    cols = 3
+    rows = max(1, math.ceil(len(names) / cols))
+    fig = _figure(4.2 * cols, 3.2 * rows)
+    for k, name in enumerate(names):
+        ax = fig.add_subplot(rows, cols, k + 1)
+        table = breakdowns[name]
+        x = range(len(table))
+        grasp = [100 * (row.get("grasp_success_rate") or 0.0) for row in table]
+        fill = [100 * (row.get("fill_success_rate") or 0.0) for row in table]
+        ax.bar([i - 0.2 for i in x], grasp, width=0.4, label="grasp", color="#4c72b0")
+        ax.bar([i + 0.2 for i in x], fill, width=0.4, label="grasp + fill", color="#55a868")
+        ax.set_xticks(list(x), [f"{row['value']}\n(n={row['attempts']})" for row in table], fontsize=8)
+        ax.set_ylim(0, 105)
+        ax.set_ylabel("success %")
+        ax.set_title(BREAKDOWNS[name][0], fontsize=10)
+        ax.axhline(100 * PAPER_REFERENCE["grasp_success_rate"], color="#4c72b0", ls=":", lw=1)
+        ax.axhline(100 * PAPER_REFERENCE["fill_success_rate"], color="#55a868", ls=":", lw=1)
+        if k == 0:
+            ax.legend(fontsize=8, loc="lower left", title="dotted: paper", title_fontsize=7)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def plot_cycle_histogram(records: list[dict[str, Any]], summary: dict[str, Any]) -> str:
+    """Histogram of simulated cycle time per cartridge, mean and median marked; base64 PNG."""
+    cycles = [c["cycle_s"] for c in _cartridges(records) if _finite(c.get("cycle_s"))]
+    fig = _figure(6.0, 3.4)
+    ax = fig.add_subplot(1, 1, 1)
+    if cycles:
+        ax.hist(cycles, bins=min(30, max(5, len(cycles) // 3)), color="#8172b2", alpha=0.85)
+        for key, style in (("mean_cycle_s", "-"), ("median_cycle_s", "--")):
+            value = summary.get(key)
+            if _finite(value):
+                ax.axvline(value, color="k", ls=style, lw=1, label=f"{key.split('_')[0]} {value:.1f} s")
+        ax.legend(fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no cycle times recorded", ha="center", va="center", transform=ax.transAxes)
+    ax.set_xlabel("simulated cycle time per cartridge (s)")
+    ax.set_ylabel("cartridges")
+    ax.set_title(f"Cycle time (paper: {PAPER_REFERENCE['mean_cycle_s']:.2f} s per full cycle)", fontsize=10)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def plot_error_scatter(records: list[dict[str, Any]]) -> str:
+    """Depth error vs centre error of every grasped cartridge, with the ±2 mm / ±5 mm fill criteria; base64 PNG."""
+    points = [
+        (c["depth_error_mm"], c["centre_error_mm"], bool(c.get("fill_ok")))
+        for c in _cartridges(records)
+        if c.get("grasp_ok") and _finite(c.get("depth_error_mm")) and _finite(c.get("centre_error_mm"))
+    ]
+    fig = _figure(5.4, 4.2)
+    ax = fig.add_subplot(1, 1, 1)
+    for ok, colour, label in ((True, "#55a868", "fill ok"), (False, "#c44e52", "fill failed")):
+        xs = [p[0] for p in points if p[2] == ok]
+        ys = [p[1] for p in points if p[2] == ok]
+        if xs:
+            ax.scatter(xs, ys, s=14, color=colour, label=label, alpha=0.8)
+    d, r = FILL_DEPTH_LIMIT_MM, FILL_CENTRE_LIMIT_MM
+    negative_centre = any(p[1] < 0 for p in points)
+    lower = -r if negative_centre else 0.0
+    ax.plot([-d, d, d, -d, -d], [lower, lower, r, r, lower], color="k", lw=1, ls="--", label="fill criteria")
+    ax.axvline(-d, color="k", lw=0.5, alpha=0.4)
+    ax.axvline(d, color="k", lw=0.5, alpha=0.4)
+    ax.axhline(r, color="k", lw=0.5, alpha=0.4)
+    if negative_centre:
+        ax.axhline(-r, color="k", lw=0.5, alpha=0.4)
+    ax.set_xlabel(f"depth error (mm), criterion ±{d:g}")
+    ax.set_ylabel(f"centre error (mm), criterion ±{r:g}")
+    ax.set_title("Fill accuracy of grasped cartridges", fontsize=10)
+    if not points:
+        ax.text(0.5, 0.5, "no grasped cartridges", ha="center", va="center", transform=ax.transAxes)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def _finite(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _cartridges(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [c for r in records if "error" not in r for c in (r.get("cartridges") or []) if isinstance(c, dict)]
+
+
+# ----------------------------------------------------------------------------------------------------------- html
+_STYLE = """
+body{font-family:system-ui,-apple-system,Segoe UI,sans-serif;margin:2em auto;max-width:1200px;color:#222}
+table{border-collapse:collapse;margin:0.6em 0 1.4em}
+th,td{border:1px solid #ccc;padding:3px 9px;text-align:right}
+th{background:#f2f2f2} td:first-child,th:first-child{text-align:left}
+.paper{color:#7a4b00} .note{color:#555;font-size:0.9em} img{max-width:100%}
+"""
+
+
+def _table(headers: list[str], rows: list[list[str]], classes: list[str] | None = None) -> str:
+    classes = classes or [""] * len(headers)
+    head = "".join(
+        f'<th class="{html.escape(cls)}">{html.escape(h)}</th>' if cls else f"<th>{html.escape(h)}</th>"
+        for h, cls in zip(headers, classes, strict=True)
+    )
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(str(v))}</td>" for v in row) + "</tr>" for row in rows)
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def _headline(summary: dict[str, Any]) -> str:
+    rows = [
+        [
+            "Grasp success",
+            _pct(summary.get("grasp_success_rate")),
+            _ci(summary.get("grasp_success_ci95")),
+            _pct(PAPER_REFERENCE["grasp_success_rate"]),
+            f"≥ {_pct(PROJECT_TARGETS['grasp_success_rate'])}",
+        ],
+        [
+            "Fill success (grasp and fill)",
+            _pct(summary.get("fill_success_rate")),
+            _ci(summary.get("fill_success_ci95")),
+            _pct(PAPER_REFERENCE["fill_success_rate"]),
+            f"≥ {_pct(PROJECT_TARGETS['fill_success_rate'])}",
+        ],
+        [
+            "Mean cycle (s)",
+            _num(summary.get("mean_cycle_s")),
+            "",
+            _num(PAPER_REFERENCE["mean_cycle_s"]),
+            f"≤ {PROJECT_TARGETS['mean_cycle_s']:g}",
+        ],
+        ["Median cycle (s)", _num(summary.get("median_cycle_s")), "", "", ""],
+        [
+            "Mean compute per cycle (s, wall)",
+            _num(summary.get("mean_compute_s"), 3),
+            "",
+            "",
+            f"≤ {PROJECT_TARGETS['mean_compute_s']:g}",
+        ],
+    ]
+    return _table(
+        ["", "Ours (simulated cell)", "Wilson 95% CI", "Paper (UR3 cell)", "Project target"],
+        rows,
+        ["", "", "", "paper", ""],
+    )
+
+
+def _counts(summary: dict[str, Any]) -> str:
+    calibration = summary.get("calibration") or {}
+    rows = [
+        ["Trials", str(summary.get("n_trials", 0))],
+        ["Trials that raised an error", str(summary.get("n_errors", 0))],
+        ["Cartridge attempts", str(summary.get("n_attempts", 0))],
+        ["Grasp successes", str(summary.get("n_grasp_successes", 0))],
+        ["Fill successes", str(summary.get("n_fill_successes", 0))],
+        ["Mean retries per cartridge", _num(summary.get("mean_retries"))],
+        ["Mean grasp offset (mm)", _num(summary.get("mean_grasp_offset_mm"))],
+        ["Mean |depth error| (mm)", _num(summary.get("mean_abs_depth_error_mm"))],
+        ["Mean centre error (mm)", _num(summary.get("mean_centre_error_mm"))],
+        ["Hand-eye translation error (mm, mean)", _num(calibration.get("mean_translation_error_mm"), 3)],
+        ["Hand-eye rotation error (deg, mean)", _num(calibration.get("mean_rotation_error_deg"), 3)],
+        ["Wall time per trial (s, mean)", _num(summary.get("mean_wall_s_per_trial"), 1)],
+    ]
+    return _table(["Quantity", "Value"], rows)
+
+
+def _breakdown_tables(summary: dict[str, Any]) -> str:
+    parts = []
+    for name, (title, _, _) in BREAKDOWNS.items():
+        table = (summary.get("breakdowns") or {}).get(name) or []
+        if not table:
+            continue
+        rows = [
+            [
+                row["value"],
+                str(row["attempts"]),
+                _pct(row.get("grasp_success_rate")),
+                _pct(row.get("fill_success_rate")),
+                _num(row.get("mean_cycle_s"), 1),
+            ]
+            for row in table
+        ]
+        parts.append(f"<h3>By {html.escape(title.lower())}</h3>")
+        parts.append(_table([title, "Attempts", "Grasp success", "Fill success", "Mean cycle (s)"], rows))
+    return "\n".join(parts)
+
+
+def _trial_table(records: list[dict[str, Any]]) -> str:
+    rows = []
+    for r in records:
+        carts = [c for c in r.get("cartridges") or [] if isinstance(c, dict)]
+        conditions = r.get("conditions") or {}
+        rows.append(
+            [
+                str(r.get("trial", "")),
+                str(r.get("seed", "")),
+                str(conditions.get("face_color", "–")),
+                _num(conditions.get("tilt_deg"), 1),
+                _num(conditions.get("lux"), 0),
+                f"{sum(bool(c.get('grasp_ok')) for c in carts)}/{len(carts)}",
+                f"{sum(bool(c.get('grasp_ok')) and bool(c.get('fill_ok')) for c in carts)}/{len(carts)}",
+                _num(r.get("wall_s"), 1),
+                str(r.get("error") or ""),
+            ]
+        )
+    return _table(["Trial", "Seed", "Face", "Tilt (deg)", "Lux", "Grasped", "Filled", "Wall (s)", "Error"], rows)
+
+
+def write_report(summary: dict[str, Any], records: list[dict[str, Any]], out_dir: str | Path) -> Path:
+    """Write out_dir/report.html (self-contained) and return its path."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    campaign = summary.get("campaign") or {}
+    reasons = summary.get("failure_reasons") or {}
+    reason_html = (
+        _table(["Skip / failure reason", "Cartridges"], [[k, str(v)] for k, v in reasons.items()]) if reasons else ""
+    )
+    images = {
+        "rates": plot_rates_by_condition(summary),
+        "cycles": plot_cycle_histogram(records, summary),
+        "errors": plot_error_scatter(records),
+    }
+    criteria = (
+        f"A grasp succeeds when, after the lift, the cartridge axis lies within ±{GRASP_OFFSET_LIMIT_MM:g} mm of the "
+        f"gripper's centre axis. A fill succeeds when the grasp succeeded and the cartridge ends within "
+        f"±{FILL_DEPTH_LIMIT_MM:g} mm of the target depth with its axis within ±{FILL_CENTRE_LIMIT_MM:g} mm of the "
+        "hole centre. Both rates are over all cartridge attempts, skipped cartridges included (the paper's combined "
+        "rate). Intervals are Wilson score 95% intervals."
+    )
+    title = f"graspfill campaign — {campaign.get('scenario_path', '')}"
+    # Every value below comes from the summary/records and is escaped; the images are base64 (no markup).
+    document = f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)}</title><style>{_STYLE}</style></head>
+<body>
+<h1>{html.escape(title)}</h1>
+<p class="note">{summary.get("n_trials", 0)} trials, first seed {html.escape(str(campaign.get("seed", "?")))}.
+Ours are measured in the simulated MuJoCo cell; the <span class="paper">paper's numbers</span> (Tables 7-9 and the
+result analysis) are from its physical UR3 cell and are shown for reference only.</p>
+<h2>Headline</h2>
+{_headline(summary)}
+<p class="note">{html.escape(criteria)}</p>
+{_counts(summary)}
+<h2>Success by condition (the form of the paper's Tables 7-9)</h2>
+<img alt="success rates by condition" src="data:image/png;base64,{images["rates"]}">
+{_breakdown_tables(summary)}
+{reason_html}
+<h2>Cycle time</h2>
+<img alt="cycle time histogram" src="data:image/png;base64,{images["cycles"]}">
+<h2>Fill accuracy</h2>
+<img alt="depth vs centre error" src="data:image/png;base64,{images["errors"]}">
+<h2>Trials</h2>
+{_trial_table(records)}
+</body></html>
+"""
+    path = out / REPORT_FILE
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(document, encoding="utf-8")
+    tmp.replace(path)
+    return path

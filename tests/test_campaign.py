@@ -1,0 +1,264 @@
+"""Campaign: resumable trials, error isolation, spawned workers and the summary numbers (hand-checked)."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import types
+from pathlib import Path
+from typing import Any
+
+import pytest
+from typer.testing import CliRunner
+
+from graspfill._runtime import cpu_threads
+from graspfill.campaign import (
+    inclination_bin,
+    lighting_bin,
+    load_records,
+    read_record,
+    run_campaign,
+    summarize,
+    trial_dir,
+    wilson_interval,
+)
+from graspfill.errors import ConfigError
+
+SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "field.yaml"
+
+
+def fake_run(
+    scenario_path: str,
+    seed: int,
+    out_dir: Path,
+    log_dir: str,
+    fail_seed: int | None = None,
+    interrupt_flag: str | None = None,
+) -> dict[str, Any]:
+    """A deterministic stand-in for graspfill.runner.run_job; every call is logged to a file (one line per call)."""
+    with open(Path(log_dir) / "calls.log", "a", encoding="utf-8") as log:
+        log.write(f"{seed}\n")
+    if interrupt_flag is not None and Path(interrupt_flag).exists():
+        Path(interrupt_flag).unlink()
+        raise KeyboardInterrupt
+    if seed == fail_seed:
+        raise ValueError(f"simulated failure at seed {seed}")
+    cartridges = [
+        {
+            "index": k,
+            "color": ("yellow", "off-white")[k % 2],
+            "diameter_mm": 32.0,
+            "grasp_ok": (seed + k) % 3 != 0,
+            "fill_ok": seed % 2 == 0,
+            "depth_error_mm": 0.1 * seed,
+            "centre_error_mm": 1.0,
+            "cycle_s": 10.0 + seed,
+            "compute_s": 0.1,
+            "reason": None if (seed + k) % 3 else "grasp failed",
+        }
+        for k in range(2)
+    ]
+    return {
+        "scenario": "field",
+        "seed": seed,
+        "conditions": {"face_color": "silver-gray", "tilt_deg": 10.0 * seed, "lux": 80.0 + 15 * seed},
+        "cartridges": cartridges,
+        "pid": os.getpid(),
+        "threads": os.environ.get("GRASPFILL_THREADS"),
+    }
+
+
+def _calls(log_dir: Path) -> list[int]:
+    path = log_dir / "calls.log"
+    return [int(line) for line in path.read_text().split()] if path.exists() else []
+
+
+def test_interrupted_campaign_resumes_without_redoing_finished_trials(tmp_path: Path) -> None:
+    out = tmp_path / "camp"
+    flag = tmp_path / "stop"
+    kwargs = {"log_dir": str(tmp_path), "interrupt_flag": str(flag)}
+    # Trial 0 finishes, then the flag interrupts trial 1 like a Ctrl-C.
+    run_campaign(SCENARIO, 1, 100, 0, out, fake_run, kwargs, progress=False)
+    flag.touch()
+    with pytest.raises(KeyboardInterrupt):
+        run_campaign(SCENARIO, 3, 100, 0, out, fake_run, kwargs, progress=False)
+    assert read_record(trial_dir(out, 0) / "run.json") is not None
+    assert not (trial_dir(out, 1) / "run.json").exists()
+    assert _calls(tmp_path) == [100, 101]
+
+    # A half-written record of trial 2 (a crash mid-write without the atomic rename) is redone, not trusted.
+    trial_dir(out, 2).mkdir(parents=True)
+    (trial_dir(out, 2) / "run.json").write_text('{"seed": 102, "cartri')
+    summary = run_campaign(SCENARIO, 3, 100, 0, out, fake_run, kwargs, progress=False)
+    assert _calls(tmp_path) == [100, 101, 101, 102]  # seed 100 ran once in all
+    assert summary["n_trials"] == 3 and summary["campaign"]["resumed_trials"] == 1
+    assert [r["seed"] for r in load_records(out)] == [100, 101, 102]
+    assert json.loads((out / "summary.json").read_text())["n_attempts"] == 6
+
+    # Everything done: a further call runs nothing.
+    run_campaign(SCENARIO, 3, 100, 0, out, fake_run, kwargs, progress=False)
+    assert len(_calls(tmp_path)) == 4
+
+
+def test_failed_trial_is_recorded_and_the_rest_finish(tmp_path: Path) -> None:
+    out = tmp_path / "camp"
+    failing = {"log_dir": str(tmp_path), "fail_seed": 11}
+    summary = run_campaign(SCENARIO, 3, 10, 0, out, fake_run, failing, progress=False)
+    failed = read_record(trial_dir(out, 1) / "run.json")
+    assert failed is not None and failed["error"] == "ValueError: simulated failure at seed 11"
+    assert "Traceback" in failed["traceback"]
+    assert summary["n_trials"] == 3 and summary["n_errors"] == 1 and summary["n_attempts"] == 4
+    assert summary["errors"] == [{"trial": 1, "seed": 11, "error": failed["error"]}]
+    # Error records are kept on resume unless asked to retry them.
+    run_campaign(SCENARIO, 3, 10, 0, out, fake_run, {"log_dir": str(tmp_path)}, progress=False)
+    assert _calls(tmp_path) == [10, 11, 12]
+    summary = run_campaign(
+        SCENARIO, 3, 10, 0, out, fake_run, {"log_dir": str(tmp_path)}, retry_errors=True, progress=False
+    )
+    assert _calls(tmp_path) == [10, 11, 12, 11] and summary["n_errors"] == 0
+
+
+def test_spawned_workers_run_trials_with_their_thread_share(tmp_path: Path) -> None:
+    out = tmp_path / "camp"
+    summary = run_campaign(SCENARIO, 3, 0, 2, out, fake_run, {"log_dir": str(tmp_path), "fail_seed": 2}, progress=False)
+    records = load_records(out)
+    assert [r["trial"] for r in records] == [0, 1, 2]
+    assert summary["n_errors"] == 1 and "simulated failure" in records[2]["error"]
+    finished = records[:2]
+    assert all(r["pid"] != os.getpid() for r in finished)
+    assert all(r["threads"] == str(max(1, cpu_threads() // 2)) for r in finished)
+    assert sorted(_calls(tmp_path)) == [0, 1, 2]
+
+
+def test_resume_refuses_another_campaigns_folder(tmp_path: Path) -> None:
+    out = tmp_path / "camp"
+    run_campaign(SCENARIO, 1, 5, 0, out, fake_run, {"log_dir": str(tmp_path)}, progress=False)
+    with pytest.raises(ConfigError, match="seed 5"):
+        run_campaign(SCENARIO, 1, 6, 0, out, fake_run, {"log_dir": str(tmp_path)}, progress=False)
+
+
+def _cart(color: str, diameter: float, grasp: bool, fill: bool, cycle: float, compute: float) -> dict[str, Any]:
+    return {
+        "color": color,
+        "diameter_mm": diameter,
+        "hole_diameter_mm": 45.0,
+        "grasp_ok": grasp,
+        "fill_ok": fill,
+        "cycle_s": cycle,
+        "compute_s": compute,
+        "depth_error_mm": -0.5 if grasp else None,
+        "centre_error_mm": 1.5 if grasp else None,
+        "reason": None if grasp else "no grasp found",
+    }
+
+
+def hand_records() -> list[dict[str, Any]]:
+    """Two finished runs and one error; the numbers in test_summary_numbers are worked out from these by hand."""
+    return [
+        {
+            "trial": 0,
+            "seed": 0,
+            "conditions": {"face_color": "silver-gray", "tilt_deg": 5.0, "lux": 100.0},
+            "cartridges": [
+                _cart("yellow", 32.0, True, True, 10.0, 0.2),
+                _cart("off-white", 32.0, True, False, 14.0, 0.3),
+            ],
+            "calibration": {"translation_error_mm": 0.2, "rotation_error_deg": 0.04},
+            "wall_s": 30.0,
+        },
+        {
+            "trial": 1,
+            "seed": 1,
+            "conditions": {"face_color": "yellow", "tilt_deg": -20.0, "lux": 130.0},
+            "cartridges": [
+                _cart("yellow", 25.0, False, True, 6.0, 0.1),  # fill_ok without a grasp must not count
+                _cart("yellow", 25.0, True, True, 12.0, 0.2),
+            ],
+            "calibration": {"translation_error_mm": 0.4, "rotation_error_deg": 0.06},
+            "wall_s": 50.0,
+        },
+        {"trial": 2, "seed": 2, "error": "SimulationError: boom", "cartridges": []},
+    ]
+
+
+def test_summary_numbers() -> None:
+    s = summarize(hand_records())
+    assert (s["n_trials"], s["n_errors"], s["n_attempts"]) == (3, 1, 4)
+    assert s["grasp_success_rate"] == pytest.approx(0.75)
+    assert s["fill_success_rate"] == pytest.approx(0.5)
+    assert s["mean_cycle_s"] == pytest.approx(10.5)
+    assert s["median_cycle_s"] == pytest.approx(11.0)
+    assert s["mean_compute_s"] == pytest.approx(0.2)
+    assert s["mean_abs_depth_error_mm"] == pytest.approx(0.5)
+    assert s["calibration"]["mean_translation_error_mm"] == pytest.approx(0.3)
+    assert s["failure_reasons"] == {"no grasp found": 1}
+    assert s["grasp_success_ci95"] == pytest.approx((0.3006, 0.9544), abs=1e-3)  # Wilson, 3 of 4
+
+    by = s["breakdowns"]
+    colour = {row["value"]: row for row in by["cartridge_color"]}
+    assert colour["off-white"]["attempts"] == 1 and colour["off-white"]["fill_success_rate"] == 0.0
+    assert colour["yellow"]["grasp_success_rate"] == pytest.approx(2 / 3)
+    assert colour["yellow"]["fill_success_rate"] == pytest.approx(2 / 3)
+    assert colour["yellow"]["mean_cycle_s"] == pytest.approx(28 / 3)
+    assert [(r["value"], r["attempts"], r["grasp_success_rate"]) for r in by["cartridge_diameter_mm"]] == [
+        ("25", 2, 0.5),
+        ("32", 2, 1.0),
+    ]
+    assert [(r["value"], r["fill_success_rate"]) for r in by["face_color"]] == [("silver-gray", 0.5), ("yellow", 0.5)]
+    assert [r["value"] for r in by["inclination_deg"]] == ["0-15", "15-30"]
+    assert [r["value"] for r in by["lighting_lux"]] == ["90-120", ">120"]
+
+
+def test_wilson_and_bins() -> None:
+    assert wilson_interval(0, 0) is None
+    low, high = wilson_interval(10, 10)
+    assert high == pytest.approx(1.0) and low == pytest.approx(10 / (10 + 1.959963984540054**2))
+    assert [inclination_bin(v) for v in (0, 14.9, 15, 29.9, 30, 45, 50, None)] == [
+        "0-15",
+        "0-15",
+        "15-30",
+        "15-30",
+        "30-45",
+        "30-45",
+        ">45",
+        "unknown",
+    ]
+    assert [lighting_bin(v) for v in (89.9, 90, 120, 120.1, "x")] == ["<90", "90-120", "90-120", ">120", "unknown"]
+
+
+def test_cli_campaign_with_a_runner(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from graspfill.cli.main import app
+
+    runner_module = types.ModuleType("graspfill.runner")
+
+    def run_job(scenario_path: str, seed: int, out_dir: Path, calib: Path | None = None) -> dict[str, Any]:
+        record = fake_run(scenario_path, seed, out_dir, log_dir=str(tmp_path))
+        record["calib"] = str(calib)
+        return record
+
+    runner_module.run_job = run_job  # type: ignore[attr-defined]
+    monkeypatch.setitem(sys.modules, "graspfill.runner", runner_module)
+    calib = tmp_path / "calib.yaml"
+    calib.write_text("{}\n")
+    out = tmp_path / "camp"
+    args = ["campaign", "--scenario", str(SCENARIO), "--trials", "2", "--seed", "3", "--workers", "0"]
+    result = CliRunner().invoke(app, [*args, "--out", str(out), "--calib", str(calib), "--json"])
+    assert result.exit_code == 0, result.output
+    printed = json.loads(result.stdout[result.stdout.index("{") :])
+    assert printed["n_trials"] == 2 and printed == json.loads((out / "summary.json").read_text())
+    assert (out / "report.html").is_file()
+    assert read_record(trial_dir(out, 0) / "run.json")["calib"] == str(calib)
+
+    # An option the runner does not take is refused before anything runs.
+    result = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "b"), "--remote", "localhost:50051"])
+    assert result.exit_code != 0 and "--remote" in str(result.exception)
+
+
+def test_cli_campaign_without_runner_says_so(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from graspfill.cli.main import app
+
+    monkeypatch.setitem(sys.modules, "graspfill.runner", None)  # makes `import graspfill.runner` fail
+    result = CliRunner().invoke(app, ["campaign", "--scenario", str(SCENARIO), "--out", str(tmp_path / "c")])
+    assert isinstance(result.exception, ConfigError)
+    assert "graspfill.runner.run_job" in str(result.exception)
