@@ -183,3 +183,17 @@ def test_too_few_detections_raise_with_advice() -> None:
 def test_unknown_method_is_a_calibration_error() -> None:
     with pytest.raises(CalibrationError, match="unknown hand-eye method"):
         solve_handeye([np.eye(4)] * 3, [np.eye(4)] * 3, "magic")
+
+
+def test_views_can_keep_away_from_an_obstacle() -> None:
+    face = np.array([0.42, 0.0, 0.2])
+    poses = plan_views(BOARD_CENTER, 12, T_TOOL_CAMERA_TRUE, rng=np.random.default_rng(7), avoid_toward=face)
+    toward = face[:2] - np.asarray(BOARD_CENTER)[:2]
+    for T in poses:
+        camera = (T @ T_TOOL_CAMERA_TRUE)[:3, 3]
+        assert np.dot(camera[:2] - np.asarray(BOARD_CENTER)[:2], toward) <= 1e-9
+    # Still enough rotation spread to solve.
+    T_base_board = board_pose_in_base(BOARD_CENTER, SPEC)
+    boards = [invert(compose(T, T_TOOL_CAMERA_TRUE)) @ T_base_board for T in poses]
+    t_err, _ = mount_error(solve_handeye(poses, boards, "park"), T_TOOL_CAMERA_TRUE)
+    assert t_err < 0.01

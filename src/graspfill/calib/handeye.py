@@ -12,6 +12,7 @@ z pointing down (`board_pose_in_base`).
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -21,7 +22,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from graspfill.config import CalibrationResult, CharucoSpec
-from graspfill.errors import CalibrationError, InputError
+from graspfill.errors import CalibrationError, InputError, UnreachableError
 from graspfill.frames import Intrinsics, Matrix4, compose, invert, look_at, make_transform
 from graspfill.interfaces import Camera, RGBDFrame, Robot
 
@@ -115,6 +116,13 @@ def detect_board(
     return BoardDetection(T_camera_board=T, n_corners=len(ids), reprojection_error_px=error)
 
 
+def _away_up(center: Sequence[float]) -> NDArray[np.float64]:
+    """Image "up" pointing away from the robot base, so the flange is never twisted back over itself."""
+    c = np.asarray(center, dtype=float)
+    away = c[:2] / (np.linalg.norm(c[:2]) or 1.0)
+    return np.array([away[0], away[1], 0.0])
+
+
 def plan_views(
     board_center: Sequence[float],
     n: int,
@@ -123,8 +131,12 @@ def plan_views(
     tilt_range_deg: tuple[float, float] = (15.0, 35.0),
     roll_range_deg: float = 30.0,
     rng: np.random.Generator | None = None,
+    avoid_toward: Sequence[float] | None = None,
 ) -> list[Matrix4]:
     """Flange poses whose camera (on the nominal mount) looks at the board from a spread of directions.
+
+    `avoid_toward` is a point (e.g. the tunnel face) the views must not lean towards: the cameras then stay in
+    the half-circle of azimuths turned away from it, so the hand never reaches over the board into it.
 
     The cameras sit on a spherical cap over the board: azimuths spread evenly around it (golden-angle steps, so
     any prefix of the list is spread too), tilt from the vertical and distance drawn from the ranges, and a roll
@@ -134,14 +146,15 @@ def plan_views(
         raise CalibrationError(f"hand-eye calibration needs at least 3 views, {n} were asked for")
     rng = rng if rng is not None else np.random.default_rng(0)
     center = np.asarray(board_center, dtype=float)
-    # Image "up" points away from the robot base, so the flange is never twisted back over itself.
-    away = center[:2] / (np.linalg.norm(center[:2]) or 1.0)
-    up = np.array([away[0], away[1], 0.0])
+    up = _away_up(center)
     poses = []
-    golden = np.pi * (3.0 - np.sqrt(5.0))
-    offset = rng.uniform(0, 2 * np.pi)
+    golden = (3.0 - np.sqrt(5.0)) / 2.0  # golden-angle step as a fraction of the arc
+    start, arc = rng.uniform(0, 2 * np.pi), 2 * np.pi
+    if avoid_toward is not None:
+        toward = np.asarray(avoid_toward, dtype=float)[:2] - center[:2]
+        start, arc = float(np.arctan2(toward[1], toward[0])) + np.pi / 2, np.pi
     for i in range(n):
-        azimuth = offset + i * golden
+        azimuth = start + arc * ((0.5 + i * golden) % 1.0)
         tilt = np.deg2rad(rng.uniform(*tilt_range_deg))
         distance = rng.uniform(*distance_range)
         direction = np.array([np.sin(tilt) * np.cos(azimuth), np.sin(tilt) * np.sin(azimuth), np.cos(tilt)])
@@ -168,16 +181,28 @@ def collect_views(
     spec: CharucoSpec,
     speed: float = 0.25,
     acceleration: float = 1.2,
+    via: Matrix4 | None = None,
 ) -> list[View]:
-    """Visit the poses (skipping unreachable ones), capture and detect the board at each.
+    """Visit the poses, capture and detect the board at each.
 
-    The flange pose is the one stamped on the frame at capture, not the commanded one.
+    A pose that is unreachable, or whose straight path from the last one is not (a singularity on the way), is
+    tried again through `via` (a pose over the board) and skipped if that fails too. The flange pose recorded is
+    the one stamped on the frame at capture, not the commanded one.
     """
     views = []
     for T in poses:
         if not robot.is_reachable(T):
             continue
-        robot.move_linear(T, speed, acceleration)
+        try:
+            robot.move_linear(T, speed, acceleration)
+        except UnreachableError:
+            if via is None:
+                continue
+            try:
+                robot.move_linear(via, speed, acceleration)
+                robot.move_linear(T, speed, acceleration)
+            except UnreachableError:
+                continue
         if robot.is_protective_stopped():
             raise CalibrationError("the robot reported a protective stop during calibration: clear it and retry")
         frame = camera.capture()
@@ -293,21 +318,36 @@ def calibrate(
     T_tool_camera_nominal: Matrix4 = NOMINAL_T_TOOL_CAMERA,
     speed: float = 0.25,
     acceleration: float = 1.2,
+    plan_distance_range: tuple[float, float] = (0.22, 0.32),
+    tilt_range_deg: tuple[float, float] = (15.0, 35.0),
+    avoid_toward: Sequence[float] | None = None,
 ) -> CalibrationResult:
     """Plan views over the board, visit them, detect the board and solve for T_tool_camera.
 
-    The arm returns to where it started. Raises CalibrationError when too few views see the board or the views
+    The arm returns to where it started. `avoid_toward` keeps the views on the side of the board away from an
+    obstacle (pass the cell's face centre). Raises CalibrationError when too few views see the board or the views
     do not rotate enough to determine the mount.
     """
     start = robot.tool_pose()
-    poses = plan_views(board_center, n_views, T_tool_camera_nominal, rng=rng)
+    poses = plan_views(
+        board_center,
+        n_views,
+        T_tool_camera_nominal,
+        plan_distance_range,
+        tilt_range_deg,
+        rng=rng,
+        avoid_toward=avoid_toward,
+    )
     reachable = sum(robot.is_reachable(T) for T in poses)
     if reachable < 3:
         raise CalibrationError(
             f"only {reachable} of {n_views} calibration views are reachable: move the board closer to the arm"
         )
-    views = collect_views(robot, camera, poses, spec, speed, acceleration)
-    if robot.is_reachable(start):
+    distance = float(np.mean(plan_distance_range))
+    above = np.asarray(board_center, dtype=float) + np.array([0.0, 0.0, distance])
+    hover = look_at(above, board_center, _away_up(board_center))
+    views = collect_views(robot, camera, poses, spec, speed, acceleration, via=hover @ invert(T_tool_camera_nominal))
+    with contextlib.suppress(UnreachableError):  # calibration is done; if the way back is blocked, the caller moves on
         robot.move_linear(start, speed, acceleration)
     return solve_from_views(views, method, n_planned=n_views)
 
