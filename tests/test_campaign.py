@@ -254,6 +254,12 @@ def test_cli_campaign_with_a_runner(tmp_path: Path, monkeypatch: pytest.MonkeyPa
     result = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "b"), "--remote", "localhost:50051"])
     assert result.exit_code != 0 and "--remote" in str(result.exception)
 
+    # Every trial failing is a non-zero exit, after the files are written.
+    runner_module.run_job = lambda **kwargs: 1 / 0  # type: ignore[attr-defined]
+    result = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "d")])
+    assert "all 2 trials failed; first: ZeroDivisionError" in str(result.exception)
+    assert (tmp_path / "d" / "report.html").is_file()
+
 
 def test_cli_campaign_without_runner_says_so(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from graspfill.cli.main import app

@@ -141,11 +141,12 @@ def plot_rates_by_condition(summary: dict[str, Any]) -> str:
         ax.set_ylim(0, 105)
         ax.set_ylabel("success %")
         ax.set_title(BREAKDOWNS[name][0], fontsize=10)
-        ax.axhline(100 * PAPER_REFERENCE["grasp_success_rate"], color="#4c72b0", ls=":", lw=1)
-        ax.axhline(100 * PAPER_REFERENCE["fill_success_rate"], color="#55a868", ls=":", lw=1)
+        ax.axhline(100 * PAPER_REFERENCE["grasp_success_rate"], color="#4c72b0", ls=":", lw=1, label="paper grasp")
+        ax.axhline(100 * PAPER_REFERENCE["fill_success_rate"], color="#55a868", ls=":", lw=1, label="paper fill")
         if k == 0:
-            ax.legend(fontsize=8, loc="lower left", title="dotted: paper", title_fontsize=7)
-    fig.tight_layout()
+            handles, labels = ax.get_legend_handles_labels()
+            fig.legend(handles, labels, loc="upper center", ncol=4, fontsize=9, frameon=False)
+    fig.tight_layout(rect=(0, 0, 1, 0.94))  # leave the top strip for the shared legend
     return _png(fig)
 
 

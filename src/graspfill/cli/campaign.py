@@ -9,7 +9,7 @@ from typing import Any
 import typer
 
 from graspfill.cli.common import console, emit_json
-from graspfill.errors import ConfigError, InputError
+from graspfill.errors import ConfigError, GraspfillError, InputError
 
 
 def _load_run_job() -> Any:
@@ -85,7 +85,9 @@ def _print_summary(summary: dict[str, Any]) -> None:
             )
     console.print(table)
     for error in summary.get("errors", [])[:5]:
-        console.print(f"[red]trial {error['trial']} (seed {error['seed']}):[/] {error['error']}", highlight=False)
+        console.print(
+            f"[red]trial {error['trial']} (seed {error['seed']}):[/] {error['error']}", highlight=False, soft_wrap=True
+        )
 
 
 def campaign(
@@ -126,6 +128,8 @@ def campaign(
     console.print(f"wrote {out / 'summary.json'} and {report}", highlight=False)
     if as_json:
         emit_json(summary)
+    if summary["n_errors"] == summary["n_trials"]:  # nothing measured: say so through the exit code too
+        raise GraspfillError(f"all {summary['n_trials']} trials failed; first: {summary['errors'][0]['error']}")
 
 
 def register(app: typer.Typer) -> None:

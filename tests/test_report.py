@@ -1,0 +1,54 @@
+"""Report: self-contained report.html with our table values, the paper's numbers and real PNG plots."""
+
+from __future__ import annotations
+
+import base64
+import re
+from pathlib import Path
+
+from rich.console import Console
+from test_campaign import hand_records
+
+from graspfill.campaign import summarize
+from graspfill.report import render_run_summary, write_report
+
+
+def test_report_is_self_contained_with_values_and_plots(tmp_path: Path) -> None:
+    records = hand_records()
+    summary = summarize(records)
+    summary["campaign"] = {"scenario_path": "scenarios/field.yaml", "seed": 0}
+    path = write_report(summary, records, tmp_path)
+    assert path == tmp_path / "report.html"
+    text = path.read_text(encoding="utf-8")
+
+    # Our headline rates and a breakdown row (yellow: 3 attempts, 2/3 grasped), with the paper's beside them.
+    assert "75.0%" in text and "50.0%" in text and "10.50" in text
+    assert re.search(r"<td>yellow</td><td>3</td><td>66\.7%</td><td>66\.7%</td><td>9\.3</td>", text)
+    assert "87.1%" in text and "79.2%" in text and "119.67" in text and "Paper" in text
+    assert "Wilson" in text and "SimulationError: boom" in text
+
+    # Three embedded PNGs that decode, and no external resource.
+    images = re.findall(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', text)
+    assert len(images) == 3
+    for image in images:
+        assert base64.b64decode(image)[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "http://" not in text and "https://" not in text
+
+
+def test_report_with_no_finished_trial(tmp_path: Path) -> None:
+    records = [{"trial": 0, "seed": 0, "error": "ValueError: <bad> & worse", "cartridges": []}]
+    text = write_report(summarize(records), records, tmp_path).read_text()
+    assert "ValueError: &lt;bad&gt; &amp; worse" in text  # escaped, not markup
+    assert text.count("data:image/png;base64,") == 3
+
+
+def test_run_summary_table_has_a_row_per_cartridge() -> None:
+    record = hand_records()[1]
+    record["scenario"] = "field"
+    table = render_run_summary(record)
+    assert table.row_count == 2
+    console = Console(record=True, width=200)
+    console.print(table)
+    out = console.export_text()
+    assert "grasped 1/2, filled 1/2" in out
+    assert "no grasp found" in out and "yellow" in out and "130 lux" in out
