@@ -131,6 +131,20 @@ def test_spawned_workers_run_trials_with_their_thread_share(tmp_path: Path) -> N
     assert sorted(_calls(tmp_path)) == [0, 1, 2]
 
 
+def test_interrupt_in_a_worker_stops_the_pool_and_resumes(tmp_path: Path) -> None:
+    out = tmp_path / "camp"
+    flag = tmp_path / "stop"
+    kwargs = {"log_dir": str(tmp_path), "interrupt_flag": str(flag)}
+    run_campaign(SCENARIO, 1, 100, 1, out, fake_run, kwargs, progress=False)
+    flag.touch()
+    with pytest.raises(KeyboardInterrupt):
+        run_campaign(SCENARIO, 3, 100, 1, out, fake_run, kwargs, progress=False)
+    summary = run_campaign(SCENARIO, 3, 100, 1, out, fake_run, kwargs, progress=False)
+    calls = _calls(tmp_path)
+    assert calls.count(100) == 1 and calls.count(101) == 2
+    assert summary["n_trials"] == 3 and summary["n_errors"] == 0
+
+
 def test_resume_refuses_another_campaigns_folder(tmp_path: Path) -> None:
     out = tmp_path / "camp"
     run_campaign(SCENARIO, 1, 5, 0, out, fake_run, {"log_dir": str(tmp_path)}, progress=False)

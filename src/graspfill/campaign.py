@@ -282,8 +282,9 @@ def _run_in_pool(
                         records[i] = _error_record(i, seed + i, scenario, exc)
                         write_json_atomic(trial_dir(out, i) / RUN_FILE, records[i])
                     bar.tally(records[i])
-        except BaseException:
+        except BaseException:  # Ctrl-C (or a bug here): stop now; finished trials are already on disk
             pool.shutdown(wait=False, cancel_futures=True)
+            _terminate_workers(pool)
             raise
         pool.shutdown(wait=True)
         pending = []
@@ -296,6 +297,17 @@ def _run_in_pool(
                 bar.tally(records[i])
             else:
                 pending.append(i)
+
+
+def _terminate_workers(pool: ProcessPoolExecutor) -> None:
+    """End this pool's worker processes (queued trials would otherwise still run after an interrupt)."""
+    terminate = getattr(pool, "terminate_workers", None)  # Python >= 3.14
+    if terminate is not None:
+        terminate()
+        return
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        if process.is_alive():
+            process.terminate()
 
 
 class _Progress:
