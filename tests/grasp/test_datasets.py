@@ -118,6 +118,17 @@ def test_bad_files_raise_dataset_errors_naming_them(jacquard_set, tmp_path: Path
         open_dataset(tmp_path / "missing", "cornell")
 
 
+def test_empty_grasp_files_are_skipped_or_refused(jacquard_set) -> None:
+    root, _ = jacquard_set(n_objects=3, images_per_object=1, nested=False)
+    empty = sorted(root.glob("*_grasps.txt"))[0]
+    empty.write_text("")
+    reader = JacquardReader(root)
+    assert len(reader) == 2 and reader.skipped == 1
+    strict = JacquardReader(root, skip_empty=False)
+    with pytest.raises(DatasetError, match=rf"{empty.name}: grasp file has no rectangle"):
+        strict.load(0)
+
+
 def test_image_and_object_splits(jacquard_set) -> None:
     root, _ = jacquard_set(n_objects=5, images_per_object=4)
     records = JacquardReader(root).records

@@ -200,14 +200,21 @@ class GraspDatasetReader:
 class JacquardReader(GraspDatasetReader):
     format: DatasetFormat = "jacquard"
 
-    def __init__(self, root: Path | str, depth: DepthKind = "perfect") -> None:
+    def __init__(self, root: Path | str, depth: DepthKind = "perfect", skip_empty: bool = True) -> None:
+        """`skip_empty`: leave out samples whose grasp file holds no line (an image without a graspable object,
+        which the rectangle metric cannot score; `graspfill data grasp` can write such files). Their number is
+        `self.skipped`. With `skip_empty=False` loading such a sample raises DatasetError."""
         root = Path(root)
         if not root.is_dir():
             raise DatasetError(f"{root}: dataset folder does not exist")
         if depth not in ("perfect", "stereo"):
             raise DatasetError(f"depth must be 'perfect' or 'stereo', got {depth!r}")
         records = []
+        self.skipped = 0
         for grasp_path in sorted(root.rglob("*_grasps.txt")):
+            if skip_empty and not grasp_path.read_text(encoding="utf-8", errors="replace").strip():
+                self.skipped += 1
+                continue
             key = grasp_path.name[: -len("_grasps.txt")]
             folder = grasp_path.parent
             object_id = key.split("_", 1)[1] if "_" in key else key
