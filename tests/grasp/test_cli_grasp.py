@@ -5,11 +5,13 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
 import typer
 from typer.testing import CliRunner
 
 from graspfill.cli import grasp as grasp_cli
 from graspfill.cli.main import app
+from graspfill.grasp.checkpoint import read_checkpoint
 
 runner = CliRunner()
 
@@ -44,6 +46,10 @@ def test_eval_prints_the_metrics_json(tiny_run) -> None:
     for key in ("iou_accuracy", "accuracy", "precision", "recall", "f1", "ms_per_image", "n_images", "split"):
         assert key in out
     assert out["split"] == "val" and out["n_images"] == 2  # the run's 25% of 8 images
+    # eval rebuilds the run's split and reproduces the validation numbers training logged for best.pt.
+    logged = read_checkpoint(run / "best.pt")["metrics"]
+    assert out["iou_accuracy"] == pytest.approx(logged["iou_accuracy"])
+    assert out["f1"] == pytest.approx(logged["f1"]) and out["loss"] == pytest.approx(logged["val_loss"], rel=1e-5)
     every = json.loads(
         invoke("eval", "--data", str(data), "--weights", str(run / "last.pt"), "--split", "all", "--json")
     )

@@ -174,6 +174,7 @@ def _train(cfg: TrainConfig, rank: int, local_rank: int, world: int, *, resume: 
     loader = DataLoader(train_set, batch_size=cfg.batch_size, sampler=sampler, num_workers=cfg.workers)
     # Each rank draws its share of an epoch, so N processes see batches_per_epoch batches in all.
     local_batches = max(1, -(-cfg.batches_per_epoch // world))
+    batches_per_pass = max(1, -(-len(sampler) // cfg.batch_size))
 
     model: torch.nn.Module = GraspNet(model_cfg).to(device).to(memory_format=torch.channels_last)
     optimizer = _optimizer(cfg, model.parameters())
@@ -221,7 +222,7 @@ def _train(cfg: TrainConfig, rank: int, local_rank: int, world: int, *, resume: 
                 bar.set_postfix(loss=f"{losses[-1]:.4f}")
         if bar is not None:
             bar.close()
-        passes += -(-local_batches * cfg.batch_size // max(1, len(sampler)))
+        passes += -(-local_batches // batches_per_pass)  # sampler epochs _cycle used: resume continues after them
         lr = optimizer.param_groups[0]["lr"]
         scheduler.step()
         train_loss = _mean_across_ranks(float(np.mean(losses)), world, device)
