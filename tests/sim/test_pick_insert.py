@@ -174,6 +174,10 @@ class PickInsertResult:
     hole_radius_mm: float
     cycle_s: float
     protective_stop: str | None
+    grasp: object = None
+    """graspfill.sim.judge.GraspJudgement after the lift."""
+    fill: object = None
+    """graspfill.sim.judge.FillJudgement after the retract."""
     log: list[str] = field(default_factory=list)
 
 
@@ -272,6 +276,7 @@ def scripted_pick_insert(cell: object, cartridge: int, hole: int, log: list[str]
     """Open, approach, descend, close, lift, transfer to 0.2 m in front of the hole on its axis, insert, release,
     back off, take the cartridge's rear end along the axis, slide it in, release, close, push the rear face to
     depth, retract. Ground truth stands in only where a controller would measure (cartridge, hole, hand)."""
+    from graspfill.sim.judge import judge_fill, judge_grasp
     from graspfill.sim.robot import make_sim_robot
 
     truth, arm = cell.truth, cell.arm  # type: ignore[attr-defined]
@@ -307,6 +312,10 @@ def scripted_pick_insert(cell: object, cartridge: int, hole: int, log: list[str]
     note(f"closed at {width * 1000:.1f} mm")
     robot.move_linear(T_above, 0.1, ACCEL)
     note("lifted")
+    grasp = judge_grasp(cell)
+    log.append(
+        f"grasp: {grasp.reason}, offset {grasp.offset_mm:.2f} mm, object detected {gripper.state().object_detected}"
+    )
     T_hand_lift = hand_pose()
 
     # Transfer: the tcp 0.2 m in front of the hole with the cartridge on the hole axis, rolled about the axis
@@ -365,6 +374,8 @@ def scripted_pick_insert(cell: object, cartridge: int, hole: int, log: list[str]
         hole_radius_mm=ht.diameter * 500,
         cycle_s=robot.elapsed() - t_start,
         protective_stop=robot.protective_stop_reason,
+        grasp=grasp,
+        fill=judge_fill(cell, ct.body, ht.name),
         log=log,
     )
 
@@ -394,3 +405,5 @@ def test_scripted_pick_and_insert_reaches_target_depth(scenario: str) -> None:
     assert res.grip_slip_mm < 2.0, res
     assert abs(res.final_depth_error_mm) < 2.0, res
     assert res.radial_offset_mm < res.hole_radius_mm, res
+    assert res.grasp.ok and res.grasp.cartridge == cell.truth.cartridges[c].body, res.grasp
+    assert res.fill.inside and abs(res.fill.depth_error_mm) < 2.0, res.fill

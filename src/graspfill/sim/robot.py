@@ -230,15 +230,25 @@ class SimStepper:
             return None
         g = d.contact.geom[: d.ncon]
         r1, r2 = self.robot_geom[g[:, 0]], self.robot_geom[g[:, 1]]
-        cross = np.nonzero(r1 ^ r2)[0]
-        for i in cross:
+        # Sum the normal forces the robot exerts on the static world, and with its non-pad geoms on loose
+        # objects (the grip itself is the drive's own, force-limited business); one press makes many contacts.
+        totals = {"static": 0.0, "object": 0.0}
+        worst: dict[str, tuple[float, int, int]] = {}
+        for i in np.nonzero(r1 ^ r2)[0]:
             rg, og = (g[i, 0], g[i, 1]) if r1[i] else (g[i, 1], g[i, 0])
-            if not self.static_geom[og] and self.pad_geom[rg]:
-                continue  # the grip itself: its force is the gripper's own, limited by the drive
+            kind = "static" if self.static_geom[og] else "object"
+            if kind == "object" and self.pad_geom[rg]:
+                continue
             mujoco.mj_contactForce(m, d, int(i), self._fc)
-            if abs(self._fc[0]) > self.contact_force_limit:
+            f = abs(float(self._fc[0]))
+            totals[kind] += f
+            if f > worst.get(kind, (0.0, 0, 0))[0]:
+                worst[kind] = (f, int(rg), int(og))
+        for kind, total in totals.items():
+            if total > self.contact_force_limit:
+                _, rg, og = worst[kind]
                 other = m.geom(og).name or f"geom {og}"
-                return f"contact force {abs(self._fc[0]):.0f} N between {m.geom(rg).name} and {other}"
+                return f"contact force {total:.0f} N, mostly between {m.geom(rg).name} and {other}"
         return None
 
     def settle(self, max_ticks: int = 30, tol: float = 2e-4) -> None:

@@ -1,0 +1,159 @@
+"""SimRobot and SimGripper in the real cell: checks before motion, speed limits, protective stop, determinism."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from graspfill.config import load_scenario
+from graspfill.errors import HardwareError, InputError, UnreachableError
+from graspfill.frames import make_transform
+from graspfill.interfaces import Gripper, Robot
+from graspfill.sim.robot import CONTROL_DT, make_sim_robot
+from graspfill.sim.scene import build_cell
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _cell_robot(seed: int = 7) -> tuple[object, object, object]:
+    cell = build_cell(load_scenario(ROOT / "scenarios" / "lab.yaml"), seed=seed)
+    robot, gripper = make_sim_robot(cell.model, cell.data, cell.arm)
+    robot.set_joint_positions(cell.arm.home_q)
+    return cell, robot, gripper
+
+
+def _record(robot: object) -> list[np.ndarray]:
+    """Joint positions and velocities after every control tick, from the physics."""
+    st = robot.stepper  # type: ignore[attr-defined]
+    rows: list[np.ndarray] = []
+    tick = st.tick
+
+    def recording(*args: object, **kw: object) -> bool:
+        ok = tick(*args, **kw)
+        rows.append(np.concatenate([st.data.qpos[st.qadr], st.data.qvel[st.dadr]]))
+        return ok
+
+    st.tick = recording
+    return rows
+
+
+def test_implements_the_protocols_and_starts_at_home() -> None:
+    cell, robot, gripper = _cell_robot()
+    assert isinstance(robot, Robot) and isinstance(gripper, Gripper)
+    assert np.allclose(robot.joint_positions(), cell.arm.home_q)
+    assert robot.elapsed() == 0.0
+    T = robot.tool_pose()
+    assert T[2, 2] == pytest.approx(-1.0)  # tool straight down at home
+
+
+def test_unreachable_target_raises_before_any_motion() -> None:
+    _, robot, _ = _cell_robot()
+    q0, t0, T0 = robot.joint_positions(), robot.elapsed(), robot.tool_pose()
+    far = T0.copy()
+    far[:3, 3] = [0.9, 0.0, 0.3]  # twice the UR3's reach
+    assert not robot.is_reachable(far)
+    with pytest.raises(UnreachableError, match="no IK solution"):
+        robot.move_linear(far, 0.25, 1.2)
+    # the end is reachable but the straight line passes the base axis, where the wrist cannot go
+    through_base = T0.copy()
+    through_base[:3, 3] = [-T0[0, 3], -T0[1, 3], T0[2, 3]]
+    assert robot.is_reachable(through_base)
+    with pytest.raises(UnreachableError):
+        robot.move_linear(through_base, 0.25, 1.2)
+    bad_q = robot.joint_positions()
+    bad_q[2] = np.deg2rad(179.0)
+    with pytest.raises(UnreachableError, match="elbow"):
+        robot.move_joints(bad_q, 1.0, 2.0)
+    with pytest.raises(InputError):
+        robot.move_linear(T0, 0.0, 1.2)
+    assert np.array_equal(robot.joint_positions(), q0)
+    assert robot.elapsed() == t0
+
+
+def test_linear_move_is_straight_and_keeps_the_speed_limits() -> None:
+    _, robot, _ = _cell_robot()
+    rows = _record(robot)
+    T0 = robot.tool_pose()
+    T1 = T0 @ make_transform(translation=[0.0, 0.12, 0.08])  # in the tool frame: sideways and down
+    speed, accel = 0.2, 1.0
+    traj = robot.plan_linear(T1, speed, accel)
+    robot.move_linear(T1, speed, accel)
+    assert np.allclose(robot.tool_pose()[:3, 3], T1[:3, 3], atol=5e-4)
+    # planned Cartesian speed and acceleration within the caps, path on the straight line
+    flange = np.array([robot.forward_kinematics(q)[:3, 3] for q in traj.q])
+    v = np.linalg.norm(np.diff(flange, axis=0), axis=1) / CONTROL_DT
+    assert v.max() <= speed * 1.01 and np.abs(np.diff(v)).max() / CONTROL_DT <= accel * 1.05
+    d = T1[:3, 3] - T0[:3, 3]
+    off_line = np.linalg.norm(np.cross(flange - T0[:3, 3], d / np.linalg.norm(d)), axis=1)
+    assert off_line.max() < 1e-6
+    # the physics: joints under the UR3 limits, 10% allowance for servo transients
+    qd = np.abs(np.array(rows)[:, 6:])
+    assert (qd <= robot.max_joint_speed * 1.1).all()
+
+
+def test_fast_request_is_slowed_to_the_joint_speed_limits() -> None:
+    _, robot, _ = _cell_robot()
+    # a long move near the base makes the shoulder pan turn fast; ask for the UR3's full 1 m/s
+    T0 = robot.tool_pose()
+    T1 = T0.copy()
+    T1[:3, 3] = [0.12, -0.30, 0.25]
+    traj = robot.plan_linear(T1, 1.0, 20.0)
+    qd = np.abs(traj.velocities())
+    assert (qd <= robot.max_joint_speed).all()
+    assert (qd / robot.max_joint_speed).max() > 0.9  # it was the joint limit, not the Cartesian cap, that bound
+    rows = _record(robot)
+    robot.execute(traj)
+    assert (np.abs(np.array(rows)[:, 6:]) <= robot.max_joint_speed * 1.1).all()
+    assert robot.elapsed() == pytest.approx(traj.duration, abs=0.35)  # plus settling
+
+
+def test_protective_stop_on_pressing_into_the_platform() -> None:
+    cell, robot, gripper = _cell_robot()
+    gripper.close()
+    T = robot.tool_pose()
+    x, y = cell.scenario.cell.platform_center[:2]
+    above = make_transform(T[:3, :3], [x + 0.25, y + 0.15, 0.25])  # a corner of the mat, clear of cartridges
+    robot.move_joints(robot.inverse_kinematics(above), 1.0, 3.0)
+    into = above.copy()
+    into[2, 3] = cell.arm.gripper.tip_z - 0.02  # fingertips 2 cm below the platform top
+    robot.move_linear(into, 0.05, 1.0)
+    assert robot.is_protective_stopped()
+    assert "platform" in (robot.protective_stop_reason or "")
+    assert robot.tool_pose()[2, 3] > into[2, 3] + 0.015  # it halted at the surface
+    with pytest.raises(HardwareError, match="protective stop"):
+        robot.move_linear(above, 0.05, 1.0)
+    robot.reset_protective_stop()
+    robot.move_linear(above, 0.05, 1.0)
+    assert not robot.is_protective_stopped()
+    assert np.allclose(robot.tool_pose()[:3, 3], above[:3, 3], atol=5e-4)
+
+
+def test_gripper_reports_widths_and_shares_the_clock() -> None:
+    _, robot, gripper = _cell_robot()
+    q = robot.joint_positions()
+    t0 = robot.elapsed()
+    assert gripper.open(0.040) == pytest.approx(0.040, abs=5e-4)
+    closed = gripper.close(force=50.0)
+    assert closed < 1e-3 and not gripper.state().object_detected
+    assert gripper.open() == pytest.approx(gripper.max_width, abs=5e-4)
+    # 85 mm at the 2F-85's top speed of 150 mm/s takes more than half a second of robot time
+    assert robot.elapsed() - t0 > 2 * 0.085 / 0.150
+    assert np.abs(robot.joint_positions() - q).max() < 1e-3  # the arm held still meanwhile
+    with pytest.raises(InputError):
+        gripper.open(0.2)
+
+
+def test_same_seed_same_trajectory() -> None:
+    def run(seed: int) -> np.ndarray:
+        _, robot, gripper = _cell_robot(seed)
+        rows = _record(robot)
+        gripper.open(0.03)
+        T = robot.tool_pose()
+        robot.move_linear(T @ make_transform(translation=[0.05, -0.04, 0.03]), 0.2, 1.2)
+        robot.move_joints(robot.joint_positions() + 0.1, 1.0, 3.0)
+        return np.array(rows)
+
+    a, b = run(7), run(7)
+    assert a.shape == b.shape and np.array_equal(a, b)
