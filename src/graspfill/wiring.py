@@ -1,5 +1,140 @@
-"""The one place that chooses the simulated cell or real hardware and builds the Camera, Robot and Gripper.
+"""The one place that chooses the simulated cell or real hardware, and in-process models or the remote service.
 
-Used by the CLI and the service. It is the only module that may import both `graspfill.sim` and
+Used by the CLI, the runner and the service. It is the only module that imports both `graspfill.sim` and
 `graspfill.hardware`; everything downstream sees only the protocols of `graspfill.interfaces`.
 """
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from graspfill.config import Scenario
+from graspfill.errors import ConfigError, HardwareError
+from graspfill.interfaces import (
+    Camera,
+    GraspDetector,
+    Gripper,
+    HoleDetection,
+    HoleDetector,
+    HoleEstimate,
+    RGBDFrame,
+    Robot,
+)
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+MODELS_DIR = REPO_ROOT / "models"
+DEFAULT_GRASP_MODEL = MODELS_DIR / "explosive-simam-grcnn"
+DEFAULT_HOLE_MODEL = MODELS_DIR / "holes-yolov8n"
+
+Localiser = Callable[[HoleDetection, RGBDFrame], HoleEstimate]
+
+
+@dataclass
+class Devices:
+    """The camera, robot and gripper of one cell, and whatever must be closed at the end."""
+
+    robot: Robot
+    gripper: Gripper
+    camera: Camera
+    T_home: Any = None
+    """A flange pose to start and end at (None: wherever the robot is)."""
+    sim_cell: Any = None
+    """The simulated cell (graspfill.sim.scene.Cell) when simulated; None on hardware. Only scoring code reads it."""
+    closers: list[Callable[[], None]] = field(default_factory=list)
+
+    def close(self) -> None:
+        for close in reversed(self.closers):
+            close()
+        self.closers.clear()
+
+
+@dataclass
+class Perception:
+    grasp_detector: GraspDetector
+    hole_detector: HoleDetector
+    localiser: Localiser
+    description: dict[str, str] = field(default_factory=dict)
+    closers: list[Callable[[], None]] = field(default_factory=list)
+
+    def close(self) -> None:
+        for close in reversed(self.closers):
+            close()
+        self.closers.clear()
+
+
+def simulated_devices(scenario: Scenario, seed: int, *, calibration_board: bool = True) -> Devices:
+    """A simulated cell for `scenario` and `seed`, with its wrist camera, UR3 and gripper, the arm at home."""
+    from graspfill.sim.camera import SimCamera
+    from graspfill.sim.robot import SimGripper, SimRobot
+    from graspfill.sim.scene import build_cell
+
+    cell = build_cell(scenario, seed, with_arm=True, calibration_board=calibration_board)
+    robot = SimRobot.from_cell(cell)
+    robot.set_joint_positions(robot.home_q)
+    gripper = SimGripper(robot.stepper)
+    camera = SimCamera(cell, robot=robot)
+    devices = Devices(robot=robot, gripper=gripper, camera=camera, T_home=robot.tool_pose(), sim_cell=cell)
+    devices.closers.append(camera.close)
+    return devices
+
+
+def hardware_devices(
+    robot_host: str, camera: str = "realsense", *, execute: bool = False, limits: Any = None
+) -> Devices:
+    """A real UR (ur_rtde), Robotiq 2F-85 (URCap socket) and RealSense. Without `execute` nothing moves."""
+    from graspfill.hardware.realsense import RealSenseCamera
+    from graspfill.hardware.robotiq import RobotiqGripper
+    from graspfill.hardware.ur import URRobot
+
+    if camera != "realsense":
+        raise ConfigError(f"unknown camera {camera!r}: the hardware backends support 'realsense'")
+    kwargs = {} if limits is None else {"limits": limits}
+    robot = URRobot(robot_host, dry_run=not execute, **kwargs)
+    try:
+        gripper = RobotiqGripper(robot_host)
+        cam = RealSenseCamera(robot)
+    except HardwareError:
+        robot.close()
+        raise
+    devices = Devices(robot=robot, gripper=gripper, camera=cam, T_home=robot.tool_pose())
+    for thing in (robot, gripper, cam):
+        close = getattr(thing, "close", None)
+        if close is not None:
+            devices.closers.append(close)
+    return devices
+
+
+def perception(
+    grasp_model: Path | str = DEFAULT_GRASP_MODEL,
+    hole_model: Path | str = DEFAULT_HOLE_MODEL,
+    *,
+    remote: str | None = None,
+    token: str | None = None,
+    inclined: bool = False,
+) -> Perception:
+    """The grasp and hole detectors, in process from model folders or through the inference service at `remote`."""
+    from graspfill.holes.localize import HoleLocalizer
+
+    localiser = HoleLocalizer().localize
+    if remote:
+        from graspfill.service.client import RemoteGraspDetector, RemoteHoleDetector
+
+        grasp = RemoteGraspDetector(remote, token=token)
+        holes = RemoteHoleDetector(remote, token=token)
+        p = Perception(grasp, holes, localiser, {"grasp": f"remote {remote}", "holes": f"remote {remote}"})
+        for thing in (grasp, holes):
+            close = getattr(thing, "close", None)
+            if close is not None:
+                p.closers.append(close)
+        return p
+    from graspfill.grasp.detector import GrcnnGraspDetector
+    from graspfill.holes.detector import YoloHoleDetector
+
+    grasp_detector = GrcnnGraspDetector.from_path(grasp_model)
+    hole_detector = YoloHoleDetector.from_path(hole_model)
+    if inclined:
+        hole_detector = hole_detector.with_options(conf=hole_detector.options.inclined_conf)
+    return Perception(grasp_detector, hole_detector, localiser, {"grasp": str(grasp_model), "holes": str(hole_model)})

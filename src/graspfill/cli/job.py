@@ -1,9 +1,167 @@
-"""`graspfill calibrate | run | campaign`: the whole job in the simulated cell (or on hardware)."""
+"""`graspfill calibrate | run`: the whole job in the simulated cell (or, with --robot ur, on hardware)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import typer
+
+from graspfill.cli.common import console, emit_json
+from graspfill.errors import ConfigError
+
+DEFAULT_SCENARIO = Path(__file__).resolve().parents[3] / "scenarios" / "field.yaml"
+METHODS = ("tsai", "park", "horaud", "andreff", "daniilidis")
 
 
 def register(app: typer.Typer) -> None:
-    """Add this module's top-level commands to the root app."""
+    app.command("run")(run)
+    app.command("calibrate")(calibrate)
+
+
+def run(
+    scenario: Path = typer.Option(DEFAULT_SCENARIO, "--scenario", help="Scenario YAML of the simulated cell."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the cell's randomisation (same seed, same run)."),
+    out: Path = typer.Option(Path("runs/run"), "--out", help="Folder for run.json, calib.yaml, detection images."),
+    video: bool = typer.Option(False, "--video", help="Also write an MP4 of the overview camera."),
+    calib: Path | None = typer.Option(None, "--calib", help="Use this calib.yaml instead of calibrating first."),
+    grasp_model: Path | None = typer.Option(None, "--grasp-model", help="Grasp model folder or checkpoint."),
+    hole_model: Path | None = typer.Option(None, "--hole-model", help="Hole detector model folder or .pt."),
+    remote: str | None = typer.Option(None, "--remote", help="HOST:PORT of `graspfill serve`: detect remotely."),
+    token_file: Path | None = typer.Option(None, "--token-file", help="Bearer token for the remote service."),
+    max_cycles: int | None = typer.Option(None, "--max-cycles", help="Stop after this many cycles."),
+    robot: str = typer.Option("sim", "--robot", help="sim (default) or ur (a real UR over ur_rtde)."),
+    robot_host: str | None = typer.Option(None, "--robot-host", help="IP of the UR controller (with --robot ur)."),
+    camera: str = typer.Option("sim", "--camera", help="sim (default) or realsense (with --robot ur)."),
+    execute: bool = typer.Option(False, "--execute", help="On hardware: really move. Without it: a dry run."),
+    json_out: bool = typer.Option(False, "--json", help="Print run.json on stdout."),
+) -> None:
+    """Charge every detected hole: calibrate, detect holes and grasps, pick, insert, push, retract; score each."""
+    from graspfill.wiring import DEFAULT_GRASP_MODEL, DEFAULT_HOLE_MODEL
+
+    token = token_file.read_text(encoding="utf-8").strip() if token_file else None
+    if robot != "sim":
+        _run_hardware(robot, robot_host, camera, execute, calib, grasp_model, hole_model, remote, token, scenario)
+        return
+    from graspfill.report import render_run_summary
+    from graspfill.runner import run_job
+
+    record = run_job(
+        scenario,
+        seed,
+        out,
+        calib=calib,
+        remote=remote,
+        token=token,
+        grasp_model=grasp_model or DEFAULT_GRASP_MODEL,
+        hole_model=hole_model or DEFAULT_HOLE_MODEL,
+        video=video,
+        max_cycles=max_cycles,
+        progress=lambda msg: console.print(f"[dim]·[/] {msg}", highlight=False),
+    )
+    if json_out:
+        emit_json(record)
+    else:
+        console.print(render_run_summary(record))
+        console.print(f"wrote {out / 'run.json'}", highlight=False)
+
+
+def _run_hardware(
+    robot: str,
+    robot_host: str | None,
+    camera: str,
+    execute: bool,
+    calib: Path | None,
+    grasp_model: Path | None,
+    hole_model: Path | None,
+    remote: str | None,
+    token: str | None,
+    scenario: Path,
+) -> None:
+    """The same controller on a real cell. Without --execute it plans, checks and prints, and moves nothing."""
+    from graspfill.config import CalibrationResult, load_model, load_scenario
+    from graspfill.control.executor import ControllerConfig, TaskController
+    from graspfill.wiring import DEFAULT_GRASP_MODEL, DEFAULT_HOLE_MODEL, hardware_devices, perception
+
+    if robot != "ur":
+        raise ConfigError(f"--robot must be 'sim' or 'ur', got {robot!r}")
+    if not robot_host:
+        raise ConfigError("--robot ur needs --robot-host IP (the UR controller's address)")
+    if camera != "realsense":
+        raise ConfigError("--robot ur needs --camera realsense (the simulated camera only exists in the sim cell)")
+    if calib is None:
+        raise ConfigError("on hardware, pass --calib calib.yaml from a calibration of this camera mount")
+    spec = load_scenario(scenario)
+    calibration = load_model(calib, CalibrationResult)
+    devices = hardware_devices(robot_host, camera, execute=execute, limits=spec.cell.limits)
+    senses = perception(
+        grasp_model or DEFAULT_GRASP_MODEL, hole_model or DEFAULT_HOLE_MODEL, remote=remote, token=token
+    )
+    try:
+        controller = TaskController(
+            devices.robot,
+            devices.gripper,
+            devices.camera,
+            senses.grasp_detector,
+            senses.hole_detector,
+            senses.localiser,
+            calibration.matrix(),
+            spec.cell,
+            ControllerConfig.for_scenario(spec),
+            T_home=devices.T_home,
+        )
+        if not execute:
+            plan = controller.dry_run()
+            console.print(plan.format(), highlight=False)
+            console.print("dry run: nothing moved (add --execute to move the robot)")
+            return
+        report = controller.run()
+        emit_json(report.to_dict())
+    finally:
+        senses.close()
+        devices.close()
+
+
+def calibrate(
+    scenario: Path = typer.Option(DEFAULT_SCENARIO, "--scenario", help="Scenario YAML of the simulated cell."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the cell (it also perturbs the true camera mount)."),
+    poses: int = typer.Option(15, "--poses", help="Number of views over the ChArUco board."),
+    method: str = typer.Option("park", "--method", help="tsai | park | horaud | andreff | daniilidis | all."),
+    out: Path = typer.Option(Path("calib.yaml"), "--out", help="Where to write the calibration (YAML)."),
+    json_out: bool = typer.Option(False, "--json", help="Print the result and its error as JSON."),
+) -> None:
+    """Eye-in-hand calibration: visit poses over the board, detect it, solve cv2.calibrateHandEye, write the mount.
+
+    In the simulated cell it also reports the error against the true mount for each method asked for.
+    """
+    from graspfill.config import load_scenario, save_model
+    from graspfill.runner import calibrate_in_cell
+    from graspfill.wiring import simulated_devices
+
+    methods = METHODS if method == "all" else (method,)
+    for m in methods:
+        if m not in METHODS:
+            raise ConfigError(f"--method must be one of {', '.join(METHODS)} or all, got {m!r}")
+    spec = load_scenario(scenario)
+    results = {}
+    best = None
+    for m in methods:
+        devices = simulated_devices(spec, seed, calibration_board=True)
+        try:
+            result, info = calibrate_in_cell(devices, spec, seed, views=poses, method=m)
+        finally:
+            devices.close()
+        results[m] = info
+        # The written mount never depends on the true one: with `all`, park (the default) is kept.
+        if best is None or m == "park":
+            best = (m, result)
+        console.print(
+            f"{m:>10}: {info['translation_error_mm']:.2f} mm, {info['rotation_error_deg']:.3f} deg "
+            f"from the true mount ({info['views']} views)",
+            highlight=False,
+        )
+    assert best is not None
+    save_model(best[1], out)
+    if json_out:
+        emit_json({"out": str(out), "chosen": best[0], "methods": results})
+    else:
+        console.print(f"wrote {out} ({best[0]})", highlight=False)

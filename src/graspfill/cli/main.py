@@ -25,7 +25,7 @@ for _name, _module in (("grasp", grasp), ("holes", holes), ("sim", sim), ("data"
     if _module.app.registered_commands or _module.app.registered_groups:
         app.add_typer(_module.app, name=_name)
 
-for _module in (doctor, job, campaign, models, service):
+for _module in (job, campaign, models, service, doctor):
     _module.register(app)
 
 

@@ -1,0 +1,292 @@
+"""One full grasp-and-fill run in the simulated cell: calibrate, charge every detected hole, score, write files.
+
+This is scoring code: it builds the cell through `graspfill.wiring`, hands the controller only the protocols,
+and asks the judge (`graspfill.sim.judge`, ground truth) how each grasp and fill really went. The controller never
+sees the judge's answers.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from graspfill._runtime import configure
+
+configure()
+
+from graspfill import __version__  # noqa: E402
+from graspfill.config import CalibrationResult, Scenario, load_model, load_scenario, save_model  # noqa: E402
+from graspfill.errors import CalibrationError, GraspfillError  # noqa: E402
+from graspfill.interfaces import RGBDFrame  # noqa: E402
+from graspfill.wiring import DEFAULT_GRASP_MODEL, DEFAULT_HOLE_MODEL, Devices, perception, simulated_devices  # noqa: E402
+
+Progress = Callable[[str], None]
+
+
+def _nan_to_none(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _draw_detections(kind: str, frame: RGBDFrame, detections: list[Any], path: Path) -> None:
+    import cv2
+
+    image = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR)
+    for rank, det in enumerate(detections):
+        if kind == "holes":
+            x1, y1, x2, y2 = (round(v) for v in det.box)
+            cv2.rectangle(image, (x1, y1), (x2, y2), (0, 255, 0), 2)
+            cv2.putText(
+                image,
+                f"{det.confidence:.2f}",
+                (x1, max(0, y1 - 4)),
+                cv2.FONT_HERSHEY_SIMPLEX,
+                0.45,
+                (0, 255, 0),
+                1,
+                cv2.LINE_AA,
+            )
+        else:
+            c, s = math.cos(det.angle), math.sin(det.angle)
+            half_w = det.width / 2.0
+            half_h = max(det.length, det.width * 0.4) / 2.0
+            corners = np.array([[-half_w, -half_h], [half_w, -half_h], [half_w, half_h], [-half_w, half_h]])
+            R = np.array([[c, -s], [s, c]])
+            pts = (corners @ R.T + [det.x, det.y]).astype(np.int32)
+            colour = (0, 0, 255) if rank == 0 else (255, 160, 0)
+            cv2.polylines(image, [pts], True, colour, 2 if rank == 0 else 1, cv2.LINE_AA)
+            if rank < 5:
+                cv2.putText(
+                    image,
+                    f"{det.quality:.2f}",
+                    (int(det.x) + 4, int(det.y) - 4),
+                    cv2.FONT_HERSHEY_SIMPLEX,
+                    0.4,
+                    colour,
+                    1,
+                    cv2.LINE_AA,
+                )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), image)
+
+
+def calibrate_in_cell(
+    devices: Devices, scenario: Scenario, seed: int, *, views: int = 15, method: str = "park"
+) -> tuple[CalibrationResult, dict[str, Any]]:
+    """Eye-in-hand calibration in the simulated cell, with its error against the true mount (judge's view)."""
+    from graspfill.calib.handeye import calibrate, mount_error
+
+    cell = devices.sim_cell
+    result = calibrate(
+        devices.robot,
+        devices.camera,
+        scenario.cell.board,
+        scenario.cell.board_center,
+        n_views=views,
+        method=method,
+        rng=np.random.default_rng([seed, 0xCA1B]),
+        T_tool_camera_nominal=cell.arm.T_tool_camera_nominal,
+        avoid_toward=scenario.cell.face_center,
+    )
+    t_mm, r_deg = mount_error(result.matrix(), cell.arm.T_tool_camera_true)
+    info = {
+        "method": method,
+        "views": result.n_views,
+        "translation_error_mm": t_mm,
+        "rotation_error_deg": r_deg,
+        "residual_translation_mm": result.residual_translation_mm,
+        "residual_rotation_deg": result.residual_rotation_deg,
+    }
+    return result, info
+
+
+def run_job(
+    scenario_path: str | Path = "scenarios/field.yaml",
+    seed: int = 0,
+    out_dir: str | Path = "runs/run",
+    *,
+    calib: str | Path | None = None,
+    remote: str | None = None,
+    token: str | None = None,
+    grasp_model: str | Path = DEFAULT_GRASP_MODEL,
+    hole_model: str | Path = DEFAULT_HOLE_MODEL,
+    video: bool = False,
+    max_cycles: int | None = None,
+    calib_views: int = 15,
+    calib_method: str = "park",
+    save_images: bool = True,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
+    """Run the whole job once and return (and write) the run record `run.json`."""
+    from graspfill.control.executor import ControllerConfig, Hooks, TaskController
+    from graspfill.sim import judge
+
+    wall0 = time.perf_counter()
+    say = progress or (lambda _msg: None)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    scenario = load_scenario(scenario_path)
+    say(f"building the cell ({scenario.name}, seed {seed})")
+    devices = simulated_devices(scenario, seed, calibration_board=True)
+    cell = devices.sim_cell
+    senses = perception(grasp_model, hole_model, remote=remote, token=token)
+    recorder = None
+    try:
+        if video:
+            from graspfill.sim.video import OverviewRecorder
+
+            recorder = OverviewRecorder(cell, devices.robot)
+        if calib is not None:
+            calibration = load_model(calib, CalibrationResult)
+            from graspfill.calib.handeye import mount_error
+
+            t_mm, r_deg = mount_error(calibration.matrix(), cell.arm.T_tool_camera_true)
+            calib_info = {
+                "method": calibration.method,
+                "views": calibration.n_views,
+                "file": str(calib),
+                "translation_error_mm": t_mm,
+                "rotation_error_deg": r_deg,
+            }
+        else:
+            say(f"calibrating the wrist camera ({calib_views} views, {calib_method})")
+            calibration, calib_info = calibrate_in_cell(devices, scenario, seed, views=calib_views, method=calib_method)
+            save_model(calibration, out / "calib.yaml")
+        if devices.T_home is not None:
+            devices.robot.move_linear(
+                devices.T_home, scenario.cell.limits.max_tcp_speed, scenario.cell.limits.max_tcp_acceleration
+            )
+
+        judged: dict[int, dict[str, Any]] = {}
+        in_hand: dict[int, str | None] = {}
+
+        def after_lift(event: Any) -> dict[str, Any]:
+            verdict = judge.judge_grasp(cell)
+            in_hand[event.index] = verdict.cartridge
+            return {"judge_grasp": verdict.to_dict()}
+
+        def on_outcome(outcome: Any) -> None:
+            body = in_hand.get(outcome.index)
+            entry: dict[str, Any] = {"cartridge": body}
+            if body is not None and outcome.hole is not None and outcome.fill_done:
+                point = np.asarray(outcome.hole["point"], dtype=float)
+                nearest = min(cell.truth.holes, key=lambda h: float(np.linalg.norm(h.rim_center - point)))
+                entry["hole"] = nearest.name
+                entry["fill"] = judge.judge_fill(cell, body, nearest.name).to_dict()
+            judged[outcome.index] = entry
+            say(_progress_line(outcome, entry))
+
+        def on_detections(kind: str, frame: RGBDFrame, detections: list[Any]) -> None:
+            if save_images:
+                n = len(list((out / "detections").glob(f"{kind}_*.png"))) if (out / "detections").is_dir() else 0
+                _draw_detections(kind, frame, detections, out / "detections" / f"{kind}_{n:02d}.png")
+
+        controller = TaskController(
+            devices.robot,
+            devices.gripper,
+            devices.camera,
+            senses.grasp_detector,
+            senses.hole_detector,
+            senses.localiser,
+            calibration.matrix(),
+            scenario.cell,
+            ControllerConfig.for_scenario(scenario, geometry=cell.arm.gripper),
+            Hooks(after_lift=after_lift, on_outcome=on_outcome, on_detections=on_detections),
+            T_home=devices.T_home,
+        )
+        say("charging")
+        report = controller.run(max_cycles=max_cycles)
+        record = _record(scenario, scenario_path, seed, cell, report, judged, calib_info, senses.description)
+        record["wall_s"] = time.perf_counter() - wall0
+        if recorder is not None:
+            record["video"] = str(recorder.save(out / "overview.mp4"))
+    finally:
+        if recorder is not None:
+            recorder.close()
+        senses.close()
+        devices.close()
+    (out / "run.json").write_text(json.dumps(record, indent=2, default=_nan_to_none) + "\n", encoding="utf-8")
+    return record
+
+
+def _progress_line(outcome: Any, entry: dict[str, Any]) -> str:
+    fill = entry.get("fill")
+    verdict = "filled" if fill and fill["ok"] else ("fill failed" if fill else (outcome.reason or "not filled"))
+    return f"cycle {outcome.index}: {verdict} ({outcome.cycle_robot_s:.1f} s robot time)"
+
+
+def _record(
+    scenario: Scenario,
+    scenario_path: str | Path,
+    seed: int,
+    cell: Any,
+    report: Any,
+    judged: dict[int, dict[str, Any]],
+    calib_info: dict[str, Any],
+    models: dict[str, str],
+) -> dict[str, Any]:
+    cartridges = []
+    for outcome in report.outcomes:
+        entry = judged.get(outcome.index, {})
+        lift = outcome.scores.get("judge_grasp") or {}
+        body = entry.get("cartridge")
+        truth = cell.truth.cartridge(body) if body else None
+        fill = entry.get("fill") or {}
+        hole_name = entry.get("hole")
+        hole_truth = cell.truth.hole(hole_name) if hole_name else None
+        grasp_ok = bool(lift.get("ok", False))
+        cartridges.append(
+            {
+                "index": outcome.index,
+                "color": truth.color if truth else None,
+                "diameter_mm": truth.diameter * 1000.0 if truth else None,
+                "length_mm": truth.length * 1000.0 if truth else None,
+                "hole": hole_name,
+                "hole_diameter_mm": hole_truth.diameter * 1000.0 if hole_truth else None,
+                "grasp_ok": grasp_ok,
+                "grasp_offset_mm": _nan_to_none(lift.get("offset_mm")),
+                "grasp_judgement": lift.get("reason"),
+                "controller_grasp_ok": outcome.grasp_ok,
+                "fill_ok": bool(grasp_ok and fill.get("ok", False)),
+                "depth_error_mm": _nan_to_none(fill.get("depth_error_mm")),
+                "centre_error_mm": _nan_to_none(fill.get("centre_error_mm")),
+                "fill_judgement": fill.get("reason"),
+                "retries": outcome.grasp_retries + outcome.insert_retries,
+                "reason": outcome.reason,
+                "cycle_s": outcome.cycle_robot_s,
+                "compute_s": outcome.compute_s,
+            }
+        )
+    attempts = len(cartridges)
+    return {
+        "graspfill": __version__,
+        "scenario": scenario.name,
+        "scenario_path": str(scenario_path),
+        "seed": seed,
+        "conditions": {k: cell.conditions.to_dict()[k] for k in ("face_color", "tilt_deg", "lux")},
+        "holes_in_cell": len(cell.truth.holes),
+        "holes_detected": len(report.holes),
+        "cartridges": cartridges,
+        "summary": {
+            "attempts": attempts,
+            "grasp_success_rate": sum(c["grasp_ok"] for c in cartridges) / attempts if attempts else None,
+            "fill_success_rate": sum(c["fill_ok"] for c in cartridges) / attempts if attempts else None,
+            "mean_cycle_s": float(np.mean([c["cycle_s"] for c in cartridges])) if attempts else None,
+            "robot_s": report.robot_s,
+            "compute_s": report.compute_s,
+            "stopped": report.stopped,
+            "protective_stop": report.protective_stop,
+        },
+        "calibration": calib_info,
+        "models": models,
+    }
+
+
+__all__ = ["CalibrationError", "GraspfillError", "calibrate_in_cell", "run_job"]
