@@ -98,7 +98,7 @@ def load_yolo(weights: Path) -> Any:
     if not weights.is_file():  # ultralytics would try to download a missing asset name
         raise ModelError(f"hole detector weights not found: {weights}")
     try:
-        model = ultralytics.YOLO(str(weights), task="detect")
+        model = ultralytics.YOLO(str(weights))
     except Exception as exc:  # torch/pickle/ultralytics raise many types for a bad file
         raise ModelError(f"cannot load YOLO weights {weights}: {_one_line(exc)}") from exc
     if getattr(model, "task", "detect") != "detect":

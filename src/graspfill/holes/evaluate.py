@@ -234,6 +234,7 @@ def evaluate(
     by_tilt: dict[str, _Tally] = defaultdict(_Tally)
     groups: dict[str, dict[str, list[Path]]] = {"face_color": defaultdict(list), "tilt": defaultdict(list)}
     seconds = 0.0
+    emit(f"detecting in {len(images)} images of {root} ({split}) one at a time (operating point, fps)")
     for i, image_path in enumerate(images):
         bgr = cv2.imread(str(image_path), cv2.IMREAD_COLOR)
         if bgr is None:
@@ -257,7 +258,7 @@ def evaluate(
             by_tilt[tilt_bin(record["tilt_deg"])].add(*result)
             groups["tilt"][tilt_bin(record["tilt_deg"])].append(image_path)
 
-    emit(f"evaluating {len(images)} images of {root} ({split}) with ultralytics val")
+    emit("mAP with ultralytics val" + (" (overall, then per face colour and tilt bin)" if meta else ""))
     with tempfile.TemporaryDirectory(prefix="graspfill-holes-eval-") as tmp:
         workdir = Path(tmp)
         report: dict[str, Any] = ultralytics_val(detector, desc, None, workdir, batch)
