@@ -164,3 +164,13 @@ def test_train_config_rejects_bad_values(jacquard_set, tmp_path: Path) -> None:
         train(replace(base, optimizer="lbfgs"), progress=False)
     with pytest.raises(ConfigError, match="nothing to resume"):
         train(replace(base, out=str(tmp_path / "y")), resume=True, progress=False)
+
+
+@pytest.mark.slow
+def test_a_tiny_network_learns_the_rectangle_metric(jacquard_set, tmp_path: Path) -> None:
+    # Bars at random poses: a learnable task. Catches a pipeline that lowers the loss but never places,
+    # orients or sizes a grasp right (dead output layer, angle or width encoded differently from decoding).
+    data, _ = jacquard_set(n_objects=16, images_per_object=2, size=64, seed=3)
+    cfg = small_config(data, tmp_path / "run", epochs=3, batches_per_epoch=50, batch_size=8, lr=2e-3, augment=True)
+    summary = train(cfg, progress=False)
+    assert summary["best_iou_accuracy"] >= 0.5, summary["history"]  # 0.75-1.0 here; 0 before the fix

@@ -173,7 +173,7 @@ class GraspNet(nn.Module):
             x = F.pad(x, (0, pad_w, 0, pad_h), mode="replicate")
         features = self.attention_in(self.encoder(x))
         features = self.attention_out(self.residuals(features))
-        features = F.relu(self.decoder(features))
+        features = self.decoder(features)  # no ReLU after the last conv: one here can die and freeze all maps
         features = self.dropout(features)
         out = torch.cat([head(features) for head in self.heads], dim=1)
         return out[..., :height, :width]
