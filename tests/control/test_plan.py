@@ -118,19 +118,32 @@ def test_fill_steps_put_the_cartridge_axis_on_the_hole_axis(tilt_deg: float) -> 
         pushing = name in ("turn_for_push", "push", "retract")
         np.testing.assert_allclose(T[:3, 2 if pushing else 1], axis, atol=1e-12)
     along = {n: float(np.dot(T[:3, 3] - h.point, axis)) for n, T in tcp.items()}
-    # 0.2 m in front: the tip (60 mm ahead of the TCP) is 0.2 m before the face surface.
-    assert along["in_front_of_hole"] + 0.06 == pytest.approx(-0.2)
+    # The paper's 0.2 m in front of the hole is the end effector's (the TCP's) position.
+    assert along["in_front_of_hole"] == pytest.approx(-0.2)
     # Insertion stops with the hand (30 mm ahead of the TCP) 8 mm before the face.
     assert along["insert"] == pytest.approx(-(0.030 + PARAMS.face_clearance))
     rear = along["insert"] - 0.06  # the released cartridge's rear face
     assert along["back_off"] + 0.010 < rear  # the pads clear the rear end before closing
-    assert along["turn_for_push"] + 0.01 == pytest.approx(rear - PARAMS.push_gap)
+    assert along["turn_for_push"] + 0.01 == pytest.approx(rear - PARAMS.push_gap)  # fingertips 10 mm past the TCP
     assert along["push"] + 0.01 == pytest.approx(PARAMS.charge_depth)  # fingertips at the charge depth
     assert along["retract"] < along["push"] - 0.15
     assert by["insert"].speed == by["push"].speed == CellSpec().limits.approach_speed
-    assert by["push"].enters_hole and not by["insert"].enters_hole
+    assert by["push"].enters_hole and by["retract"].enters_hole and not by["insert"].enters_hole
     # Inserting, the gripper points as close to down as the hole allows.
     assert tcp["insert"][2, 2] < -0.9
+
+
+def test_the_pushing_hand_can_lean_off_the_axis_with_the_tips_on_it() -> None:
+    h = hole(0.05)
+    in_hand = nominal_in_hand(0.032, 0.12, GEOMETRY)
+    straight = {s.name: s for s in fill_steps(h, in_hand, GEOMETRY, PARAMS)}
+    leaning = {s.name: s for s in fill_steps(h, in_hand, GEOMETRY, PARAMS, push_tilt=(30.0, "away"))}
+    T = tcp_from_tool(leaning["push"].target, GEOMETRY)
+    tips = T[:3, 3] + GEOMETRY.fingertip_below_tcp * T[:3, 2]
+    np.testing.assert_allclose(tips, h.point + PARAMS.charge_depth * h.axis, atol=1e-12)  # tips at the depth
+    assert np.degrees(np.arccos(T[:3, 2] @ h.axis)) == pytest.approx(30.0)
+    # The flange leans away from the base: the hole is at +y, so it moves to larger y than the straight push.
+    assert leaning["push"].target[1, 3] > straight["push"].target[1, 3] + 0.05
 
 
 def test_the_pick_moves_to_the_cartridge_middle_and_back_from_it() -> None:

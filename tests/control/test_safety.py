@@ -7,7 +7,7 @@ import pytest
 
 from graspfill.config import Box, CellSpec, MotionLimits
 from graspfill.control.plan import GripperGeometry, Step
-from graspfill.control.safety import check_steps
+from graspfill.control.safety import FacePlane, check_steps, route
 from graspfill.errors import SafetyViolation
 from graspfill.frames import make_transform, rot_z
 
@@ -100,7 +100,9 @@ def test_turning_faster_than_the_joint_cap_is_refused() -> None:
 
 def test_unreachable_targets_and_midpoints_are_refused() -> None:
     robot = Reach(radius=0.5)
-    with pytest.raises(SafetyViolation, match=r"step 'reach': the target .* is not reachable"):
+    with pytest.raises(
+        SafetyViolation, match=r"step 'reach': the (target|point \d+% of the way) at .* is not reachable"
+    ):
         check_steps([move("reach", (0.45, 0.0, 0.3))], START, CellSpec(), GEOMETRY, robot)
     # Both ends reachable, but the straight line between them passes through the unreachable column over the base.
 
@@ -116,3 +118,35 @@ def test_unreachable_targets_and_midpoints_are_refused() -> None:
 def test_gripper_width_outside_the_stroke_is_refused() -> None:
     with pytest.raises(SafetyViolation, match="outside the gripper's stroke"):
         check_steps([Step("open_wide", "open", width=0.2)], START, CellSpec(), GEOMETRY)
+
+
+class Column(Reach):
+    """No solution within 0.15 m of the base axis (as a UR's flange), any height."""
+
+    def is_reachable(self, T) -> bool:
+        return bool(np.hypot(*np.asarray(T)[:2, 3]) > 0.15)
+
+
+def test_route_takes_a_transit_round_the_base_but_never_a_work_move() -> None:
+    start = make_transform(DOWN, (0.3, -0.05, 0.3))
+    across = move("platform_view_P2", (-0.3, 0.05, 0.3), transit=True)
+    steps = route([across], start, CellSpec(), GEOMETRY, Column())
+    assert [s.name for s in steps] == ["platform_view_P2_via1", "platform_view_P2"]
+    assert np.hypot(*steps[0].target[:2, 3]) >= 0.3  # out round the column
+    check_steps(steps, start, CellSpec(), GEOMETRY, Column())
+    with pytest.raises(SafetyViolation, match="not reachable"):
+        route([move("insert", (-0.3, 0.05, 0.3))], start, CellSpec(), GEOMETRY, Column())
+
+
+def test_the_hand_stays_in_front_of_the_face() -> None:
+    face = FacePlane(point=np.array([0.4, 0.0, 0.2]), normal=np.array([1.0, 0.0, 0.0]))
+    R = np.column_stack([[0, 0, -1.0], [0, 1.0, 0], [1.0, 0, 0]])  # TCP z along +x, into the face
+    start = make_transform(R, (0.1, 0.0, 0.2))
+    # TCP at 0.39 + fingertips 10 mm further: at the face.
+    with pytest.raises(SafetyViolation, match=r"fingertips .* within 5 mm of the face"):
+        check_steps([move("approach", (0.24, 0.0, 0.2), R=R)], start, CellSpec(), GEOMETRY, face=face)
+    check_steps([move("push", (0.24, 0.0, 0.2), R=R, enters_hole=True)], start, CellSpec(), GEOMETRY, face=face)
+    assert face.depth(np.array([0.45, 0.0, 0.0])) == pytest.approx(0.05)
+    plane = FacePlane.from_holes([np.array([0.4, -0.1, 0.2]), np.array([0.4, 0.1, 0.2])], [np.array([2.0, 0, 0])] * 2)
+    np.testing.assert_allclose(plane.normal, [1.0, 0.0, 0.0])
+    np.testing.assert_allclose(plane.point, [0.4, 0.0, 0.2])

@@ -43,8 +43,16 @@ from graspfill.control.plan import (
     suppress_duplicate_grasps,
     transfer_and_fill_steps,
 )
-from graspfill.control.safety import check_steps
-from graspfill.errors import GraspfillError, LocalizationError, SafetyViolation
+from graspfill.control.safety import (
+    FacePlane,
+    check_poses,
+    check_steps,
+    detour_candidates,
+    joint_path_poses,
+    joint_solver,
+    route,
+)
+from graspfill.errors import GraspfillError, LocalizationError, SafetyViolation, UnreachableError
 from graspfill.frames import Matrix4
 from graspfill.interfaces import (
     Camera,
@@ -266,6 +274,10 @@ class TaskController:
         self._compute = 0.0
         self._last_clearance: Matrix4 | None = None
         self._p3: Matrix4 | None = None
+        # A joint move sweeps the hand along a curve nobody checked against a held cartridge: only when empty.
+        self._holding = False
+        # The face as the cell describes it (normal +x before tilt) until the holes have been seen.
+        self.face: FacePlane | None = FacePlane(np.asarray(cell.face_center, dtype=float), np.array([1.0, 0.0, 0.0]))
 
     # ------------------------------------------------------------------ motion primitives
 
@@ -277,23 +289,48 @@ class TaskController:
             T_base_tool=np.asarray(T, dtype=float),
             speed=min(speed or limits.max_tcp_speed, limits.max_tcp_speed),
             acceleration=limits.max_tcp_acceleration,
+            transit=speed is None,
         )
 
     def _checked(self, steps: Sequence[Step]) -> list[Step]:
         """Slow rotation-heavy moves and safety-check the steps from the current pose, before any motion."""
         t0 = time.perf_counter()
         start = self.robot.tool_pose()
-        out = limit_rotation_rate(steps, start, self.params.max_rotation_rate)
-        check_steps(out, start, self.cell, self.geometry, self.robot)
+        out = route(
+            steps,
+            start,
+            self.cell,
+            self.geometry,
+            self.robot,
+            self.params.max_rotation_rate,
+            face=self.face,
+            allow_joint_moves=not self._holding,
+        )
         self._compute += time.perf_counter() - t0
         return out
 
     def _execute(self, steps: Sequence[Step], check_reached: Sequence[str] = ()) -> float | None:
         """Run checked steps; returns the last width a gripper action reached."""
         width = None
-        for step in steps:
-            if step.action == "move":
-                self.robot.move_linear(step.target, step.speed, step.acceleration)
+        i = 0
+        while i < len(steps):
+            step = steps[i]
+            if step.action == "move" and step.joint_move:
+                if self._holding or not self._joint_transit(step):
+                    self._detour(step, depth=2)
+            elif step.action == "move":
+                try:
+                    self.robot.move_linear(step.target, step.speed, step.acceleration)
+                except UnreachableError:
+                    # The robot refuses, before moving, a path its controller cannot follow (a singularity
+                    # between the sampled checks). A transit then finds another way to the end of its chain.
+                    if not step.transit:
+                        raise
+                    base = step.name.split("_via")[0]
+                    i = next(j for j in range(i, len(steps)) if steps[j].name == base)
+                    step = steps[i]
+                    if self._holding or not self._joint_transit(step):
+                        self._detour(step, depth=2)
             elif step.action == "open":
                 width = self.gripper.open(step.width)
             else:
@@ -304,7 +341,59 @@ class TaskController:
                 miss = float(np.linalg.norm(self.robot.tool_pose()[:3, 3] - step.target[:3, 3]))
                 if miss > self.config.reach_tolerance:
                     raise _Blocked(f"step '{step.name}' stopped {miss * 1000:.1f} mm short of its target")
+            i += 1
         return width
+
+    def _joint_transit(self, step: Step) -> bool:
+        """Go to a transit's target with a joint move when the robot offers inverse and forward kinematics (the
+        simulated UR3 does; ur_rtde has getInverseKinematics). The joint path's flange poses are checked like a
+        straight move's. Returns False when it cannot be used (no IK, no solution, or the path is refused)."""
+        ik = joint_solver(self.robot)
+        if ik is None:
+            return False
+        q0 = np.asarray(self.robot.joint_positions(), dtype=float)
+        q1 = ik(step.target, q0)
+        if q1 is None:
+            return False
+        q1 = np.asarray(q1, dtype=float)
+        n = max(10, int(np.ceil(float(np.abs(q1 - q0).max()) / 0.05)))
+        try:
+            check_poses(step, joint_path_poses(self.robot, q0, q1, n), self.cell, self.geometry, self.face)
+        except SafetyViolation:
+            return False
+        limits = self.cell.limits
+        speed = min(limits.max_joint_speed, self.params.max_rotation_rate)
+        try:
+            self.robot.move_joints(q1, speed, limits.max_joint_acceleration)
+        except UnreachableError:
+            return False
+        return True
+
+    def _detour(self, step: Step, depth: int) -> None:
+        """Reach a transit's target through via poses (`detour_candidates`), each way safety-checked first."""
+        for vias in detour_candidates(self.robot.tool_pose(), step.target):
+            moves = [replace(step, name=f"{step.name}_via{k + 1}", T_base_tool=V) for k, V in enumerate(vias)]
+            start = self.robot.tool_pose()
+            try:
+                planned = limit_rotation_rate([*moves, step], start, self.params.max_rotation_rate)
+                check_steps(planned, start, self.cell, self.geometry, self.robot, face=self.face)
+            except SafetyViolation:
+                continue
+            for k, move in enumerate(planned):
+                try:
+                    self.robot.move_linear(move.target, move.speed, move.acceleration)
+                except UnreachableError:
+                    if k == 0:
+                        break  # nothing moved: try the next way
+                    if depth > 0:  # part of the way is done: look for a way on from here
+                        self._detour(step, depth - 1)
+                        return
+                    raise
+                if self.robot.is_protective_stopped():
+                    raise _ProtectiveStop(move.name)
+            else:
+                return
+        raise UnreachableError(f"step '{step.name}': no straight path there, nor round the base")
 
     def _go(self, steps: Sequence[Step], check_reached: Sequence[str] = ()) -> float | None:
         return self._execute(self._checked(steps), check_reached)
@@ -366,9 +455,12 @@ class TaskController:
         return self.config.cartridge_sizes or ((0.0, self.config.default_length),)
 
     def detect_holes(self) -> list[BaseHole]:
-        """Move to P1, look at the face, return the holes in the base frame."""
+        """Move to P1, look at the face, return the holes in the base frame (and take the face plane from them)."""
         self._route_to("face_view_P1", self.P1)
-        return self.holes_from_frame(self.camera.capture())
+        holes = self.holes_from_frame(self.camera.capture())
+        if holes:
+            self.face = FacePlane.from_holes([h.point for h in holes], [h.axis for h in holes])
+        return holes
 
     def detect_grasps(self) -> list[BaseGrasp]:
         """Move to P2, look at the platform, return one grasp per cartridge, best first."""
@@ -387,13 +479,15 @@ class TaskController:
         violations: list[str] = []
         start = self.robot.tool_pose()
         views = [self._move_step("face_view_P1", self.P1), self._move_step("platform_view_P2", self.P2)]
-        views = limit_rotation_rate(views, start, self.params.max_rotation_rate)
         try:
-            check_steps(views, start, self.cell, self.geometry, self.robot)
+            views = route(
+                views, start, self.cell, self.geometry, self.robot, self.params.max_rotation_rate, face=self.face
+            )
         except SafetyViolation as exc:
             violations.append(str(exc))
         holes = self.holes_from_frame(face_frame) if face_frame is not None else []
         grasps = self.grasps_from_frame(platform_frame) if platform_frame is not None else []
+        face = FacePlane.from_holes([h.point for h in holes], [h.axis for h in holes]) if holes else self.face
         cycles = []
         T_prev = self.P2
         for match in match_grasps_to_holes(grasps, holes, self.params, self.geometry):
@@ -411,7 +505,18 @@ class TaskController:
                 violations.append(f"hole {match.hole_index}: {exc}")
                 continue
             try:
-                check_steps(plan.steps, T_prev, self.cell, self.geometry, self.robot)
+                plan = replace(
+                    plan,
+                    steps=route(
+                        plan.steps,
+                        T_prev,
+                        self.cell,
+                        self.geometry,
+                        self.robot,
+                        self.params.max_rotation_rate,
+                        face=face,
+                    ),
+                )
             except SafetyViolation as exc:
                 violations.append(f"hole {match.hole_index}: {exc}")
             cycles.append(plan)
@@ -530,6 +635,7 @@ class TaskController:
                 return
             close_at = next(i for i, s in enumerate(pick) if s.action == "close")
             width = self._execute(pick[: close_at + 1])
+            self._holding = width is not None and width >= cfg.min_grasp_width
             outcome.width_reached = width
             problem = self._check_width(width, match.grasp.opening)
             if problem is None:
@@ -568,6 +674,7 @@ class TaskController:
         if float(np.linalg.norm(current[:3, 3] - low[:3, 3])) > 0.01:
             self._go([by_name["above_pick"], by_name["near_pick"], by_name["pick"]])
         self._execute([Step(name="open_to_put_back", action="open", width=by_name["open_for_pick"].width)])
+        self._holding = False
         self._go([by_name["lift"]])
 
     def _hook(self, hook: Hook | None, outcome: CartridgeOutcome, match: Match, width: float | None) -> dict[str, Any]:
@@ -606,7 +713,14 @@ class TaskController:
         frame = self.camera.capture()
         try:
             m: InHandMeasurement = self._timed(
-                lambda: measure_in_hand(frame, self.T_tool_camera, self.geometry, width, expected_length=length)
+                lambda: measure_in_hand(
+                    frame,
+                    self.T_tool_camera,
+                    self.geometry,
+                    width,
+                    expected_length=length,
+                    expected_front=nominal.front_length,
+                )
             )
         except LocalizationError as exc:
             return nominal, {"measured": False, "note": str(exc)}
@@ -622,18 +736,14 @@ class TaskController:
         for attempt in range(cfg.max_insert_attempts):
             outcome.insert_retries = attempt
             try:
-                _, planned = self._timed(
-                    lambda h=hole, ih=in_hand: transfer_and_fill_steps(
-                        h, ih, T_lift, self.geometry, self.params, self.cell.limits
-                    )
-                )
-                steps = self._checked(planned[1:])
+                steps = self._plan_fill(hole, in_hand, T_lift)
             except (SafetyViolation, InfeasiblePlan) as exc:
                 outcome.reason = f"fill refused before moving: {exc}"
                 self._put_back(pick)
                 return
             self._last_clearance = self._p3
             release = next(i for i, s in enumerate(steps) if s.name == "release")
+            after_release = next(i for i, s in enumerate(steps) if s.name == "back_off")
             try:
                 self._execute(steps[:release], check_reached=("insert",))
             except _Blocked as exc:
@@ -648,11 +758,32 @@ class TaskController:
                 self._go([self._move_step("clearance_P3", self._clearance())])
                 in_hand, outcome.in_hand = self._measure(in_hand)
                 continue
-            self._execute(steps[release:])
+            self._execute(steps[release:after_release])
+            self._holding = False
+            self._execute(steps[after_release:])
             outcome.fill_done = True
             event_match = Match(match.grasp, hole, match.grasp_index, match.hole_index)
             outcome.scores.update(self._hook(self.hooks.after_push, outcome, event_match, None))
             return
+
+    def _plan_fill(self, hole: BaseHole, in_hand: InHand, T_lift: Matrix4) -> list[Step]:
+        """The checked fill steps from P3: the paper's 0.2 m standoff, or a shorter one where the arm cannot reach
+        that far out in front of the hole, with the first lean of the pushing hand that passes the checks."""
+        error: SafetyViolation | None = None
+        standoffs = [self.params.standoff, *(s for s in self.params.standoff_fallbacks if s < self.params.standoff)]
+        for standoff in standoffs:
+            params = replace(self.params, standoff=standoff)
+            for tilt in self.params.push_tilts:
+                _, planned = self._timed(
+                    lambda t=tilt, p=params: transfer_and_fill_steps(
+                        hole, in_hand, T_lift, self.geometry, p, self.cell.limits, t
+                    )
+                )
+                try:
+                    return self._checked(planned[1:])
+                except SafetyViolation as exc:
+                    error = error or exc
+        raise error or SafetyViolation("no push lean configured (CycleParams.push_tilts is empty)")
 
     def _redetect(self, hole: BaseHole) -> BaseHole:
         """Look at the face again and take the detection nearest the old estimate, if close enough."""

@@ -55,17 +55,36 @@ def _line_residuals(params: np.ndarray, points: np.ndarray, radius: float) -> np
     return np.linalg.norm(perp, axis=1) - radius
 
 
+def _end_in_view(p_tcp: np.ndarray, frame: RGBDFrame, T_camera_tcp: Matrix4) -> bool:
+    """Whether the camera sees past a cartridge end: the point just beyond it is in the image and what is there
+    is farther away (background), not nearer (a finger hiding the end) or off the image."""
+    p = transform_points(T_camera_tcp, p_tcp)
+    if p[2] <= 0:
+        return False
+    u, v = frame.intrinsics.project(p)
+    h, w = frame.depth.shape
+    if not (1 <= u < w - 1 and 1 <= v < h - 1):
+        return False
+    patch = frame.depth[int(v) - 1 : int(v) + 2, int(u) - 1 : int(u) + 2]
+    valid = patch[patch > 0]
+    return valid.size == 0 or float(np.median(valid)) > p[2] + 0.01
+
+
 def measure_in_hand(
     frame: RGBDFrame,
     T_tool_camera: Matrix4,
     geometry: GripperGeometry,
     diameter: float,
     expected_length: float | None = None,
+    expected_front: float | None = None,
     max_length: float = 0.5,
     min_points: int = 40,
     stride: int = 2,
 ) -> InHandMeasurement:
     """Fit the held cartridge's axis in a wrist-camera frame; `diameter` is the width the gripper closed to.
+
+    With `expected_length` (the cartridge kind's length) and `expected_front` (how far the planned grasp left it
+    sticking out along TCP +y), the ends are placed as planned unless the visible surface says otherwise.
 
     Raises LocalizationError when too few cartridge pixels are seen or the fit is poor (the caller then falls
     back to the nominal in-hand pose or regrasps).
@@ -103,17 +122,29 @@ def measure_in_hand(
     d /= np.linalg.norm(d)
     p0 = np.array([x0, 0.0, z0])
     origin = p0 - np.dot(p0, d) * d  # the axis point level with the TCP
+    if d[1] < 0:
+        d = -d  # along TCP +y, where the planned front end is
     t = (pts - origin) @ d
-    front, rear = float(t.max()), float(-t.min())
-    if expected_length is not None and front + rear < expected_length - 0.006:
-        # One end is hidden (by a finger or the image border): trust the shorter visible side, which ends in view.
-        if front >= rear:
-            front = max(front, expected_length - rear)
-        else:
-            rear = max(rear, expected_length - front)
-    y = d if front >= rear else -d
-    if front < rear:
-        front, rear = rear, front
+    seen_front, seen_rear = float(t.max()), float(-t.min())
+    T_camera_tcp = invert(T_tcp_camera)
+    ends_seen = [
+        _end_in_view(pts[t >= seen_front - 0.003].mean(axis=0) + 0.008 * d, frame, T_camera_tcp),
+        _end_in_view(pts[t <= -seen_rear + 0.003].mean(axis=0) - 0.008 * d, frame, T_camera_tcp),
+    ]
+    front, rear = seen_front, seen_rear
+    if expected_length is not None:
+        if ends_seen[0] and not ends_seen[1]:
+            rear = max(seen_rear, expected_length - seen_front)
+        elif ends_seen[1] and not ends_seen[0]:
+            front = max(seen_front, expected_length - seen_rear)
+        elif not any(ends_seen):
+            # Both ends hidden: the planned split of the known length, moved just enough to agree with the view.
+            prior = expected_front if expected_front is not None else expected_length / 2
+            front = float(np.clip(prior, seen_front, max(seen_front, expected_length - seen_rear)))
+            rear = max(seen_rear, expected_length - front)
+    if expected_front is None and front < rear:
+        d, front, rear = -d, rear, front  # the longer end goes in first
+    y = d
     z = np.array([0.0, 0.0, 1.0]) - y[2] * y
     z /= np.linalg.norm(z)
     x = np.cross(y, z)

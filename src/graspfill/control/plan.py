@@ -61,6 +61,10 @@ class GripperGeometry:
         return cls(T_tool_tcp=make_transform(R, (0.0, 0.0, tcp_offset)), **kw)
 
 
+PushTilt = tuple[float, Literal["away", "down", "toward", "up"]]
+"""How the pushing fingers lean off the hole axis: (degrees, side the flange leans to)."""
+
+
 @dataclass(frozen=True)
 class CycleParams:
     """Distances and margins of one cycle, metres."""
@@ -68,19 +72,22 @@ class CycleParams:
     approach_height: float = 0.20
     """Height above the pick point of the approach and lift points (the paper: 0.2 m)."""
     standoff: float = 0.20
-    """Distance of the cartridge tip in front of the face before insertion (the paper: 0.2 m)."""
+    """Distance of the TCP in front of the face before insertion (the paper: 0.2 m), at least the held cartridge's
+    front length plus `slow_distance`, so its tip is clear of the face."""
+    standoff_fallbacks: tuple[float, ...] = (0.15, 0.10, 0.06)
+    """Shorter standoffs the executor tries, in turn, where the arm cannot reach the paper's."""
     slow_distance: float = 0.03
     """The last part of a pick or an insertion that is run at the approach speed."""
     open_margin: float = 0.015
     """Open this much wider than the cartridge before picking or releasing."""
-    platform_clearance: float = 0.003
+    platform_clearance: float = 0.001
     """Fingertips stay this far above the platform."""
     face_clearance: float = 0.008
     """Insertion stops with the finger pads this far in front of the face surface."""
     back_off_margin: float = 0.010
     """After the release, the pads back off this far behind the cartridge's rear end before closing."""
-    push_gap: float = 0.010
-    """The closed fingertips turn to face the rear end this far behind it, then push."""
+    push_gap: float = 0.050
+    """The closed fingertips turn to face the rear end this far behind it (room for the turn), then push."""
     charge_depth: float = 0.005
     """Target depth of the cartridge's rear face below the face surface (the push ends there)."""
     min_clearance: float = 0.002
@@ -97,6 +104,8 @@ class CycleParams:
     """The finger pads stay this far from the cartridge's end."""
     clearance_tcp: tuple[float, float, float] | None = None
     """P3 as a TCP position in the base frame; None: above the midpoint between the lift and the hole approach."""
+    push_tilts: tuple[PushTilt, ...] = ((0.0, "away"), (30.0, "away"), (45.0, "away"), (30.0, "up"), (30.0, "toward"))
+    """Leans of the pushing hand tried in turn until one passes the safety check (see `push_tcp_frame`)."""
     clearance_rise: float = 0.05
     max_rotation_rate: float = 1.0
     """rad/s of tool rotation the planner allows on any straight move (it slows the move to keep it)."""
@@ -118,6 +127,10 @@ class Step:
     """Opening for an `open` step, metres."""
     enters_hole: bool = False
     """The fingers enter the hole mouth on purpose (keep-out zones do not apply to the TCP on this step)."""
+    transit: bool = False
+    """A move between work areas whose exact path does not matter: it may go round the base (see safety.route)."""
+    joint_move: bool = False
+    """Run as a joint move (the straight line is not followable; safety.route checked the joint path)."""
 
     @property
     def target(self) -> Matrix4:
@@ -347,7 +360,9 @@ def choose_insertion_end(
 # ---------------------------------------------------------------------------------------------- steps
 
 
-def _move(name: str, T: Matrix4, speed: float, limits: MotionLimits, enters_hole: bool = False) -> Step:
+def _move(
+    name: str, T: Matrix4, speed: float, limits: MotionLimits, enters_hole: bool = False, transit: bool = False
+) -> Step:
     return Step(
         name=name,
         action="move",
@@ -355,6 +370,7 @@ def _move(name: str, T: Matrix4, speed: float, limits: MotionLimits, enters_hole
         speed=float(min(speed, limits.max_tcp_speed)),
         acceleration=float(limits.max_tcp_acceleration),
         enters_hole=enters_hole,
+        transit=transit,
     )
 
 
@@ -392,7 +408,7 @@ def plan_pick(
     width = min(geometry.max_opening, grasp.opening + params.open_margin)
     fast, slow = limits.max_tcp_speed, limits.approach_speed
     steps = [
-        _move("above_pick", tool_from_tcp(T_above, geometry), fast, limits),
+        _move("above_pick", tool_from_tcp(T_above, geometry), fast, limits, transit=True),
         Step(name="open_for_pick", action="open", width=width),
         _move("near_pick", tool_from_tcp(T_near, geometry), fast, limits),
         _move("pick", tool_from_tcp(T_pick, geometry), slow, limits),
@@ -430,16 +446,31 @@ def clearance_step(
         p = 0.5 * (p_lift + T_front_tcp[:3, 3])
         p[2] = max(p_lift[2], T_front_tcp[2, 3]) + params.clearance_rise
     T = make_transform(T_front_tcp[:3, :3], p)
-    return _move("clearance_P3", tool_from_tcp(T, geometry), limits.max_tcp_speed, limits)
+    return _move("clearance_P3", tool_from_tcp(T, geometry), limits.max_tcp_speed, limits, transit=True)
 
 
-def push_tcp_frame(hole: BaseHole, in_hand: InHand, s: float) -> Matrix4:
-    """TCP pose for pushing with the closed fingertips: approach axis along the hole axis, on it, `s` along it,
-    opening direction as it was while inserting (so the turn into it is a quarter turn about that direction)."""
+def push_tcp_frame(hole: BaseHole, s_tips: float, geometry: GripperGeometry, tilt: PushTilt = (0.0, "away")) -> Matrix4:
+    """TCP pose for pushing with the closed fingertips: the tips on the hole axis, `s_tips` along it, the approach
+    axis along the hole axis leaned by `tilt` so the flange sits off the axis (to the side away from the robot's
+    base, or up/down), where a flange straight behind the hole would be too near the base to reach."""
     T_cart = cartridge_frame_on_hole(hole, 0.0)
-    y = T_cart[:3, 1]
-    x = T_cart[:3, 0]
-    return make_transform(np.column_stack([x, np.cross(y, x), y]), hole.point + s * y)
+    axis = T_cart[:3, 1]
+    angle, side = np.deg2rad(tilt[0]), tilt[1]
+    if side in ("away", "toward"):
+        e = np.cross(axis, [0.0, 0.0, 1.0])
+        e = e / np.linalg.norm(e) if np.linalg.norm(e) > 1e-6 else T_cart[:3, 0]
+        if np.dot(e[:2], hole.point[:2]) < 0:
+            e = -e  # e points away from the base axis
+        e = e if side == "away" else -e
+    else:
+        e = -T_cart[:3, 2] if side == "up" else T_cart[:3, 2]  # cartridge z is "down" across the axis
+    z = np.cos(angle) * axis - np.sin(angle) * e  # the flange, behind the TCP along -z, leans towards +e
+    x = T_cart[:3, 0] - np.dot(T_cart[:3, 0], z) * z
+    if np.linalg.norm(x) < 1e-6:
+        x = np.cross(z, T_cart[:3, 2])
+    x /= np.linalg.norm(x)
+    tips = hole.point + s_tips * axis
+    return make_transform(np.column_stack([x, np.cross(z, x), z]), tips - geometry.fingertip_below_tcp * z)
 
 
 def fill_steps(
@@ -448,9 +479,10 @@ def fill_steps(
     geometry: GripperGeometry = GripperGeometry(),
     params: CycleParams = CycleParams(),
     limits: MotionLimits = MotionLimits(),
+    push_tilt: PushTilt = (0.0, "away"),
 ) -> list[Step]:
     """in_front_of_hole -> near_hole -> insert (slow) -> release -> back_off -> close -> turn_for_push -> push
-    (slow) -> retract.
+    (slow) -> retract. `push_tilt` leans the pushing hand off the hole axis (see `push_tcp_frame`).
 
     The insertion stops with the hand `face_clearance` in front of the face, the tip part-way in. The cartridge
     is released, the open fingers slide back past its rear end and close, the hand turns so the closed
@@ -464,26 +496,27 @@ def fill_steps(
             f"enter the hole {max(reach, 0) * 1000:.0f} mm before the hand meets the face (need "
             f"{params.min_insertion * 1000:.0f} mm); grasp it nearer its rear end (CycleParams.grasp_shift)"
         )
-    s_front = -(params.standoff + in_hand.front_length)
+    # The paper's (P_fill, 0, -0.2, 0): the end effector 0.2 m in front, and the tip clear of the face.
+    s_front = -max(params.standoff, in_hand.front_length + params.slow_distance)
     s_near = min(-(params.slow_distance + in_hand.front_length), s_insert)
     s_rear = s_insert - in_hand.rear_length  # where the released cartridge's rear face is
     s_back = s_rear - (geometry.pad_half_length + params.back_off_margin)
-    s_turn = s_rear - params.push_gap - geometry.fingertip_below_tcp
-    s_push = params.charge_depth - geometry.fingertip_below_tcp
+    s_turn = s_rear - params.push_gap  # fingertips, from here on
+    s_push = params.charge_depth
     release_width = min(geometry.max_opening, in_hand.diameter + params.open_margin)
     fast, slow = limits.max_tcp_speed, limits.approach_speed
-    push_tool = [tool_from_tcp(push_tcp_frame(hole, in_hand, s), geometry) for s in (s_turn, s_push)]
-    retract = tool_from_tcp(push_tcp_frame(hole, in_hand, s_push - params.standoff), geometry)
+    push_tool = [tool_from_tcp(push_tcp_frame(hole, s, geometry, push_tilt), geometry) for s in (s_turn, s_push)]
+    retract = tool_from_tcp(push_tcp_frame(hole, s_push - params.standoff, geometry, push_tilt), geometry)
     return [
-        _move("in_front_of_hole", fill_tool_pose(hole, in_hand, s_front), fast, limits),
+        _move("in_front_of_hole", fill_tool_pose(hole, in_hand, s_front), fast, limits, transit=True),
         _move("near_hole", fill_tool_pose(hole, in_hand, s_near), fast * 0.6, limits),
         _move("insert", fill_tool_pose(hole, in_hand, s_insert), slow, limits),
         Step(name="release", action="open", width=release_width),
         _move("back_off", fill_tool_pose(hole, in_hand, s_back), slow * 2, limits),
         Step(name="close_for_push", action="close"),
-        _move("turn_for_push", push_tool[0], slow * 2, limits),
+        _move("turn_for_push", push_tool[0], fast * 0.6, limits, transit=True),
         _move("push", push_tool[1], slow, limits, enters_hole=True),
-        _move("retract", retract, fast * 0.6, limits),
+        _move("retract", retract, fast * 0.6, limits, enters_hole=True),
     ]
 
 
@@ -525,10 +558,11 @@ def transfer_and_fill_steps(
     geometry: GripperGeometry,
     params: CycleParams,
     limits: MotionLimits,
+    push_tilt: PushTilt = (0.0, "away"),
 ) -> tuple[InHand, list[Step]]:
     """P3 and the fill steps for a cartridge held as `in_hand` (the insertion end chosen here)."""
     chosen = choose_insertion_end(hole, in_hand, np.asarray(T_lift_tool)[:3, :3], geometry)
-    fill = fill_steps(hole, chosen, geometry, params, limits)
+    fill = fill_steps(hole, chosen, geometry, params, limits, push_tilt)
     p3 = clearance_step(T_lift_tool, fill[0].target, geometry, params, limits)
     return chosen, [p3, *fill]
 
@@ -551,8 +585,8 @@ def plan_cycle(
     P1 = face_view_pose(cell, T_tool_camera)
     P2 = platform_view_pose(cell, T_tool_camera)
     views = [
-        _move("face_view_P1", P1, limits.max_tcp_speed, limits),
-        _move("platform_view_P2", P2, limits.max_tcp_speed, limits),
+        _move("face_view_P1", P1, limits.max_tcp_speed, limits, transit=True),
+        _move("platform_view_P2", P2, limits.max_tcp_speed, limits, transit=True),
     ]
     pick, in_hand = plan_pick(match.grasp, cartridge_length, geometry, params, limits, R_ref=P2[:3, :3])
     chosen, rest = transfer_and_fill_steps(match.hole, in_hand, pick[-1].target, geometry, params, limits)

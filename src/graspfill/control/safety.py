@@ -11,14 +11,15 @@ A violation raises `SafetyViolation` naming the step and the reason; nothing has
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation, Slerp
 
 from graspfill.config import Box, CellSpec
-from graspfill.control.plan import GripperGeometry, Step
+from graspfill.control.plan import GripperGeometry, Step, limit_rotation_rate
 from graspfill.errors import SafetyViolation
 from graspfill.frames import Matrix4, make_transform, rotation_angle_between
 from graspfill.interfaces import Robot
@@ -34,12 +35,66 @@ def _box_text(box: Box) -> str:
     return f"min {tuple(round(v, 3) for v in box.min)} max {tuple(round(v, 3) for v in box.max)}"
 
 
+@dataclass(frozen=True)
+class FacePlane:
+    """The tunnel face as a plane the hand must stay in front of: `normal` points into the rock."""
+
+    point: NDArray[np.float64]
+    normal: NDArray[np.float64]
+    margin: float = 0.005
+
+    @classmethod
+    def from_holes(
+        cls, points: Sequence[NDArray[np.float64]], axes: Sequence[NDArray[np.float64]], margin: float = 0.005
+    ) -> FacePlane:
+        """The face through the detected filling points, square to their mean insertion axis."""
+        n = np.mean(np.asarray(axes, dtype=float), axis=0)
+        return cls(point=np.mean(np.asarray(points, dtype=float), axis=0), normal=n / np.linalg.norm(n), margin=margin)
+
+    def depth(self, p: NDArray[np.float64]) -> float:
+        """Signed distance of a point beyond the face surface (negative: in front of it)."""
+        return float(np.dot(np.asarray(p, dtype=float) - self.point, self.normal))
+
+
 def interpolate_poses(T_a: Matrix4, T_b: Matrix4, n: int) -> list[Matrix4]:
     """n + 1 poses from T_a to T_b: linear in position, slerp in orientation (a Cartesian straight move)."""
     ts = np.linspace(0.0, 1.0, n + 1)
     slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([T_a[:3, :3], T_b[:3, :3]])))
     rotations = slerp(ts).as_matrix()
     return [make_transform(R, (1 - t) * T_a[:3, 3] + t * T_b[:3, 3]) for t, R in zip(ts, rotations, strict=True)]
+
+
+def check_poses(
+    step: Step, poses: Sequence[Matrix4], cell: CellSpec, geometry: GripperGeometry, face: FacePlane | None = None
+) -> None:
+    """Flange, TCP (and, with a face, fingertip) positions of sampled flange poses inside the workspace, outside
+    the keep-out zones and in front of the face; raise SafetyViolation naming the step."""
+    name = step.name
+    T_tool_tcp = np.asarray(geometry.T_tool_tcp)
+    for T in poses:
+        T_tcp = T @ T_tool_tcp
+        flange, tcp = T[:3, 3], T_tcp[:3, 3]
+        if face is not None:
+            tips = tcp + geometry.fingertip_below_tcp * T_tcp[:3, 2]
+            for label, p in (("flange", flange), ("TCP", tcp), ("fingertips", tips)):
+                if label != "flange" and step.enters_hole:
+                    continue
+                if face.depth(p) > -face.margin:
+                    raise SafetyViolation(
+                        f"step '{name}': the {label} at {_fmt(p)} comes within {face.margin * 1000:.0f} mm of the face"
+                    )
+        for label, p in (("flange", flange), ("TCP", tcp)):
+            if not cell.workspace.contains(p):
+                raise SafetyViolation(
+                    f"step '{name}': the {label} at {_fmt(p)} leaves the workspace box {_box_text(cell.workspace)}"
+                )
+            if label == "TCP" and step.enters_hole:
+                continue
+            for k, box in enumerate(cell.keep_out):
+                if box.contains(p):
+                    raise SafetyViolation(
+                        f"step '{name}': the {label} at {_fmt(p)} enters keep-out zone {k} {_box_text(box)}"
+                    )
 
 
 def check_move(
@@ -50,6 +105,7 @@ def check_move(
     robot: Robot | None = None,
     resolution: float = 0.005,
     reach_samples: int = 2,
+    face: FacePlane | None = None,
 ) -> None:
     """Check one straight move from `T_from` to the step's target; raise SafetyViolation naming the step."""
     name = step.name
@@ -84,24 +140,11 @@ def check_move(
             )
     n = max(1, int(np.ceil(length / resolution)), int(np.ceil(angle / np.deg2rad(2.0))))
     poses = interpolate_poses(np.asarray(T_from, dtype=float), T_to, n)
-    T_tool_tcp = np.asarray(geometry.T_tool_tcp)
-    for T in poses:
-        flange = T[:3, 3]
-        tcp = (T @ T_tool_tcp)[:3, 3]
-        for label, p in (("flange", flange), ("TCP", tcp)):
-            if not cell.workspace.contains(p):
-                raise SafetyViolation(
-                    f"step '{name}': the {label} at {_fmt(p)} leaves the workspace box {_box_text(cell.workspace)}"
-                )
-            if label == "TCP" and step.enters_hole:
-                continue
-            for k, box in enumerate(cell.keep_out):
-                if box.contains(p):
-                    raise SafetyViolation(
-                        f"step '{name}': the {label} at {_fmt(p)} enters keep-out zone {k} {_box_text(box)}"
-                    )
+    check_poses(step, poses, cell, geometry, face)
     if robot is not None:
-        idx = np.unique(np.linspace(0, len(poses) - 1, reach_samples + 2).round().astype(int))[1:]
+        # At least `reach_samples` points inside the move, and one every 2 cm (IK is cheap next to a collision).
+        n_reach = max(reach_samples, int(np.ceil(length / 0.02)), int(np.ceil(angle / np.deg2rad(10.0))))
+        idx = np.unique(np.linspace(0, len(poses) - 1, n_reach + 2).round().astype(int))[1:]
         for i in idx:
             if not robot.is_reachable(poses[i]):
                 where = "target" if i == len(poses) - 1 else f"point {i / (len(poses) - 1):.0%} of the way"
@@ -116,12 +159,13 @@ def check_steps(
     robot: Robot | None = None,
     resolution: float = 0.005,
     reach_samples: int = 2,
+    face: FacePlane | None = None,
 ) -> None:
     """Check a whole sequence, starting from the flange pose `T_start`, before any of it runs."""
     T_prev = np.asarray(T_start, dtype=float)
     for step in steps:
         if step.action == "move":
-            check_move(step, T_prev, cell, geometry, robot, resolution, reach_samples)
+            check_move(step, T_prev, cell, geometry, robot, resolution, reach_samples, face)
             T_prev = np.asarray(step.T_base_tool, dtype=float)
         elif step.action == "open":
             if step.width is not None and not (0.0 <= step.width <= geometry.max_opening + _EPS):
@@ -131,3 +175,139 @@ def check_steps(
                 )
         elif step.action != "close":
             raise SafetyViolation(f"step '{step.name}': unknown action {step.action!r}")
+
+
+def _around_the_base(
+    a: Matrix4, b: Matrix4, extra_radius: Sequence[float], rises: Sequence[float]
+) -> Iterator[Matrix4]:
+    ra, rb = float(np.hypot(*a[:2, 3])), float(np.hypot(*b[:2, 3]))
+    az_a, az_b = float(np.arctan2(a[1, 3], a[0, 3])), float(np.arctan2(b[1, 3], b[0, 3]))
+    az = az_a + ((az_b - az_a + np.pi) % (2 * np.pi) - np.pi) / 2
+    R = interpolate_poses(a, b, 2)[1][:3, :3]
+    z = (a[2, 3] + b[2, 3]) / 2
+    for extra in extra_radius:
+        for rise in rises:
+            r = max(ra, rb) + extra
+            yield make_transform(R, (r * np.cos(az), r * np.sin(az), z + rise))
+
+
+def detour_candidates(
+    T_from: Matrix4,
+    T_to: Matrix4,
+    extra_radius: Sequence[float] = (0.0, 0.05, 0.10, 0.15),
+    rises: Sequence[float] = (0.0, 0.10),
+    backs: Sequence[float] = (0.08, 0.15),
+) -> Iterator[list[Matrix4]]:
+    """Via poses for a transit whose straight line fails: round the base axis (where a UR has no solution) at
+    the middle azimuth and at least the farther end's radius, optionally higher, turned halfway; or first backed
+    away from where the tool points (out of a work area such as the face), then round the base."""
+    a, b = np.asarray(T_from, dtype=float), np.asarray(T_to, dtype=float)
+    for V in _around_the_base(a, b, extra_radius, rises):
+        yield [V]
+    pointing = np.array([a[0, 2], a[1, 2], 0.0])
+    pointing = pointing / np.linalg.norm(pointing) if np.linalg.norm(pointing) > 0.3 else np.zeros(3)
+    for back in backs:
+        for rise in (0.05, 0.15):
+            retreat = a.copy()
+            retreat[:3, 3] += -back * pointing + np.array([0.0, 0.0, rise])
+            yield [retreat]
+            for V in _around_the_base(retreat, b, extra_radius, rises):
+                yield [retreat, V]
+
+
+def route(
+    steps: Sequence[Step],
+    T_start: Matrix4,
+    cell: CellSpec,
+    geometry: GripperGeometry = GripperGeometry(),
+    robot: Robot | None = None,
+    max_rotation_rate: float | None = None,
+    resolution: float = 0.005,
+    reach_samples: int = 2,
+    face: FacePlane | None = None,
+    allow_joint_moves: bool = True,
+) -> list[Step]:
+    """Like `check_steps`, but a `transit` move that fails is tried as a joint move (when allowed and the robot
+    has kinematics: `joint_path_clear`), then through a detour (`detour_candidates`),
+    inserted as a step named `<name>_via`. Moves that would turn faster than `max_rotation_rate` are slowed
+    first. Returns the steps to run; raises SafetyViolation when no way passes."""
+
+    def paced(moves: list[Step], T_from: Matrix4) -> list[Step]:
+        return moves if max_rotation_rate is None else limit_rotation_rate(moves, T_from, max_rotation_rate)
+
+    out: list[Step] = []
+    T_prev = np.asarray(T_start, dtype=float)
+    for step in steps:
+        if step.action != "move":
+            check_steps([step], T_prev, cell, geometry, robot, resolution, reach_samples, face)
+            out.append(step)
+            continue
+        (step,) = paced([step], T_prev)
+        try:
+            check_move(step, T_prev, cell, geometry, robot, resolution, reach_samples, face)
+            out.append(step)
+        except SafetyViolation as first:
+            if not step.transit:
+                raise
+            if allow_joint_moves and robot is not None and joint_path_clear(robot, T_prev, step, cell, geometry, face):
+                out.append(replace(step, joint_move=True))
+                T_prev = step.target
+                continue
+            for vias in detour_candidates(T_prev, step.target):
+                names = [f"{step.name}_via{i + 1}" for i in range(len(vias))]
+                moves = [replace(step, name=n, T_base_tool=V) for n, V in zip(names, vias, strict=True)]
+                moves = paced([*moves, step], T_prev)
+                try:
+                    check_steps(moves, T_prev, cell, geometry, robot, resolution, reach_samples, face)
+                except SafetyViolation:
+                    continue
+                out += moves
+                break
+            else:
+                raise SafetyViolation(f"{first}; no detour round the base passes either") from None
+        T_prev = step.target
+    return out
+
+
+def joint_path_poses(robot: object, q_from: NDArray[np.float64], q_to: NDArray[np.float64], n: int) -> list[Matrix4]:
+    """Flange poses along a straight joint-space move, from the robot's forward kinematics."""
+    fk = robot.forward_kinematics  # type: ignore[attr-defined]
+    return [np.asarray(fk(q_from + s * (q_to - q_from)), dtype=float) for s in np.linspace(0.0, 1.0, n + 1)]
+
+
+def joint_path_clear(
+    robot: object, T_from: Matrix4, step: Step, cell: CellSpec, geometry: GripperGeometry, face: FacePlane | None
+) -> bool:
+    """Whether a joint move from `T_from` to the step's target passes the pose checks, for a robot that offers
+    `inverse_kinematics(T, q_seed)` and `forward_kinematics(q)` (False when it does not)."""
+    ik = joint_solver(robot)
+    if ik is None or not hasattr(robot, "joint_positions"):
+        return False
+    q0 = ik(T_from, robot.joint_positions())  # type: ignore[attr-defined]
+    q1 = None if q0 is None else ik(step.target, q0)
+    if q0 is None or q1 is None:
+        return False
+    q0, q1 = np.asarray(q0, dtype=float), np.asarray(q1, dtype=float)
+    n = max(10, int(np.ceil(float(np.abs(q1 - q0).max()) / 0.05)))
+    try:
+        check_poses(step, joint_path_poses(robot, q0, q1, n), cell, geometry, face)
+    except SafetyViolation:
+        return False
+    return True
+
+
+def joint_solver(robot: object) -> Callable[[Matrix4, NDArray[np.float64]], NDArray[np.float64] | None] | None:
+    """IK for joint moves, preferring a solution in the seed's arm configuration (shoulder, elbow, wrist) so a
+    joint move never flips the arm over: the robot's `ik_branches` when it has one, else `inverse_kinematics`;
+    None when the robot has no IK or no forward kinematics to check the path with."""
+    if not hasattr(robot, "forward_kinematics"):
+        return None
+    branches = getattr(robot, "ik_branches", None)
+    if branches is not None:
+
+        def first_branch(T: Matrix4, seed: NDArray[np.float64]) -> NDArray[np.float64] | None:
+            solutions = branches(T, seed)
+            return None if not solutions else np.asarray(solutions[0], dtype=float)
+
+        return first_branch
+    return getattr(robot, "inverse_kinematics", None)
