@@ -288,7 +288,7 @@ def scripted_pick_insert(cell: object, cartridge: int, hole: int, log: list[str]
     axis = g.axis
     log = [] if log is None else log
     t_start = robot.elapsed()
-    force = float(np.clip(ct.mass * 300.0, 20.0, 100.0))  # N: enough to hold, gentle on small cartridges
+    force = float(np.clip(ct.mass * 500.0, 20.0, 100.0))  # N: 100 N for 200 g, gentle on small cartridges
 
     def hand_pose() -> Matrix4:
         return invert(robot.tool_pose()) @ truth.T_world_cartridge(ct.body)
@@ -322,7 +322,7 @@ def scripted_pick_insert(cell: object, cartridge: int, hole: int, log: list[str]
     # until the whole insertion is reachable; the joint move there is checked with the cartridge in the hand.
     roll, moves = roll_and_branch(robot, lambda r: g.insertion(r, T_hand_lift), held=(ct.body, T_hand_lift))
     for q in moves:
-        robot.move_joints(q, 2.0, 4.0)
+        robot.move_joints(q, 1.0, 2.0)
     note(f"in front, roll {np.rad2deg(roll):.0f} deg")
     T_hand_pre = hand_pose()
     # Slip in the grip: where the material point that lay at the tcp after the lift is now, in the tool frame.
@@ -343,7 +343,7 @@ def scripted_pick_insert(cell: object, cartridge: int, hole: int, log: list[str]
     # is still outside droops, and the closing fingers lift it back onto the axis), slide it in until the
     # fingertips are 3 mm short of the face, release, close and push the rear face to depth with the tips.
     push_roll, moves = roll_and_branch(robot, g.push, widths=g.push_widths(gripper.max_width))
-    _behind, take, at_face, T_push = g.push(push_roll)
+    behind, take, at_face, T_push = g.push(push_roll)
     gripper.open()
     for q in moves:
         robot.move_joints(q, 1.0, 4.0)
@@ -358,9 +358,11 @@ def scripted_pick_insert(cell: object, cartridge: int, hole: int, log: list[str]
     robot.move_linear(along(at_face, axis, -(2 * g.pad_half_length + 0.01)), SLOW, ACCEL)  # pads clear of it
     gripper.close(force=force)
     note("slid in, released")
-    robot.move_linear(T_push, 0.03, ACCEL)
+    # Slow for the last centimetre: a fast tip kicks a light cartridge on past the target depth.
+    robot.move_linear(along(T_push, axis, -0.01), 0.03, ACCEL)
+    robot.move_linear(T_push, 0.005, ACCEL)
     note("pushed")
-    robot.move_linear(along(T_push, axis, -0.2), FAST, ACCEL)
+    robot.move_linear(behind, FAST, ACCEL)  # back out to where the push began (checked reachable)
     note("retracted")
 
     depth = truth.charge_depth(ct.body, ht.name)
@@ -407,3 +409,31 @@ def test_scripted_pick_and_insert_reaches_target_depth(scenario: str) -> None:
     assert res.radial_offset_mm < res.hole_radius_mm, res
     assert res.grasp.ok and res.grasp.cartridge == cell.truth.cartridges[c].body, res.grasp
     assert res.fill.inside and abs(res.fill.depth_error_mm) < 2.0, res.fill
+
+
+if __name__ == "__main__":  # measure: python tests/sim/test_pick_insert.py [seed]
+    import sys
+    import time
+
+    from graspfill.sim.robot import make_sim_robot
+    from graspfill.sim.scene import build_cell
+
+    seed = int(sys.argv[1]) if len(sys.argv) > 1 else 3
+    for name in ("field", "lab"):
+        cell = build_cell(load_scenario(ROOT / "scenarios" / f"{name}.yaml"), seed=seed)
+        robot, _ = make_sim_robot(cell.model, cell.data, cell.arm)
+        t = time.perf_counter()
+        for _ in range(200):  # 2 s of robot time holding still: physics alone
+            robot.stepper.tick()
+        idle = 2.0 / (time.perf_counter() - t)
+        cell = build_cell(load_scenario(ROOT / "scenarios" / f"{name}.yaml"), seed=seed)
+        c, h = _pair(cell)
+        t = time.perf_counter()
+        res = scripted_pick_insert(cell, c, h)
+        wall = time.perf_counter() - t
+        print("\n".join(res.log))
+        print(
+            f"{name}: cycle {res.cycle_s:.1f} s of robot time in {wall:.2f} s wall ({res.cycle_s / wall:.1f}x real "
+            f"time; physics alone {idle:.0f}x); slip {res.grip_slip_mm:.2f} mm; depth error "
+            f"{res.final_depth_error_mm:+.2f} mm; centre {res.radial_offset_mm:.1f} mm; fill ok {res.fill.ok}"  # type: ignore[attr-defined]
+        )

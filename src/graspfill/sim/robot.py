@@ -308,7 +308,7 @@ def ur_ik_branches(T: Matrix4) -> list[tuple[NDArray[np.float64], tuple[int, int
             t6 = 0.0 if abs(s5) < 1e-9 else float(np.arctan2(-(R[:, 1] @ z1) / s5, (R[:, 0] @ z1) / s5))
             T01 = _dh(0, t1)
             T46 = _dh(4, t5) @ _dh(5, t6)
-            T14 = np.linalg.inv(T01) @ T @ np.linalg.inv(T46)
+            T14 = _rigid_inv(T01) @ T @ _rigid_inv(T46)
             px, py = T14[0, 3], T14[1, 3]
             c3 = (px * px + py * py - a2 * a2 - a3 * a3) / (2 * a2 * a3)
             if abs(c3) > 1.0:
@@ -316,10 +316,19 @@ def ur_ik_branches(T: Matrix4) -> list[tuple[NDArray[np.float64], tuple[int, int
             for i3, t3 in enumerate((np.arccos(c3), -np.arccos(c3))):
                 t2 = np.arctan2(py, px) - np.arctan2(a3 * np.sin(t3), a2 + a3 * np.cos(t3))
                 T13 = _dh(1, t2) @ _dh(2, t3)
-                T34 = np.linalg.inv(T13) @ T14
+                T34 = _rigid_inv(T13) @ T14
                 t4 = np.arctan2(T34[1, 0], T34[0, 0])
                 q = np.array([t1, t2, t3, t4, t5, t6], dtype=float)
                 out.append((np.arctan2(np.sin(q), np.cos(q)), (i1, i5, i3)))
+    return out
+
+
+def _rigid_inv(T: Matrix4) -> Matrix4:
+    out = np.empty((4, 4))
+    R = T[:3, :3]
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ T[:3, 3]
+    out[3] = (0.0, 0.0, 0.0, 1.0)
     return out
 
 
@@ -360,15 +369,11 @@ class _IK:
 
     def _nearest_in_range(self, q: NDArray[np.float64], seed: NDArray[np.float64]) -> NDArray[np.float64] | None:
         """Shift each angle by whole turns to lie nearest the seed, within the joint ranges."""
-        k = np.round((seed - q) / (2 * np.pi))
-        out = q + 2 * np.pi * k
-        for j in range(6):
-            while out[j] > self.hi[j]:
-                out[j] -= 2 * np.pi
-            while out[j] < self.lo[j]:
-                out[j] += 2 * np.pi
-            if out[j] > self.hi[j]:
-                return None
+        out = q + 2 * np.pi * np.round((seed - q) / (2 * np.pi))
+        out = np.where(out > self.hi, out - 2 * np.pi, out)
+        out = np.where(out < self.lo, out + 2 * np.pi, out)
+        if np.any(out > self.hi) or np.any(out < self.lo):
+            return None
         return out
 
     def branches(self, T: Matrix4, q_seed: NDArray[np.float64]) -> list[NDArray[np.float64]]:
