@@ -15,8 +15,8 @@ from graspfill.interfaces import RGBDFrame
 def in_hand_frame(T_tcp_cartridge: np.ndarray, diameter: float = 0.032, length: float = 0.12) -> RGBDFrame:
     T_camera_cartridge = invert(T_TOOL_CAMERA) @ GEOMETRY.T_tool_tcp @ T_tcp_cartridge
     cylinder = (T_camera_cartridge[:3, 3], T_camera_cartridge[:3, 1], diameter / 2, length / 2)
-    depth = raycast_cylinders(INTRINSICS, [cylinder])
-    depth[0, 0] = 1.0  # a far background pixel, so the frame has valid depth even when the cartridge is absent
+    # A floor 0.6 m in front of the camera behind the cartridge, so its ends are seen against a background.
+    depth = raycast_cylinders(INTRINSICS, [cylinder], (np.array([0.0, 0.0, 0.6]), np.array([0.0, 0.0, 1.0])))
     rgb = np.zeros((*depth.shape, 3), np.uint8)
     return RGBDFrame(rgb=rgb, depth=depth, intrinsics=INTRINSICS, T_base_tool=np.eye(4))
 

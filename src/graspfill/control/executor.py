@@ -35,12 +35,15 @@ from graspfill.control.plan import (
     Match,
     Step,
     face_view_pose,
+    fingers_have_room,
+    front_side,
     limit_rotation_rate,
     match_grasps_to_holes,
     plan_cycle,
     plan_pick,
     platform_view_pose,
     suppress_duplicate_grasps,
+    tcp_from_tool,
     transfer_and_fill_steps,
 )
 from graspfill.control.safety import (
@@ -276,6 +279,9 @@ class TaskController:
         self._p3: Matrix4 | None = None
         # A joint move sweeps the hand along a curve nobody checked against a held cartridge: only when empty.
         self._holding = False
+        self._platform_frame: RGBDFrame | None = None
+        self._held: InHand | None = None
+        """How the held cartridge sits, once known (the safety check keeps its ends off the robot's base)."""
         # The face as the cell describes it (normal +x before tilt) until the holes have been seen.
         self.face: FacePlane | None = FacePlane(np.asarray(cell.face_center, dtype=float), np.array([1.0, 0.0, 0.0]))
 
@@ -304,6 +310,7 @@ class TaskController:
             self.robot,
             self.params.max_rotation_rate,
             face=self.face,
+            held=self._held,
             allow_joint_moves=not self._holding,
         )
         self._compute += time.perf_counter() - t0
@@ -358,7 +365,7 @@ class TaskController:
         q1 = np.asarray(q1, dtype=float)
         n = max(10, int(np.ceil(float(np.abs(q1 - q0).max()) / 0.05)))
         try:
-            check_poses(step, joint_path_poses(self.robot, q0, q1, n), self.cell, self.geometry, self.face)
+            check_poses(step, joint_path_poses(self.robot, q0, q1, n), self.cell, self.geometry, self.face, self._held)
         except SafetyViolation:
             return False
         limits = self.cell.limits
@@ -376,7 +383,7 @@ class TaskController:
             start = self.robot.tool_pose()
             try:
                 planned = limit_rotation_rate([*moves, step], start, self.params.max_rotation_rate)
-                check_steps(planned, start, self.cell, self.geometry, self.robot, face=self.face)
+                check_steps(planned, start, self.cell, self.geometry, self.robot, face=self.face, held=self._held)
             except SafetyViolation:
                 continue
             for k, move in enumerate(planned):
@@ -465,7 +472,8 @@ class TaskController:
     def detect_grasps(self) -> list[BaseGrasp]:
         """Move to P2, look at the platform, return one grasp per cartridge, best first."""
         self._route_to("platform_view_P2", self.P2)
-        return self.grasps_from_frame(self.camera.capture())
+        self._platform_frame = self.camera.capture()
+        return self.grasps_from_frame(self._platform_frame)
 
     # ------------------------------------------------------------------ dry run
 
@@ -621,16 +629,16 @@ class TaskController:
             if not matches:
                 outcome.reason = "no detected cartridge fits a free hole"
                 return
-            match = matches[0]
+            choice = self._choose_pick(matches)
+            if choice is None:
+                outcome.reason = "no detected cartridge leaves room for the fingers beside it"
+                return
+            match, planned, planned_hand = choice
             outcome.hole_index, outcome.expected_diameter = match.hole_index, match.grasp.opening
             outcome.grasp, outcome.hole = match.grasp.to_dict(), match.hole.to_dict()
             try:
-                length = cfg.length_for(match.grasp.opening)
-                planned, planned_hand = plan_pick(
-                    match.grasp, length, self.geometry, self.params, self.cell.limits, self.P2[:3, :3]
-                )
                 pick = self._checked(planned)
-            except (SafetyViolation, InfeasiblePlan) as exc:
+            except SafetyViolation as exc:
                 outcome.reason = f"pick refused before moving: {exc}"
                 return
             close_at = next(i for i, s in enumerate(pick) if s.action == "close")
@@ -657,6 +665,27 @@ class TaskController:
             self._put_back(pick)
         outcome.reason = f"grasp failed {cfg.max_grasp_attempts} times: " + "; ".join(failures)
 
+    def _choose_pick(self, matches: Sequence[Match]) -> tuple[Match, list[Step], InHand] | None:
+        """The best match whose planned pick leaves the fingers room (seen in the last platform frame)."""
+        for match in matches:
+            length = self.config.length_for(match.grasp.opening)
+            try:
+                planned, hand = plan_pick(
+                    match.grasp, length, self.geometry, self.params, self.cell.limits, self.P2[:3, :3]
+                )
+            except InfeasiblePlan:
+                continue
+            frame = self._platform_frame
+            pick = next(s for s in planned if s.name == "pick")
+            width = next(s.width for s in planned if s.name == "open_for_pick") or match.grasp.opening
+            T_pick_tcp = tcp_from_tool(pick.target, self.geometry)
+            if frame is not None and not fingers_have_room(
+                T_pick_tcp, match.grasp.opening, width, frame, self.T_tool_camera, self.geometry
+            ):
+                continue
+            return match, planned, hand
+        return None
+
     def _check_width(self, width: float | None, expected: float) -> str | None:
         if width is None:
             return "the gripper reported no width"
@@ -674,7 +703,7 @@ class TaskController:
         if float(np.linalg.norm(current[:3, 3] - low[:3, 3])) > 0.01:
             self._go([by_name["above_pick"], by_name["near_pick"], by_name["pick"]])
         self._execute([Step(name="open_to_put_back", action="open", width=by_name["open_for_pick"].width)])
-        self._holding = False
+        self._holding, self._held = False, None
         self._go([by_name["lift"]])
 
     def _hook(self, hook: Hook | None, outcome: CartridgeOutcome, match: Match, width: float | None) -> dict[str, Any]:
@@ -695,8 +724,10 @@ class TaskController:
             lambda: transfer_and_fill_steps(hole, nominal, T_lift, self.geometry, self.params, self.cell.limits)
         )
         self._p3 = planned[0].target
+        self._held = nominal
         self._go([planned[0]])
         in_hand, info = self._measure(nominal)
+        self._held = in_hand
         outcome.in_hand = info
         if info.get("measured") and (
             info["tilt_deg"] > self.config.max_in_hand_tilt_deg
@@ -720,6 +751,7 @@ class TaskController:
                     width,
                     expected_length=length,
                     expected_front=nominal.front_length,
+                    front_sign=front_side(nominal, self.geometry),
                 )
             )
         except LocalizationError as exc:
@@ -757,9 +789,10 @@ class TaskController:
                 hole = self._redetect(hole)
                 self._go([self._move_step("clearance_P3", self._clearance())])
                 in_hand, outcome.in_hand = self._measure(in_hand)
+                self._held = in_hand
                 continue
             self._execute(steps[release:after_release])
-            self._holding = False
+            self._holding, self._held = False, None
             self._execute(steps[after_release:])
             outcome.fill_done = True
             event_match = Match(match.grasp, hole, match.grasp_index, match.hole_index)

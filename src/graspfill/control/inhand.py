@@ -57,7 +57,7 @@ def _line_residuals(params: np.ndarray, points: np.ndarray, radius: float) -> np
 
 def _end_in_view(p_tcp: np.ndarray, frame: RGBDFrame, T_camera_tcp: Matrix4) -> bool:
     """Whether the camera sees past a cartridge end: the point just beyond it is in the image and what is there
-    is farther away (background), not nearer (a finger hiding the end) or off the image."""
+    is farther away (background), not nearer (a finger hiding the end), missing, or off the image."""
     p = transform_points(T_camera_tcp, p_tcp)
     if p[2] <= 0:
         return False
@@ -67,7 +67,8 @@ def _end_in_view(p_tcp: np.ndarray, frame: RGBDFrame, T_camera_tcp: Matrix4) -> 
         return False
     patch = frame.depth[int(v) - 1 : int(v) + 2, int(u) - 1 : int(u) + 2]
     valid = patch[patch > 0]
-    return valid.size == 0 or float(np.median(valid)) > p[2] + 0.01
+    # No depth there may be the sensor's minimum range as well as the sky: not evidence of an end.
+    return valid.size > 0 and float(np.median(valid)) > p[2] + 0.01
 
 
 def measure_in_hand(
@@ -77,6 +78,7 @@ def measure_in_hand(
     diameter: float,
     expected_length: float | None = None,
     expected_front: float | None = None,
+    front_sign: float = 1.0,
     max_length: float = 0.5,
     min_points: int = 40,
     stride: int = 2,
@@ -84,7 +86,7 @@ def measure_in_hand(
     """Fit the held cartridge's axis in a wrist-camera frame; `diameter` is the width the gripper closed to.
 
     With `expected_length` (the cartridge kind's length) and `expected_front` (how far the planned grasp left it
-    sticking out along TCP +y), the ends are placed as planned unless the visible surface says otherwise.
+    sticking out along TCP y times `front_sign`), the ends are placed as planned unless the view says otherwise.
 
     Raises LocalizationError when too few cartridge pixels are seen or the fit is poor (the caller then falls
     back to the nominal in-hand pose or regrasps).
@@ -122,8 +124,8 @@ def measure_in_hand(
     d /= np.linalg.norm(d)
     p0 = np.array([x0, 0.0, z0])
     origin = p0 - np.dot(p0, d) * d  # the axis point level with the TCP
-    if d[1] < 0:
-        d = -d  # along TCP +y, where the planned front end is
+    if d[1] * front_sign < 0:
+        d = -d  # towards the planned front end: TCP +y (front_sign +1) or -y
     t = (pts - origin) @ d
     seen_front, seen_rear = float(t.max()), float(-t.min())
     T_camera_tcp = invert(T_tcp_camera)

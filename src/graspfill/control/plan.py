@@ -27,6 +27,7 @@ from graspfill.config import CellSpec, MotionLimits
 from graspfill.control.chain import BaseGrasp, BaseHole
 from graspfill.errors import GraspfillError
 from graspfill.frames import Matrix4, invert, look_at, make_transform, rotation_angle_between, transform_to_pose
+from graspfill.interfaces import RGBDFrame
 
 DOWN = np.array([0.0, 0.0, -1.0])
 
@@ -48,8 +49,23 @@ class GripperGeometry:
     fingertip_below_tcp: float = 0.010
     """How far the fingertips extend past the TCP along its z-axis (kept clear of the platform; they push)."""
     hand_ahead: float = 0.011
-    """How far any part of the hand (fingers, palm, coupling) reaches ahead of the TCP along a held cartridge's
-    axis: the insertion stops before this meets the face."""
+    """How far any part of the hand (fingers, palm, coupling, a wrist camera) reaches from the TCP along TCP +y,
+    a held cartridge's axis: inserting that end first, the insertion stops before this meets the face."""
+    hand_behind: float | None = None
+    """The same along TCP -y (None: as `hand_ahead`). A camera on one side makes the hand longer there."""
+
+    def reach(self, direction_sign: float) -> float:
+        """How far the hand reaches from the TCP along TCP y (+1) or -y (-1), at least the pads."""
+        r = self.hand_ahead if direction_sign >= 0 or self.hand_behind is None else self.hand_behind
+        return max(r, self.pad_half_length)
+
+    @property
+    def short_side(self) -> float:
+        """+1 or -1: the side of TCP y on which the hand reaches less (the end to insert first)."""
+        return 1.0 if self.reach(1.0) <= self.reach(-1.0) else -1.0
+
+    finger_thickness: float = 0.010
+    """Each finger's size along the opening direction (the room it needs beside a cartridge)."""
 
     @classmethod
     def with_opening_along(cls, opening_axis: Literal["x", "y"], tcp_offset: float, **kw: float) -> GripperGeometry:
@@ -107,6 +123,8 @@ class CycleParams:
     push_tilts: tuple[PushTilt, ...] = ((0.0, "away"), (30.0, "away"), (45.0, "away"), (30.0, "up"), (30.0, "toward"))
     """Leans of the pushing hand tried in turn until one passes the safety check (see `push_tcp_frame`)."""
     clearance_rise: float = 0.05
+    base_clearance: float = 0.14
+    """P3 keeps a held cartridge's ends this far from the robot's base axis."""
     max_rotation_rate: float = 1.0
     """rad/s of tool rotation the planner allows on any straight move (it slows the move to keep it)."""
 
@@ -302,7 +320,7 @@ def grasp_shift(length: float, geometry: GripperGeometry, params: CycleParams) -
     most = max(0.0, length / 2 - geometry.pad_half_length - params.end_margin)
     if params.grasp_shift is not None:
         return float(np.clip(params.grasp_shift, 0.0, most))
-    ahead = max(geometry.hand_ahead, geometry.pad_half_length) + params.face_clearance
+    ahead = geometry.reach(geometry.short_side) + params.face_clearance
     need = ahead + params.insert_fraction * length - length / 2
     return float(np.clip(need, 0.0, most))
 
@@ -337,19 +355,28 @@ def fill_tool_pose(hole: BaseHole, in_hand: InHand, s: float) -> Matrix4:
     return cartridge_frame_on_hole(hole, s) @ invert(in_hand.T_tool_cartridge)
 
 
+def front_side(in_hand: InHand, geometry: GripperGeometry) -> float:
+    """+1 when the held cartridge's front end points along TCP +y, -1 along -y."""
+    T_tcp_cartridge = invert(geometry.T_tool_tcp) @ np.asarray(in_hand.T_tool_cartridge)
+    return 1.0 if T_tcp_cartridge[1, 1] >= 0 else -1.0
+
+
 def choose_insertion_end(
     hole: BaseHole, in_hand: InHand, R_ref: NDArray[np.float64] | None, geometry: GripperGeometry
 ) -> InHand:
-    """For a cartridge held at its middle, insert the end that needs the least wrist rotation; otherwise the
-    longer end (it reaches deeper before the fingers meet the face)."""
+    """Insert the end that goes deepest before the hand meets the face (its length past the hand's reach on that
+    side); between two that go equally deep, the one that needs the least wrist rotation."""
     flipped = replace(
         in_hand,
         T_tool_cartridge=np.asarray(in_hand.T_tool_cartridge) @ make_transform(np.diag([-1.0, -1.0, 1.0])),
         front_length=in_hand.rear_length,
         rear_length=in_hand.front_length,
     )
-    if abs(in_hand.front_length - in_hand.rear_length) > 0.01:
-        return in_hand if in_hand.front_length >= in_hand.rear_length else flipped
+    side = front_side(in_hand, geometry)
+    depth_as_is = in_hand.front_length - geometry.reach(side)
+    depth_flipped = in_hand.rear_length - geometry.reach(-side)
+    if abs(depth_as_is - depth_flipped) > 0.01:
+        return in_hand if depth_as_is >= depth_flipped else flipped
     if R_ref is None:
         return in_hand
     a = fill_tool_pose(hole, in_hand, -0.2)[:3, :3]
@@ -398,7 +425,7 @@ def plan_pick(
         back, forward = grasp.extent
         T_pick[:3, 3] += grasp.axis_direction * (forward - back) / 2.0
     shift = grasp_shift(length, geometry, params)
-    front = T_pick[:3, 1]  # TCP y: the end that goes in first
+    front = geometry.short_side * T_pick[:3, 1]  # the end that goes in first: where the hand is shortest
     T_pick[:3, 3] -= shift * np.array([front[0], front[1], 0.0]) / max(np.linalg.norm(front[:2]), 1e-9)
     up = np.array([0.0, 0.0, 1.0])
     T_above = T_pick.copy()
@@ -415,7 +442,45 @@ def plan_pick(
         Step(name="close_on_cartridge", action="close"),
         _move("lift", tool_from_tcp(T_above, geometry), fast * 0.6, limits),
     ]
-    return steps, nominal_in_hand(grasp.opening, length, geometry, shift=shift)
+    hand = nominal_in_hand(grasp.opening, length, geometry, flip=geometry.short_side < 0, shift=shift)
+    return steps, hand
+
+
+def fingers_have_room(
+    T_pick_tcp: Matrix4,
+    opening: float,
+    width: float,
+    frame: RGBDFrame,
+    T_tool_camera: Matrix4,
+    geometry: GripperGeometry,
+) -> bool:
+    """Whether both open fingers can go down beside the cartridge at a planned pick: in the depth image (seen
+    from above at P2), nothing where a finger lands stands higher than a third of the cartridge's height above
+    the platform. A neighbouring cartridge there would be struck by the fingertip, not grasped."""
+    T_camera_base = invert(np.asarray(frame.T_base_tool) @ T_tool_camera)
+    T_base_camera = invert(T_camera_base)
+    axis_z = float(T_pick_tcp[2, 3])
+    platform_z = axis_z - opening / 2.0  # a lying cylinder's axis is a radius above the platform
+    across = T_pick_tcp[:3, 0]
+    along = T_pick_tcp[:3, 1]
+    h, w = frame.depth.shape
+    for side in (-1.0, 1.0):
+        for c in np.linspace(width / 2, width / 2 + geometry.finger_thickness, 3):
+            for a in np.linspace(-geometry.pad_half_length, geometry.pad_half_length, 3):
+                p = T_pick_tcp[:3, 3] + side * c * across + a * along
+                cam = T_camera_base[:3, :3] @ p + T_camera_base[:3, 3]
+                if cam[2] <= 0:
+                    return False
+                u, v = np.rint(frame.intrinsics.project(cam)).astype(int)
+                if not (0 <= u < w and 0 <= v < h):
+                    return False  # not seen: do not go down blind
+                d = float(frame.depth[v, u])
+                if d <= 0:
+                    continue
+                surface = T_base_camera[:3, :3] @ frame.intrinsics.deproject((u, v), d) + T_base_camera[:3, 3]
+                if surface[2] > platform_z + opening / 3.0:
+                    return False
+    return True
 
 
 def pick_steps(
@@ -436,8 +501,10 @@ def clearance_step(
     geometry: GripperGeometry = GripperGeometry(),
     params: CycleParams = CycleParams(),
     limits: MotionLimits = MotionLimits(),
+    min_radius: float = 0.0,
 ) -> Step:
-    """P3: a waypoint above both the lift point and the hole approach, with the insertion orientation."""
+    """P3: a waypoint above both the lift point and the hole approach, with the insertion orientation, at least
+    `min_radius` from the robot's base axis (so a long cartridge in the hand stays clear of the arm's shoulder)."""
     p_lift = tcp_from_tool(T_lift_tool, geometry)[:3, 3]
     T_front_tcp = tcp_from_tool(T_front_tool, geometry)
     if params.clearance_tcp is not None:
@@ -445,6 +512,9 @@ def clearance_step(
     else:
         p = 0.5 * (p_lift + T_front_tcp[:3, 3])
         p[2] = max(p_lift[2], T_front_tcp[2, 3]) + params.clearance_rise
+        r = float(np.hypot(p[0], p[1]))
+        if 1e-6 < r < min_radius:
+            p[:2] *= min_radius / r
     T = make_transform(T_front_tcp[:3, :3], p)
     return _move("clearance_P3", tool_from_tcp(T, geometry), limits.max_tcp_speed, limits, transit=True)
 
@@ -488,7 +558,7 @@ def fill_steps(
     is released, the open fingers slide back past its rear end and close, the hand turns so the closed
     fingertips point along the hole axis, and they push the rear face to `charge_depth`.
     """
-    s_insert = -(max(geometry.hand_ahead, geometry.pad_half_length) + params.face_clearance)
+    s_insert = -(geometry.reach(front_side(in_hand, geometry)) + params.face_clearance)
     reach = in_hand.front_length + s_insert
     if reach < params.min_insertion:
         raise InfeasiblePlan(
@@ -563,7 +633,8 @@ def transfer_and_fill_steps(
     """P3 and the fill steps for a cartridge held as `in_hand` (the insertion end chosen here)."""
     chosen = choose_insertion_end(hole, in_hand, np.asarray(T_lift_tool)[:3, :3], geometry)
     fill = fill_steps(hole, chosen, geometry, params, limits, push_tilt)
-    p3 = clearance_step(T_lift_tool, fill[0].target, geometry, params, limits)
+    reach = max(chosen.front_length, chosen.rear_length) + params.base_clearance
+    p3 = clearance_step(T_lift_tool, fill[0].target, geometry, params, limits, min_radius=reach)
     return chosen, [p3, *fill]
 
 

@@ -19,12 +19,15 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation, Slerp
 
 from graspfill.config import Box, CellSpec
-from graspfill.control.plan import GripperGeometry, Step, limit_rotation_rate
+from graspfill.control.plan import GripperGeometry, InHand, Step, limit_rotation_rate
 from graspfill.errors import SafetyViolation
 from graspfill.frames import Matrix4, make_transform, rotation_angle_between
 from graspfill.interfaces import Robot
 
 _EPS = 1e-9
+BASE_RADIUS = 0.12
+"""A held cartridge's ends stay this far from the robot's base axis (they would strike the shoulder and upper
+arm, which no other check sees: the arm's own links are the robot's business, a long part in the hand is ours)."""
 
 
 def _fmt(p: NDArray[np.float64]) -> str:
@@ -65,13 +68,28 @@ def interpolate_poses(T_a: Matrix4, T_b: Matrix4, n: int) -> list[Matrix4]:
 
 
 def check_poses(
-    step: Step, poses: Sequence[Matrix4], cell: CellSpec, geometry: GripperGeometry, face: FacePlane | None = None
+    step: Step,
+    poses: Sequence[Matrix4],
+    cell: CellSpec,
+    geometry: GripperGeometry,
+    face: FacePlane | None = None,
+    held: InHand | None = None,
+    base_radius: float = BASE_RADIUS,
 ) -> None:
     """Flange, TCP (and, with a face, fingertip) positions of sampled flange poses inside the workspace, outside
-    the keep-out zones and in front of the face; raise SafetyViolation naming the step."""
+    the keep-out zones and in front of the face, and the ends of a held cartridge clear of the robot's base axis;
+    raise SafetyViolation naming the step."""
     name = step.name
     T_tool_tcp = np.asarray(geometry.T_tool_tcp)
     for T in poses:
+        if held is not None:
+            ends = np.array([[0.0, held.front_length, 0.0, 1.0], [0.0, -held.rear_length, 0.0, 1.0]])
+            for label, p in zip(("front", "rear"), (T @ held.T_tool_cartridge @ ends.T).T[:, :3], strict=True):
+                if float(np.hypot(p[0], p[1])) < base_radius:
+                    raise SafetyViolation(
+                        f"step '{name}': the held cartridge's {label} end at {_fmt(p)} comes within "
+                        f"{base_radius * 1000:.0f} mm of the robot's base axis"
+                    )
         T_tcp = T @ T_tool_tcp
         flange, tcp = T[:3, 3], T_tcp[:3, 3]
         if face is not None:
@@ -106,6 +124,7 @@ def check_move(
     resolution: float = 0.005,
     reach_samples: int = 2,
     face: FacePlane | None = None,
+    held: InHand | None = None,
 ) -> None:
     """Check one straight move from `T_from` to the step's target; raise SafetyViolation naming the step."""
     name = step.name
@@ -140,7 +159,7 @@ def check_move(
             )
     n = max(1, int(np.ceil(length / resolution)), int(np.ceil(angle / np.deg2rad(2.0))))
     poses = interpolate_poses(np.asarray(T_from, dtype=float), T_to, n)
-    check_poses(step, poses, cell, geometry, face)
+    check_poses(step, poses, cell, geometry, face, held)
     if robot is not None:
         # At least `reach_samples` points inside the move, and one every 2 cm (IK is cheap next to a collision).
         n_reach = max(reach_samples, int(np.ceil(length / 0.02)), int(np.ceil(angle / np.deg2rad(10.0))))
@@ -160,12 +179,13 @@ def check_steps(
     resolution: float = 0.005,
     reach_samples: int = 2,
     face: FacePlane | None = None,
+    held: InHand | None = None,
 ) -> None:
     """Check a whole sequence, starting from the flange pose `T_start`, before any of it runs."""
     T_prev = np.asarray(T_start, dtype=float)
     for step in steps:
         if step.action == "move":
-            check_move(step, T_prev, cell, geometry, robot, resolution, reach_samples, face)
+            check_move(step, T_prev, cell, geometry, robot, resolution, reach_samples, face, held)
             T_prev = np.asarray(step.T_base_tool, dtype=float)
         elif step.action == "open":
             if step.width is not None and not (0.0 <= step.width <= geometry.max_opening + _EPS):
@@ -225,6 +245,7 @@ def route(
     resolution: float = 0.005,
     reach_samples: int = 2,
     face: FacePlane | None = None,
+    held: InHand | None = None,
     allow_joint_moves: bool = True,
 ) -> list[Step]:
     """Like `check_steps`, but a `transit` move that fails is tried as a joint move (when allowed and the robot
@@ -239,17 +260,21 @@ def route(
     T_prev = np.asarray(T_start, dtype=float)
     for step in steps:
         if step.action != "move":
-            check_steps([step], T_prev, cell, geometry, robot, resolution, reach_samples, face)
+            check_steps([step], T_prev, cell, geometry, robot, resolution, reach_samples, face, held)
             out.append(step)
             continue
         (step,) = paced([step], T_prev)
         try:
-            check_move(step, T_prev, cell, geometry, robot, resolution, reach_samples, face)
+            check_move(step, T_prev, cell, geometry, robot, resolution, reach_samples, face, held)
             out.append(step)
         except SafetyViolation as first:
             if not step.transit:
                 raise
-            if allow_joint_moves and robot is not None and joint_path_clear(robot, T_prev, step, cell, geometry, face):
+            if (
+                allow_joint_moves
+                and robot is not None
+                and joint_path_clear(robot, T_prev, step, cell, geometry, face, held)
+            ):
                 out.append(replace(step, joint_move=True))
                 T_prev = step.target
                 continue
@@ -258,7 +283,7 @@ def route(
                 moves = [replace(step, name=n, T_base_tool=V) for n, V in zip(names, vias, strict=True)]
                 moves = paced([*moves, step], T_prev)
                 try:
-                    check_steps(moves, T_prev, cell, geometry, robot, resolution, reach_samples, face)
+                    check_steps(moves, T_prev, cell, geometry, robot, resolution, reach_samples, face, held)
                 except SafetyViolation:
                     continue
                 out += moves
@@ -276,7 +301,13 @@ def joint_path_poses(robot: object, q_from: NDArray[np.float64], q_to: NDArray[n
 
 
 def joint_path_clear(
-    robot: object, T_from: Matrix4, step: Step, cell: CellSpec, geometry: GripperGeometry, face: FacePlane | None
+    robot: object,
+    T_from: Matrix4,
+    step: Step,
+    cell: CellSpec,
+    geometry: GripperGeometry,
+    face: FacePlane | None,
+    held: InHand | None = None,
 ) -> bool:
     """Whether a joint move from `T_from` to the step's target passes the pose checks, for a robot that offers
     `inverse_kinematics(T, q_seed)` and `forward_kinematics(q)` (False when it does not)."""
@@ -290,7 +321,7 @@ def joint_path_clear(
     q0, q1 = np.asarray(q0, dtype=float), np.asarray(q1, dtype=float)
     n = max(10, int(np.ceil(float(np.abs(q1 - q0).max()) / 0.05)))
     try:
-        check_poses(step, joint_path_poses(robot, q0, q1, n), cell, geometry, face)
+        check_poses(step, joint_path_poses(robot, q0, q1, n), cell, geometry, face, held)
     except SafetyViolation:
         return False
     return True
