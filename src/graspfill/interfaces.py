@@ -141,6 +141,10 @@ class Robot(Protocol):
 
     def is_protective_stopped(self) -> bool: ...
 
+    def reset_protective_stop(self) -> None:
+        """Clear a protective stop so motion can resume (hardware may refuse: a person must check the cause)."""
+        ...
+
     def stop(self) -> None: ...
 
     def elapsed(self) -> float:

@@ -291,3 +291,13 @@ def test_missing_ur_rtde_is_one_line_with_the_install_hint() -> None:
     message = str(info.value)
     assert "ur_rtde is not installed" in message and "pip install 'graspfill[hardware]'" in message
     assert "\n" not in message
+
+
+def test_protective_stop_is_never_unlocked_remotely() -> None:
+    from graspfill.errors import HardwareError
+    from graspfill.hardware.ur import URRobot
+
+    robot = URRobot.__new__(URRobot)
+    robot.host = "192.0.2.1"
+    with pytest.raises(HardwareError, match="teach pendant"):
+        robot.reset_protective_stop()

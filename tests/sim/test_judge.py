@@ -103,3 +103,11 @@ def test_grasp_needs_a_cartridge_between_both_pads_lifted(lab_cell: object) -> N
     j = judge_grasp(cell)
     assert j.ok and j.held and j.cartridge == truth.cartridges[0].body and j.offset_mm < 1.0
     assert judge_grasp(cell, tolerance_mm=j.offset_mm / 2).ok is (j.offset_mm == 0.0)
+
+
+def test_centre_tolerance_widens_to_the_free_play_of_a_wide_hole() -> None:
+    from graspfill.sim.judge import FILL_CENTRE_TOLERANCE_MM, free_play_tolerance_mm
+
+    # field: 32 mm cartridge in a 45 mm hole rests 6.5 mm off the axis; the paper's bench 2.5 mm
+    assert free_play_tolerance_mm(0.045, 0.032) == pytest.approx(7.0)
+    assert max(FILL_CENTRE_TOLERANCE_MM, free_play_tolerance_mm(0.014, 0.009)) == FILL_CENTRE_TOLERANCE_MM

@@ -158,6 +158,13 @@ class URRobot:
     def is_protective_stopped(self) -> bool:
         return bool(self._rcv("isProtectiveStopped"))
 
+    def reset_protective_stop(self) -> None:
+        """Refused on purpose: a real protective stop has a cause a person must see before the arm moves again."""
+        raise HardwareError(
+            f"UR at {self.host}: unlock the protective stop on the teach pendant after finding its cause; "
+            "graspfill does not unlock it remotely"
+        )
+
     def elapsed(self) -> float:
         return time.monotonic() - self._created
 

@@ -14,8 +14,11 @@ The criteria are the paper's (its Tables 7-9):
 - **Fill**: the cartridge ends within +-2 mm of the target depth (the depth of its rear face, the end nearer the
   mouth, below the face surface along the hole axis) and its axis within +-5 mm of the hole centre (the distance
   of the cartridge's centre from the hole axis). A cartridge resting on the bore of a horizontal hole sits
-  (D_hole - d_cartridge) / 2 off the axis, so the centre criterion needs holes less than 10 mm wider than the
-  cartridge; the paper's bench (9 mm into 14 mm, 7 mm into 12 mm) gives 2.5 mm.
+  (D_hole - d_cartridge) / 2 off the axis. On the paper's bench (9 mm into 14 mm, 7 mm into 12 mm) that free
+  play is 2.5 mm, so its +-5 mm bound amounts to "inside the hole, resting in line". A field hole (32 mm
+  cartridges in 45 mm holes) has 6.5 mm of free play, more than the bound, and no cartridge could pass. We keep
+  the paper's meaning: the centre tolerance is max(5 mm, free play + 0.5 mm), and `centre_error_mm` is always
+  the raw distance, so the number in run.json is what a ruler would give.
 """
 
 from __future__ import annotations
@@ -32,6 +35,12 @@ from graspfill.frames import Matrix4, make_transform
 GRASP_TOLERANCE_MM = 5.0
 FILL_DEPTH_TOLERANCE_MM = 2.0
 FILL_CENTRE_TOLERANCE_MM = 5.0
+FREE_PLAY_MARGIN_MM = 0.5
+
+
+def free_play_tolerance_mm(hole_diameter: float, cartridge_diameter: float) -> float:
+    """How far off the hole axis a cartridge lying on the bore sits, plus a margin (metres in, mm out)."""
+    return (hole_diameter - cartridge_diameter) / 2.0 * 1000.0 + FREE_PLAY_MARGIN_MM
 
 
 @dataclass(frozen=True)
@@ -131,9 +140,12 @@ def judge_fill(
     cartridge: int | str,
     hole: int | str,
     depth_tolerance_mm: float = FILL_DEPTH_TOLERANCE_MM,
-    centre_tolerance_mm: float = FILL_CENTRE_TOLERANCE_MM,
+    centre_tolerance_mm: float | None = None,
 ) -> FillJudgement:
-    """Score where a cartridge ended up in a hole (call after the retract)."""
+    """Score where a cartridge ended up in a hole (call after the retract).
+
+    `centre_tolerance_mm` None: the paper's 5 mm, widened to the hole's free play (see the module docstring).
+    """
     truth = cell.truth
     mujoco.mj_forward(cell.model, cell.data)
     try:
@@ -152,7 +164,11 @@ def judge_fill(
         reason = "not inside the hole"
     elif abs(depth_err_mm) > depth_tolerance_mm:
         reason = f"depth off by {depth_err_mm:+.1f} mm"
-    elif centre_mm > centre_tolerance_mm:
+    elif centre_mm > (
+        max(FILL_CENTRE_TOLERANCE_MM, free_play_tolerance_mm(h.diameter, c.diameter))
+        if centre_tolerance_mm is None
+        else centre_tolerance_mm
+    ):
         reason = f"axis {centre_mm:.1f} mm off the hole centre"
     else:
         reason = "at depth, centred"
