@@ -140,6 +140,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, help="also write the JSON here")
     args = parser.parse_args(argv)
     warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)  # ONNX export of shape arithmetic
+    warnings.filterwarnings("ignore", category=DeprecationWarning, module="torch.onnx")  # legacy exporter notice
+    warnings.filterwarnings("ignore", message=".*legacy TorchScript-based ONNX export.*")
     results = [
         bench(arch, size, args.repeats, not args.no_onnx, args.compile) for arch in args.archs for size in args.sizes
     ]
