@@ -162,3 +162,13 @@ def test_augmentation_is_training_only_and_targets_follow_it(jacquard_set) -> No
     for r in rects:
         assert y1[0, round(r.center[1]), round(r.center[0])] == 1.0
     assert ya[0].sum() > 0
+
+
+def test_evaluation_refuses_an_augmenting_dataset(jacquard_set) -> None:
+    from graspfill.grasp.evaluate import evaluate_model
+    from graspfill.grasp.model import build_model
+
+    root, _ = jacquard_set(n_objects=2, images_per_object=1)
+    augmented = GraspMapDataset(JacquardReader(root), [0, 1], input_size=32, augmentation=Augmentation())
+    with pytest.raises(DatasetError, match="must not be augmented"):
+        evaluate_model(build_model("grcnn", channels=4), augmented)
