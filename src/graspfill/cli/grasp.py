@@ -172,8 +172,8 @@ def train_command(
 def eval_command(
     data: Path = typer.Option(..., "--data", help="Dataset root folder."),
     weights: Path = typer.Option(..., "--weights", help=WEIGHTS_HELP),
-    format: Format = typer.Option(Format.jacquard, "--format", help=FORMAT_HELP),
-    depth: Depth = typer.Option(Depth.perfect, "--depth", help=DEPTH_HELP),
+    format: Format | None = typer.Option(None, "--format", help=FORMAT_HELP + " Default: the run's, else jacquard."),
+    depth: Depth | None = typer.Option(None, "--depth", help=DEPTH_HELP + " Default: the run's, else perfect."),
     split: Split = typer.Option(Split.val, "--split", help="Which images: val (held out), train, or all."),
     split_mode: SplitMode | None = typer.Option(
         None, "--split-mode", help="image or object split (default: the run's setting, else image)."
@@ -193,8 +193,8 @@ def eval_command(
     result = evaluate(
         weights,
         data,
-        format.value,  # type: ignore[arg-type]
-        depth=depth.value,  # type: ignore[arg-type]
+        format.value if format else None,  # type: ignore[arg-type]
+        depth=depth.value if depth else None,  # type: ignore[arg-type]
         split=split.value,
         split_mode=split_mode.value if split_mode else None,
         val_fraction=val_fraction,

@@ -97,9 +97,9 @@ def _run_settings(weights: Path) -> dict[str, Any]:
 def evaluate(
     weights: Path | str,
     data: Path | str,
-    format: DatasetFormat = "jacquard",
+    format: DatasetFormat | None = None,
     *,
-    depth: DepthKind = "perfect",
+    depth: DepthKind | None = None,
     split: str = "val",
     split_mode: str | None = None,
     val_fraction: float | None = None,
@@ -108,14 +108,17 @@ def evaluate(
     top_k: int = 1,
     device: str = "cpu",
 ) -> dict[str, Any]:
-    """Load a model, build the requested split of a dataset and evaluate. Unset split settings come from the run."""
+    """Load a model, build the requested split of a dataset and evaluate. Unset settings (format, depth, split)
+    come from the run's config.json when `weights` is a run folder or a checkpoint inside one."""
     weights = Path(weights)
     model, config = load_model(weights)
     run = _run_settings(weights)
+    format = format or run.get("format", "jacquard")
+    depth = depth or run.get("depth", "perfect")
     split_mode = split_mode or run.get("split", "image")
     val_fraction = val_fraction if val_fraction is not None else run.get("val_fraction", 0.1)
     seed = seed if seed is not None else run.get("seed", 123)
-    reader = open_dataset(data, format, depth=depth)
+    reader = open_dataset(data, format, depth=depth)  # type: ignore[arg-type]
     if split == "all":
         indices = list(range(len(reader)))
     elif split in ("train", "val"):
@@ -130,6 +133,8 @@ def evaluate(
         **metrics,
         "split": split,
         "split_mode": split_mode,
+        "format": format,
+        "depth": depth,
         "arch": config.arch,
         "input_size": config.input_size,
         "weights": str(weights),
