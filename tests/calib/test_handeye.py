@@ -59,6 +59,9 @@ class KinematicRobot:
     def is_protective_stopped(self) -> bool:
         return False
 
+    def reset_protective_stop(self) -> None:
+        pass
+
     def stop(self) -> None:
         pass
 

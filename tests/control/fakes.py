@@ -96,6 +96,9 @@ class FakeRobot:
     def is_protective_stopped(self) -> bool:
         return self.stopped
 
+    def reset_protective_stop(self) -> None:
+        self.stopped = False
+
     def stop(self) -> None:
         pass
 

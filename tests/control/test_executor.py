@@ -19,6 +19,9 @@ from fakes import (
 
 from graspfill.config import Box
 from graspfill.control.executor import ControllerConfig, CycleEvent, Hooks, TaskController
+from graspfill.control.safety import interpolate_poses
+from graspfill.errors import UnreachableError
+from graspfill.frames import make_transform, pose_to_transform, transform_to_pose
 from graspfill.interfaces import Camera, Gripper, Robot
 
 
@@ -172,3 +175,44 @@ def test_a_pick_in_a_keep_out_zone_is_refused_and_recorded() -> None:
     assert gripper.actions == []
     # Nothing went down to the platform: every TCP stayed above the keep-out box.
     assert robot.moves and all((move[1] @ GEOMETRY.T_tool_tcp)[2, 3] > 0.10 for move in robot.moves)
+
+
+class ArmWithKinematics(FakeRobot):
+    """Refuses straight paths through the column over its base (as a UR does) and offers IK/FK, so transits
+    have to become joint moves. Its "joints" are the pose vector, which is enough to check the path."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.joint_moves = 0
+
+    def is_reachable(self, T_base_tool) -> bool:
+        return super().is_reachable(T_base_tool) and float(np.hypot(*np.asarray(T_base_tool)[:2, 3])) > 0.05
+
+    def move_linear(self, T_base_tool, speed, acceleration) -> None:
+        if not all(self.is_reachable(T) for T in interpolate_poses(self.pose, np.asarray(T_base_tool), 50)):
+            raise UnreachableError("the straight path crosses the base column")
+        super().move_linear(T_base_tool, speed, acceleration)
+
+    def joint_positions(self) -> np.ndarray:
+        return transform_to_pose(self.pose)
+
+    def forward_kinematics(self, q) -> np.ndarray:
+        return pose_to_transform(q)
+
+    def inverse_kinematics(self, T, q_seed=None):
+        return transform_to_pose(T) if self.is_reachable(T) else None
+
+    def move_joints(self, q, speed, acceleration) -> None:
+        self.joint_moves += 1
+        FakeRobot.move_linear(self, self.forward_kinematics(q), 0.25, acceleration)
+
+
+def test_a_transit_across_the_base_becomes_a_checked_joint_move() -> None:
+    world = make_world(1)
+    robot = ArmWithKinematics()
+    # Home on the far side of the base from the face, so the straight way to P1 crosses the column.
+    robot.pose = make_transform(np.diag([1.0, -1.0, -1.0]), (-0.15, 0.05, 0.35))
+    controller, robot, _ = build(world, robot=robot)
+    report = controller.run()
+    assert robot.joint_moves >= 1
+    assert report.outcomes and report.outcomes[0].fill_done, report.outcomes[0].reason if report.outcomes else report
