@@ -158,12 +158,13 @@ def train_command(
         workers=workers,
         device=device,
     )
-    summary = train(cfg, resume=resume)
-    if json_out:
-        import os
+    import os
 
-        if int(os.environ.get("RANK", "0")) == 0:
-            emit_json(summary)
+    summary = train(cfg, resume=resume)
+    if int(os.environ.get("RANK", "0")) != 0:
+        return  # under torchrun only rank 0 validates, saves and reports
+    if json_out:
+        emit_json(summary)
     else:
         console.print(f"best validation IoU accuracy {summary['best_iou_accuracy']:.3f}; checkpoints in {out}")
 
