@@ -12,6 +12,7 @@ from graspfill.control.plan import (
     GripperGeometry,
     InfeasiblePlan,
     Match,
+    cartridge_frame_on_hole,
     face_view_pose,
     fill_steps,
     grasp_shift,
@@ -21,6 +22,7 @@ from graspfill.control.plan import (
     plan_cycle,
     plan_pick,
     platform_view_pose,
+    released_drop,
     suppress_duplicate_grasps,
     tcp_from_tool,
 )
@@ -111,11 +113,20 @@ def test_fill_steps_put_the_cartridge_axis_on_the_hole_axis(tilt_deg: float) -> 
                      "turn_for_push", "push", "retract"]  # fmt: skip
     by = {s.name: s for s in steps}
     tcp = {n: tcp_from_tool(by[n].target, GEOMETRY) for n in by if by[n].action == "move"}
+    # Released with 22 mm of 120 in a 45 mm hole, the 32 mm cartridge tips until it rests on the lower rim:
+    # the pushing fingertips start at its hanging rear face and end on the hole's lower wall.
+    drop_rear, drop_end = released_drop(h, in_hand, 0.06 - 0.038)
+    assert drop_end == pytest.approx(0.0065)
+    assert drop_rear == pytest.approx(0.0065 + 0.098 * np.tan(min(np.arctan2(0.013, 0.022), np.deg2rad(20.0))))
+    down = cartridge_frame_on_hole(h, 0.0)[:3, 2]
+    expected_drop = {"turn_for_push": drop_rear, "push": drop_end, "retract": drop_end}
     for name, T in tcp.items():
-        offset = T[:3, 3] - h.point
-        np.testing.assert_allclose(offset - np.dot(offset, axis) * axis, 0.0, atol=1e-12)  # TCP on the hole axis
         # Holding the cartridge: its axis (TCP y) along the hole axis; pushing: the fingertips (TCP z) along it.
         pushing = name in ("turn_for_push", "push", "retract")
+        point = T[:3, 3] + (GEOMETRY.fingertip_below_tcp * T[:3, 2] if pushing else 0.0)
+        offset = point - h.point
+        across = offset - np.dot(offset, axis) * axis  # TCP (holding) or fingertips (pushing) off the hole axis
+        np.testing.assert_allclose(across, expected_drop.get(name, 0.0) * down, atol=1e-12)
         np.testing.assert_allclose(T[:3, 2 if pushing else 1], axis, atol=1e-12)
     along = {n: float(np.dot(T[:3, 3] - h.point, axis)) for n, T in tcp.items()}
     # The paper's 0.2 m in front of the hole is the end effector's (the TCP's) position.
@@ -140,7 +151,8 @@ def test_the_pushing_hand_can_lean_off_the_axis_with_the_tips_on_it() -> None:
     leaning = {s.name: s for s in fill_steps(h, in_hand, GEOMETRY, PARAMS, push_tilt=(30.0, "away"))}
     T = tcp_from_tool(leaning["push"].target, GEOMETRY)
     tips = T[:3, 3] + GEOMETRY.fingertip_below_tcp * T[:3, 2]
-    np.testing.assert_allclose(tips, h.point + PARAMS.charge_depth * h.axis, atol=1e-12)  # tips at the depth
+    end = h.point + PARAMS.charge_depth * h.axis + 0.0065 * cartridge_frame_on_hole(h, 0.0)[:3, 2]
+    np.testing.assert_allclose(tips, end, atol=1e-12)  # tips at the depth, on the hole's lower wall
     assert np.degrees(np.arccos(T[:3, 2] @ h.axis)) == pytest.approx(30.0)
     # The flange leans away from the base: the hole is at +y, so it moves to larger y than the straight push.
     assert leaning["push"].target[1, 3] > straight["push"].target[1, 3] + 0.05

@@ -519,10 +519,12 @@ def clearance_step(
     return _move("clearance_P3", tool_from_tcp(T, geometry), limits.max_tcp_speed, limits, transit=True)
 
 
-def push_tcp_frame(hole: BaseHole, s_tips: float, geometry: GripperGeometry, tilt: PushTilt = (0.0, "away")) -> Matrix4:
-    """TCP pose for pushing with the closed fingertips: the tips on the hole axis, `s_tips` along it, the approach
-    axis along the hole axis leaned by `tilt` so the flange sits off the axis (to the side away from the robot's
-    base, or up/down), where a flange straight behind the hole would be too near the base to reach."""
+def push_tcp_frame(
+    hole: BaseHole, s_tips: float, geometry: GripperGeometry, tilt: PushTilt = (0.0, "away"), drop: float = 0.0
+) -> Matrix4:
+    """TCP pose for pushing with the closed fingertips: the tips `s_tips` along the hole axis and `drop` below it,
+    the approach axis along the hole axis leaned by `tilt` so the flange sits off the axis (to the side away from
+    the robot's base, or up/down), where a flange straight behind the hole would be too near the base to reach."""
     T_cart = cartridge_frame_on_hole(hole, 0.0)
     axis = T_cart[:3, 1]
     angle, side = np.deg2rad(tilt[0]), tilt[1]
@@ -539,8 +541,27 @@ def push_tcp_frame(hole: BaseHole, s_tips: float, geometry: GripperGeometry, til
     if np.linalg.norm(x) < 1e-6:
         x = np.cross(z, T_cart[:3, 2])
     x /= np.linalg.norm(x)
-    tips = hole.point + s_tips * axis
+    tips = hole.point + s_tips * axis + drop * T_cart[:3, 2]
     return make_transform(np.column_stack([x, np.cross(z, x), z]), tips - geometry.fingertip_below_tcp * z)
+
+
+def released_drop(hole: BaseHole, in_hand: InHand, inserted: float, max_tilt_deg: float = 20.0) -> tuple[float, float]:
+    """How far below the hole axis the released cartridge's rear-face centre lies, and where it ends up (lying on
+    the hole's lower wall): (at the release, at the end of the push), metres.
+
+    With its centre of mass outside, the cartridge tips until its front end presses on the top of the hole and its
+    body on the lower rim: tan(tilt) = clearance / inserted length; the rear face then hangs clearance / 2 plus
+    the sticking-out length times tan(tilt) low. The push starts there and ends on the lower wall. Unknown hole
+    diameter: no drop."""
+    if hole.diameter is None:
+        return 0.0, 0.0
+    clearance = max(0.0, hole.diameter - in_hand.diameter)
+    length = in_hand.front_length + in_hand.rear_length
+    outside = length - inserted
+    if inserted >= length / 2 or inserted <= 0:
+        return clearance / 2, clearance / 2
+    tilt = min(np.arctan2(clearance, inserted), np.deg2rad(max_tilt_deg))
+    return clearance / 2 + outside * float(np.tan(tilt)), clearance / 2
 
 
 def fill_steps(
@@ -575,8 +596,12 @@ def fill_steps(
     s_push = params.charge_depth
     release_width = min(geometry.max_opening, in_hand.diameter + params.open_margin)
     fast, slow = limits.max_tcp_speed, limits.approach_speed
-    push_tool = [tool_from_tcp(push_tcp_frame(hole, s, geometry, push_tilt), geometry) for s in (s_turn, s_push)]
-    retract = tool_from_tcp(push_tcp_frame(hole, s_push - params.standoff, geometry, push_tilt), geometry)
+    drop_rear, drop_end = released_drop(hole, in_hand, reach)
+    push_tool = [
+        tool_from_tcp(push_tcp_frame(hole, s_turn, geometry, push_tilt, drop_rear), geometry),
+        tool_from_tcp(push_tcp_frame(hole, s_push, geometry, push_tilt, drop_end), geometry),
+    ]
+    retract = tool_from_tcp(push_tcp_frame(hole, s_push - params.standoff, geometry, push_tilt, drop_end), geometry)
     return [
         _move("in_front_of_hole", fill_tool_pose(hole, in_hand, s_front), fast, limits, transit=True),
         _move("near_hole", fill_tool_pose(hole, in_hand, s_near), fast * 0.6, limits),
