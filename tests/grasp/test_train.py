@@ -54,9 +54,12 @@ def test_training_lowers_the_loss_writes_a_run_and_resumes(jacquard_set, tmp_pat
         rows = list(csv.DictReader(handle))
     assert [int(r["epoch"]) for r in rows] == [1, 2, 3] and 0.0 <= float(rows[-1]["iou_accuracy"]) <= 1.0
 
+    assert (summary["n_train"], summary["n_val"]) == (6, 2)
+    assert summary["history"][0]["iou_accuracy"] in (0.0, 0.5, 1.0)
     with pytest.raises(ConfigError, match="already holds a run"):
         train(small_config(data, out), progress=False)
-    resumed = train(small_config(data, out, epochs=4), resume=True, progress=False)
+    resumed = train(small_config(data, out, epochs=4, val_images=1), resume=True, progress=False)
+    assert resumed["n_val"] == 1
     assert [int(r["epoch"]) for r in resumed["history"]] == [1, 2, 3, 4]
     assert read_checkpoint(out / "last.pt")["epoch"] == 4
     with pytest.raises(ModelError, match="was trained with"):

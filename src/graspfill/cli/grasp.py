@@ -124,6 +124,9 @@ def train_command(
     augment: bool = typer.Option(
         True, "--augment/--no-augment", help="Random rotation, zoom and shift of training images (never validation)."
     ),
+    val_images: int = typer.Option(
+        0, "--val-images", help="Validate each epoch on the first N held-out images only (0 = all; for large sets)."
+    ),
     workers: int = typer.Option(0, "--workers", help="DataLoader worker processes (0 = load in the main process)."),
     device: str = typer.Option("auto", "--device", help="auto (CUDA if present), cpu, cuda or cuda:N."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last.pt."),
@@ -155,6 +158,7 @@ def train_command(
         split=split.value,
         val_fraction=val_fraction,
         augment=augment,
+        val_images=val_images,
         workers=workers,
         device=device,
     )

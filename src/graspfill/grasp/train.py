@@ -67,6 +67,8 @@ class TrainConfig:
     split: str = "image"
     val_fraction: float = 0.1
     augment: bool = True
+    val_images: int = 0
+    """Validate each epoch on the first N validation images only (0 = all; `grasp eval` always uses all)."""
     workers: int = 0
     device: str = "auto"
 
@@ -167,7 +169,8 @@ def _train(cfg: TrainConfig, rank: int, local_rank: int, world: int, *, resume: 
     train_idx, val_idx = split_indices(reader.records, cfg.split, cfg.val_fraction, cfg.seed)  # type: ignore[arg-type]
     augmentation = Augmentation() if cfg.augment else None
     train_set = GraspMapDataset(reader, train_idx, cfg.input_size, cfg.in_channels, augmentation=augmentation)
-    val_set = GraspMapDataset(reader, val_idx, cfg.input_size, cfg.in_channels, augmentation=None)
+    epoch_val_idx = val_idx[: cfg.val_images] if cfg.val_images > 0 else val_idx
+    val_set = GraspMapDataset(reader, epoch_val_idx, cfg.input_size, cfg.in_channels, augmentation=None)
     if len(train_set) == 0:
         raise DatasetError(f"{cfg.data}: the training split is empty")
     sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True, seed=cfg.seed)
@@ -267,6 +270,8 @@ def _train(cfg: TrainConfig, rank: int, local_rank: int, world: int, *, resume: 
         "last": str(last_path),
         "best": str(best_path),
         "world_size": world,
+        "n_train": len(train_set),
+        "n_val": len(val_set),
         "history": history,
     }
 
