@@ -66,6 +66,32 @@ def test_training_lowers_the_loss_writes_a_run_and_resumes(jacquard_set, tmp_pat
         train(small_config(data, out, epochs=5, channels=16), resume=True, progress=False)
 
 
+def test_an_interrupted_run_resumes_to_the_same_weights(jacquard_set, tmp_path: Path, monkeypatch) -> None:
+    import graspfill.grasp.train as train_module
+
+    data, _ = jacquard_set(n_objects=3, images_per_object=2)
+    settings = dict(epochs=2, batches_per_epoch=4, augment=True, dropout=0.2)
+    train(small_config(data, tmp_path / "whole", **settings), progress=False)
+
+    real_evaluate, calls = train_module.evaluate_model, []
+
+    def crash_in_epoch_two(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # after epoch 1 was saved, before epoch 2 is
+        return real_evaluate(*args, **kwargs)
+
+    monkeypatch.setattr(train_module, "evaluate_model", crash_in_epoch_two)
+    with pytest.raises(KeyboardInterrupt):
+        train(small_config(data, tmp_path / "cut", **settings), progress=False)
+    assert read_checkpoint(tmp_path / "cut" / "last.pt")["epoch"] == 1
+    monkeypatch.setattr(train_module, "evaluate_model", real_evaluate)
+    train(small_config(data, tmp_path / "cut", **settings), resume=True, progress=False)
+    whole = read_checkpoint(tmp_path / "whole" / "last.pt")["state_dict"]
+    resumed = read_checkpoint(tmp_path / "cut" / "last.pt")["state_dict"]
+    assert all(torch.equal(whole[k], resumed[k]) for k in whole)
+
+
 def test_checkpoint_reloads_to_identical_outputs(tmp_path: Path) -> None:
     torch.manual_seed(0)
     model = build_model("cbam-grcnn", channels=8, input_size=64)

@@ -191,6 +191,8 @@ def _train(cfg: TrainConfig, rank: int, local_rank: int, world: int, *, resume: 
         optimizer.load_state_dict(payload["optimizer"])
         scheduler.load_state_dict(payload["scheduler"])
         start_epoch, best_iou, passes = payload["epoch"] + 1, payload["best_iou"], payload.get("passes", 0)
+        if "rng" in payload and world == 1:  # same augmentation and dropout draws as an uninterrupted run
+            torch.set_rng_state(payload["rng"])
     net = model
     if world > 1:
         net = torch.nn.parallel.DistributedDataParallel(
@@ -251,6 +253,7 @@ def _train(cfg: TrainConfig, rank: int, local_rank: int, world: int, *, resume: 
                 model_cfg,
                 optimizer=optimizer.state_dict(),
                 scheduler=scheduler.state_dict(),
+                rng=torch.get_rng_state(),
                 **state,
             )
             if improved:
