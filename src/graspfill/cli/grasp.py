@@ -245,12 +245,15 @@ def predict_command(
     grasps = detector.detect(image, depth_map)
     if out is not None:
         overlay = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
+        thick = max(1, round(min(image.shape[:2]) / 320))  # 2 px lines on a 640x480 frame, 1 px on small images
         for rank, grasp in reversed(list(enumerate(grasps))):
             corners = grasp_rectangle(grasp).corners().round().astype("int32")
             colour = (0, 255, 0) if rank == 0 else (0, 200, 255)
-            cv2.polylines(overlay, [corners], True, colour, 2)
-            cv2.line(overlay, tuple(corners[0]), tuple(corners[3]), (0, 0, 255), 2)  # one jaw, to show the opening
-            cv2.putText(overlay, str(rank + 1), tuple(corners[1]), cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, 1)
+            cv2.polylines(overlay, [corners], True, colour, thick)
+            cv2.line(overlay, tuple(corners[0]), tuple(corners[3]), (0, 0, 255), thick)  # one jaw, to show the opening
+            cv2.putText(
+                overlay, str(rank + 1), tuple(corners[1]), cv2.FONT_HERSHEY_SIMPLEX, 0.25 * thick + 0.15, colour, 1
+            )
         out.parent.mkdir(parents=True, exist_ok=True)
         if not cv2.imwrite(str(out), overlay):
             from graspfill.errors import InputError
