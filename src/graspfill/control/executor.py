@@ -36,6 +36,7 @@ from graspfill.control.plan import (
     Step,
     face_view_pose,
     fingers_have_room,
+    fits,
     front_side,
     limit_rotation_rate,
     match_grasps_to_holes,
@@ -633,14 +634,12 @@ class TaskController:
             if choice is None:
                 outcome.reason = "no detected cartridge leaves room for the fingers beside it"
                 return
-            match, planned, planned_hand = choice
+            if isinstance(choice, str):
+                outcome.reason = f"pick refused before moving: {choice}"
+                return
+            match, pick, planned_hand = choice
             outcome.hole_index, outcome.expected_diameter = match.hole_index, match.grasp.opening
             outcome.grasp, outcome.hole = match.grasp.to_dict(), match.hole.to_dict()
-            try:
-                pick = self._checked(planned)
-            except SafetyViolation as exc:
-                outcome.reason = f"pick refused before moving: {exc}"
-                return
             close_at = next(i for i, s in enumerate(pick) if s.action == "close")
             width = self._execute(pick[: close_at + 1])
             self._holding = width is not None and width >= cfg.min_grasp_width
@@ -659,21 +658,26 @@ class TaskController:
                 in_hand, problem = self._to_clearance_and_measure(outcome, match.hole, planned_hand, pick[-1].target)
             if problem is None:
                 outcome.grasp_ok = True
-                self._fill(outcome, match, in_hand, width, pick)
+                others = [(i, h) for i, h in enumerate(holes) if i not in unavailable and i != match.hole_index]
+                self._fill(outcome, match, in_hand, width, pick, others)
                 return
             failures.append(problem)
             self._put_back(pick)
         outcome.reason = f"grasp failed {cfg.max_grasp_attempts} times: " + "; ".join(failures)
 
-    def _choose_pick(self, matches: Sequence[Match]) -> tuple[Match, list[Step], InHand] | None:
-        """The best match whose planned pick leaves the fingers room (seen in the last platform frame)."""
+    def _choose_pick(self, matches: Sequence[Match]) -> tuple[Match, list[Step], InHand] | str | None:
+        """The best match whose planned pick leaves the fingers room (seen in the last platform frame) and passes
+        the safety check: (match, checked steps, planned in-hand pose); else the first refusal's reason, or None
+        when no cartridge has room for the fingers."""
+        refusal = None
         for match in matches:
             length = self.config.length_for(match.grasp.opening)
             try:
                 planned, hand = plan_pick(
                     match.grasp, length, self.geometry, self.params, self.cell.limits, self.P2[:3, :3]
                 )
-            except InfeasiblePlan:
+            except InfeasiblePlan as exc:
+                refusal = refusal or str(exc)
                 continue
             frame = self._platform_frame
             pick = next(s for s in planned if s.name == "pick")
@@ -683,8 +687,11 @@ class TaskController:
                 T_pick_tcp, match.grasp.opening, width, frame, self.T_tool_camera, self.geometry
             ):
                 continue
-            return match, planned, hand
-        return None
+            try:
+                return match, self._checked(planned), hand
+            except SafetyViolation as exc:
+                refusal = refusal or str(exc)
+        return refusal
 
     def _check_width(self, width: float | None, expected: float) -> str | None:
         if width is None:
@@ -759,9 +766,17 @@ class TaskController:
         return m.in_hand, {"measured": True, **m.to_dict()}
 
     def _fill(
-        self, outcome: CartridgeOutcome, match: Match, in_hand: InHand, width: float, pick: Sequence[Step]
+        self,
+        outcome: CartridgeOutcome,
+        match: Match,
+        in_hand: InHand,
+        width: float,
+        pick: Sequence[Step],
+        others: Sequence[tuple[int, BaseHole]] = (),
     ) -> None:
-        """From P3: re-aimed approach, insertion, release, back off, close, push to depth, retract."""
+        """From P3: re-aimed approach, insertion, release, back off, close, push to depth, retract. When no safe
+        fill can be planned for the matched hole, the other free holes the cartridge fits are tried, nearest
+        first, before the cartridge is put back."""
         cfg = self.config
         hole = match.hole
         T_lift = pick[-1].target
@@ -770,9 +785,14 @@ class TaskController:
             try:
                 steps = self._plan_fill(hole, in_hand, T_lift)
             except (SafetyViolation, InfeasiblePlan) as exc:
-                outcome.reason = f"fill refused before moving: {exc}"
-                self._put_back(pick)
-                return
+                alternative = self._other_hole(in_hand, T_lift, others, match.hole.point) if attempt == 0 else None
+                if alternative is None:
+                    outcome.reason = f"fill refused before moving: {exc}"
+                    self._put_back(pick)
+                    return
+                index, hole, steps = alternative
+                match = Match(match.grasp, hole, match.grasp_index, index)
+                outcome.hole_index, outcome.hole = index, hole.to_dict()
             self._last_clearance = self._p3
             release = next(i for i, s in enumerate(steps) if s.name == "release")
             after_release = next(i for i, s in enumerate(steps) if s.name == "back_off")
@@ -798,6 +818,18 @@ class TaskController:
             event_match = Match(match.grasp, hole, match.grasp_index, match.hole_index)
             outcome.scores.update(self._hook(self.hooks.after_push, outcome, event_match, None))
             return
+
+    def _other_hole(
+        self, in_hand: InHand, T_lift: Matrix4, others: Sequence[tuple[int, BaseHole]], near: np.ndarray
+    ) -> tuple[int, BaseHole, list[Step]] | None:
+        """The nearest other free hole the held cartridge fits and a safe fill can be planned for."""
+        fitting = [(i, h) for i, h in others if fits(in_hand.diameter, h, self.params)]
+        for i, h in sorted(fitting, key=lambda ih: float(np.linalg.norm(ih[1].point - near))):
+            try:
+                return i, h, self._plan_fill(h, in_hand, T_lift)
+            except (SafetyViolation, InfeasiblePlan):
+                continue
+        return None
 
     def _plan_fill(self, hole: BaseHole, in_hand: InHand, T_lift: Matrix4) -> list[Step]:
         """The checked fill steps from P3: the paper's 0.2 m standoff, or a shorter one where the arm cannot reach

@@ -94,7 +94,7 @@ class CycleParams:
     """Shorter standoffs the executor tries, in turn, where the arm cannot reach the paper's."""
     slow_distance: float = 0.03
     """The last part of a pick or an insertion that is run at the approach speed."""
-    open_margin: float = 0.015
+    open_margin: float = 0.010
     """Open this much wider than the cartridge before picking or releasing."""
     platform_clearance: float = 0.001
     """Fingertips stay this far above the platform."""
@@ -465,21 +465,23 @@ def fingers_have_room(
     along = T_pick_tcp[:3, 1]
     h, w = frame.depth.shape
     for side in (-1.0, 1.0):
+        seen = 0
         for c in np.linspace(width / 2, width / 2 + geometry.finger_thickness, 3):
             for a in np.linspace(-geometry.pad_half_length, geometry.pad_half_length, 3):
                 p = T_pick_tcp[:3, 3] + side * c * across + a * along
                 cam = T_camera_base[:3, :3] @ p + T_camera_base[:3, 3]
                 if cam[2] <= 0:
-                    return False
-                u, v = np.rint(frame.intrinsics.project(cam)).astype(int)
-                if not (0 <= u < w and 0 <= v < h):
-                    return False  # not seen: do not go down blind
-                d = float(frame.depth[v, u])
-                if d <= 0:
                     continue
+                u, v = np.rint(frame.intrinsics.project(cam)).astype(int)
+                d = float(frame.depth[v, u]) if (0 <= u < w and 0 <= v < h) else 0.0
+                if d <= 0:
+                    continue  # off the image or no depth: unknown
+                seen += 1
                 surface = T_base_camera[:3, :3] @ frame.intrinsics.deproject((u, v), d) + T_base_camera[:3, 3]
                 if surface[2] > platform_z + opening / 3.0:
                     return False
+        if seen < 3:
+            return False  # too little of where this finger lands is seen: do not go down blind
     return True
 
 
