@@ -82,6 +82,7 @@ def measure_in_hand(
     max_length: float = 0.5,
     min_points: int = 40,
     stride: int = 2,
+    max_rms: float = 0.001,
 ) -> InHandMeasurement:
     """Fit the held cartridge's axis in a wrist-camera frame; `diameter` is the width the gripper closed to.
 
@@ -115,10 +116,20 @@ def measure_in_hand(
     (z0, az), *_ = np.linalg.lstsq(A, pts[:, 2], rcond=None)
     start = np.array([x0, z0 + r, ax, az])
     fit = least_squares(_line_residuals, start, args=(pts, r), loss="soft_l1", f_scale=0.001)
+    # Other surfaces near the fingers (a pad's edge, the hand) are outliers: keep the points on the cylinder, refit.
+    residuals = _line_residuals(fit.x, pts, r)
+    inliers = np.abs(residuals) < max(0.0015, 3.0 * float(np.median(np.abs(residuals))))
+    if inliers.sum() < max(min_points, 0.5 * len(pts)):
+        raise LocalizationError(
+            f"only {int(inliers.sum())} of {len(pts)} pixels near the gripper lie on one cylinder: the view of the "
+            "held cartridge is unclear"
+        )
+    pts = pts[inliers]
+    fit = least_squares(_line_residuals, fit.x, args=(pts, r), loss="soft_l1", f_scale=0.0005)
     x0, z0, ax, az = fit.x
     residuals = _line_residuals(fit.x, pts, r)
     rms = float(np.sqrt(np.mean(residuals**2)))
-    if rms > 0.3 * r:
+    if rms > max_rms:
         raise LocalizationError(f"the cylinder fit to the held cartridge is poor (RMS {rms * 1000:.1f} mm)")
     d = np.array([ax, 1.0, az])
     d /= np.linalg.norm(d)
