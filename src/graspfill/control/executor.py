@@ -56,7 +56,7 @@ from graspfill.control.safety import (
     joint_solver,
     route,
 )
-from graspfill.errors import GraspfillError, LocalizationError, SafetyViolation, UnreachableError
+from graspfill.errors import GraspfillError, InputError, LocalizationError, SafetyViolation, UnreachableError
 from graspfill.frames import Matrix4
 from graspfill.interfaces import (
     Camera,
@@ -104,6 +104,15 @@ class ControllerConfig:
         """Cartridge sizes and the charge depth from a scenario (task data, not ground truth)."""
         sizes = tuple((c.diameter, c.length) for c in scenario.cartridges)
         params = overrides.pop("params", CycleParams())
+        geometry = overrides.get("geometry")
+        if geometry is not None and not isinstance(geometry, GripperGeometry):
+            if hasattr(geometry, "gripper") and hasattr(geometry, "T_tool_tcp"):
+                overrides["geometry"] = GripperGeometry.from_arm(geometry)  # an arm description (sim ArmInfo)
+            else:
+                raise InputError(
+                    f"geometry must be a graspfill.control.plan.GripperGeometry or an arm description, got "
+                    f"{type(geometry).__name__}: pass the arm (e.g. cell.arm), not its finger model"
+                )
         depth_mm = scenario.face.holes.charge_depth_mm
         if depth_mm is not None:
             params = replace(params, charge_depth=depth_mm / 1000.0)

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -58,6 +58,29 @@ class GripperGeometry:
         """How far the hand reaches from the TCP along TCP y (+1) or -y (-1), at least the pads."""
         r = self.hand_ahead if direction_sign >= 0 or self.hand_behind is None else self.hand_behind
         return max(r, self.pad_half_length)
+
+    @classmethod
+    def from_arm(cls, arm: Any, opening_axis: Literal["x", "y"] = "y", camera_housing: float = 0.02) -> GripperGeometry:
+        """From an arm description such as the simulated UR3's `ArmInfo` (read by attribute, nothing imported):
+        `T_tool_tcp`, `max_width`, `T_tool_camera_nominal` and `gripper` with `finger_width`, `tip_z`, `tcp_z`,
+        `half_extent_x`, `finger_thickness`, `pad_thickness`. The wrist camera, with `camera_housing` of box
+        around its optical centre, makes the hand longer on its side of the jaws."""
+        g = arm.gripper
+        tcp_offset = float(np.asarray(arm.T_tool_tcp, dtype=float)[2, 3])
+        base = cls.with_opening_along(opening_axis, tcp_offset)
+        camera = invert(base.T_tool_tcp) @ np.asarray(arm.T_tool_camera_nominal, dtype=float)
+        camera_reach = abs(float(camera[1, 3])) + camera_housing
+        hand = float(g.half_extent_x)
+        ahead, behind = (max(hand, camera_reach), hand) if camera[1, 3] >= 0 else (hand, max(hand, camera_reach))
+        return replace(
+            base,
+            max_opening=float(arm.max_width),
+            pad_half_length=float(g.finger_width) / 2.0,
+            fingertip_below_tcp=float(g.tip_z - g.tcp_z),
+            hand_ahead=ahead,
+            hand_behind=behind,
+            finger_thickness=float(g.finger_thickness + g.pad_thickness),
+        )
 
     @property
     def short_side(self) -> float:
