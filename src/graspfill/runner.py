@@ -22,7 +22,7 @@ configure()
 
 from graspfill import __version__  # noqa: E402
 from graspfill.config import CalibrationResult, Scenario, load_model, load_scenario, save_model  # noqa: E402
-from graspfill.errors import CalibrationError, GraspfillError  # noqa: E402
+from graspfill.errors import SimulationError  # noqa: E402
 from graspfill.interfaces import RGBDFrame  # noqa: E402
 from graspfill.wiring import DEFAULT_GRASP_MODEL, DEFAULT_HOLE_MODEL, Devices, perception, simulated_devices  # noqa: E402
 
@@ -289,4 +289,68 @@ def _record(
     }
 
 
-__all__ = ["CalibrationError", "GraspfillError", "calibrate_in_cell", "run_job"]
+def dry_run_job(
+    scenario_path: str | Path = "scenarios/field.yaml",
+    seed: int = 0,
+    *,
+    calib: str | Path | None = None,
+    remote: str | None = None,
+    token: str | None = None,
+    grasp_model: str | Path = DEFAULT_GRASP_MODEL,
+    hole_model: str | Path = DEFAULT_HOLE_MODEL,
+    calib_views: int = 15,
+    calib_method: str = "park",
+) -> Any:
+    """Plan and safety-check a whole run without moving the arm in the run's cell.
+
+    The views at the face (P1) and the platform (P2) are rendered by placing the simulated arm there
+    kinematically (no physics step, no simulated time) and putting it back; calibration, when no file is given,
+    runs in a separate copy of the same cell, so the planned cell itself never moves.
+    """
+    from graspfill.control.executor import ControllerConfig, TaskController
+
+    scenario = load_scenario(scenario_path)
+    if calib is not None:
+        calibration = load_model(calib, CalibrationResult)
+    else:
+        scratch = simulated_devices(scenario, seed, calibration_board=True)
+        try:
+            calibration, _info = calibrate_in_cell(scratch, scenario, seed, views=calib_views, method=calib_method)
+        finally:
+            scratch.close()
+    devices = simulated_devices(scenario, seed, calibration_board=True)
+    senses = perception(grasp_model, hole_model, remote=remote, token=token)
+    try:
+        robot = devices.robot
+        controller = TaskController(
+            robot,
+            devices.gripper,
+            devices.camera,
+            senses.grasp_detector,
+            senses.hole_detector,
+            senses.localiser,
+            calibration.matrix(),
+            scenario.cell,
+            ControllerConfig.for_scenario(scenario, geometry=devices.sim_cell.arm.gripper),
+            T_home=devices.T_home,
+        )
+        q0, t0 = robot.joint_positions(), robot.elapsed()
+        frames = []
+        for T in (controller.P1, controller.P2):
+            q = robot.inverse_kinematics(T, q0)
+            if q is None:
+                frames.append(None)
+                continue
+            robot.set_joint_positions(q)
+            frames.append(devices.camera.capture())
+        robot.set_joint_positions(q0)
+        plan = controller.dry_run(face_frame=frames[0], platform_frame=frames[1])
+        if robot.elapsed() != t0:
+            raise SimulationError("the dry run advanced simulated time: something moved")
+        return plan
+    finally:
+        senses.close()
+        devices.close()
+
+
+__all__ = ["calibrate_in_cell", "dry_run_job", "run_job"]

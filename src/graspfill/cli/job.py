@@ -33,6 +33,7 @@ def run(
     robot_host: str | None = typer.Option(None, "--robot-host", help="IP of the UR controller (with --robot ur)."),
     camera: str = typer.Option("sim", "--camera", help="sim (default) or realsense (with --robot ur)."),
     execute: bool = typer.Option(False, "--execute", help="On hardware: really move. Without it: a dry run."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Plan, safety-check and print the waypoints; move nothing."),
     json_out: bool = typer.Option(False, "--json", help="Print run.json on stdout."),
 ) -> None:
     """Charge every detected hole: calibrate, detect holes and grasps, pick, insert, push, retract; score each."""
@@ -43,7 +44,26 @@ def run(
         _run_hardware(robot, robot_host, camera, execute, calib, grasp_model, hole_model, remote, token, scenario)
         return
     from graspfill.report import render_run_summary
-    from graspfill.runner import run_job
+    from graspfill.runner import dry_run_job, run_job
+
+    if dry_run:
+        plan = dry_run_job(
+            scenario,
+            seed,
+            calib=calib,
+            remote=remote,
+            token=token,
+            grasp_model=grasp_model or DEFAULT_GRASP_MODEL,
+            hole_model=hole_model or DEFAULT_HOLE_MODEL,
+        )
+        if json_out:
+            emit_json(plan.to_dict())
+        else:
+            console.print(plan.format(), highlight=False)
+            console.print("dry run: nothing moved")
+        if not plan.ok:
+            raise typer.Exit(1)
+        return
 
     record = run_job(
         scenario,

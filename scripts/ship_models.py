@@ -1,0 +1,197 @@
+"""Package trained runs as shipped models: models/<name>/{weights.pt, model.json, card.json}.
+
+Each card records the exact commands that made the data and the model (rebuilt from the datasets' own
+dataset.json and the run's config.json, so they are what really ran), the training time and machine, and the
+metrics on held-out sets generated with other seeds (measured here by running `graspfill ... eval`).
+
+    .venv/bin/python scripts/ship_models.py --data data --runs runs --archs simam-grcnn grcnn cbam-grcnn
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import platform
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+GRASPFILL = [sys.executable, "-m", "graspfill.cli.main"]
+
+
+def dataset_command(kind: str, summary: dict[str, Any], out: Path) -> str:
+    scenario = f"scenarios/{summary['scenario']}.yaml"
+    extra = f" --size {summary['size']}" if kind == "grasp" and "size" in summary else ""
+    count, seed = summary["images"], summary["seed"]
+    return f"graspfill data {kind} --scenario {scenario} --count {count} --seed {seed}{extra} --out {out}"
+
+
+def datasets_under(root: Path) -> list[tuple[Path, dict[str, Any]]]:
+    found = []
+    for summary_path in sorted(root.rglob("dataset.json")):
+        found.append((summary_path.parent, json.loads(summary_path.read_text())))
+    return found
+
+
+def run_json(cmd: list[str]) -> dict[str, Any]:
+    print("+", " ".join(cmd[2:] if cmd[:2] == GRASPFILL[:2] else cmd), file=sys.stderr)
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    if done.returncode != 0:
+        sys.exit(f"failed: {' '.join(cmd)}\n{done.stderr[-2000:]}")
+    return json.loads(done.stdout)
+
+
+def machine() -> str:
+    import os
+
+    return f"{platform.machine()}, {os.cpu_count()} CPU cores, {platform.system()} (no GPU)"
+
+
+def grasp_train_command(config: dict[str, Any]) -> str:
+    t = config["train"]
+    return (
+        f"graspfill grasp train --data {t['data']} --format {t['format']} --depth {t['depth']} --arch {t['arch']} "
+        f"--channels {t['channels']} --input-size {t['input_size']} --epochs {t['epochs']} "
+        f"--batches-per-epoch {t['batches_per_epoch']} --batch-size {t['batch_size']} --optimizer {t['optimizer']} "
+        f"--lr {t['lr']} --seed {t['seed']} --out {t['out']}"
+    )
+
+
+def ship_grasp(arch: str, data: Path, runs: Path, models: Path) -> dict[str, Any]:
+    run = runs / f"explosive-{arch}"
+    config = json.loads((run / "config.json").read_text())
+    rows = list(csv.DictReader((run / "log.csv").open()))
+    name = f"explosive-{arch}"
+    folder = models / name
+    export = [*GRASPFILL, "grasp", "export", "--weights", str(run / "best.pt"), "--out", str(folder)]
+    subprocess.run(export, cwd=ROOT, check=True, capture_output=True)
+    test_root = data / "grasp_test"
+    eval_cmd = [
+        *GRASPFILL,
+        "grasp",
+        "eval",
+        "--data",
+        str(test_root),
+        "--weights",
+        str(folder),
+        "--format",
+        "jacquard",
+        "--depth",
+        "stereo",
+        "--split",
+        "all",
+        "--json",
+    ]
+    metrics = run_json(eval_cmd)
+    info = run_json(
+        [
+            *GRASPFILL,
+            "grasp",
+            "info",
+            "--arch",
+            arch,
+            "--channels",
+            str(config["model"]["channels"]),
+            "--input-size",
+            str(config["model"]["input_size"]),
+            "--json",
+        ]
+    )
+    train_sets = datasets_under(Path(config["train"]["data"]))
+    test_sets = datasets_under(test_root)
+    card = {
+        "name": name,
+        "task": "grasp detection (rectangle metric)",
+        "arch": arch,
+        "model": config["model"],
+        "parameters": info.get("parameters"),
+        "size_kb": info.get("size_kb"),
+        "weights_bytes": (folder / "weights.pt").stat().st_size,
+        "commands": [dataset_command("grasp", s, p) for p, s in train_sets + test_sets]
+        + [
+            grasp_train_command(config),
+            "graspfill grasp export --weights " + str(run / "best.pt") + f" --out {folder}",
+            " ".join(eval_cmd[2:]),
+        ],
+        "data": {
+            "train": [{k: s[k] for k in ("scenario", "seed", "images") if k in s} for _, s in train_sets],
+            "held_out": [{k: s[k] for k in ("scenario", "seed", "images") if k in s} for _, s in test_sets],
+        },
+        "training": {
+            "epochs_done": len(rows),
+            "seconds": round(sum(float(r["seconds"]) for r in rows), 1),
+            "best_val_iou_accuracy": max(float(r["iou_accuracy"]) for r in rows),
+            "machine": machine(),
+            "log": [{k: float(v) for k, v in r.items()} for r in rows],
+        },
+        "metrics": {
+            k: metrics[k]
+            for k in ("iou_accuracy", "accuracy", "precision", "recall", "f1", "ms_per_image", "n_images")
+            if k in metrics
+        },
+    }
+    (folder / "card.json").write_text(json.dumps(card, indent=2) + "\n")
+    return card
+
+
+def ship_holes(data: Path, runs: Path, models: Path) -> dict[str, Any]:
+    run = runs / "holes-yolov8n"
+    folder = models / "holes-yolov8n"
+    folder.mkdir(parents=True, exist_ok=True)
+    for f in ("weights.pt", "model.json"):
+        shutil.copyfile(run / "model" / f, folder / f)
+    model_json = json.loads((folder / "model.json").read_text())
+    test = data / "holes_test_field"
+    eval_cmd = [*GRASPFILL, "holes", "eval", "--data", str(test), "--weights", str(folder), "--split", "all", "--json"]
+    metrics = run_json(eval_cmd)
+    train_sets = datasets_under(data / "holes_field")
+    test_sets = datasets_under(test)
+    results = run / "ultralytics" / "results.csv"
+    rows = list(csv.DictReader(results.open())) if results.is_file() else []
+    tr = model_json.get("training", {})
+    card = {
+        "name": "holes-yolov8n",
+        "task": "blast-hole detection",
+        "arch": model_json.get("arch"),
+        "parameters": model_json.get("parameters"),
+        "weights_bytes": (folder / "weights.pt").stat().st_size,
+        "commands": [dataset_command("holes", s, p) for p, s in train_sets + test_sets]
+        + [
+            f"graspfill holes train --data {tr.get('data')} --model {model_json.get('arch')} --epochs "
+            f"{tr.get('epochs')} --imgsz {model_json.get('imgsz')} --batch {tr.get('batch')} --seed {tr.get('seed')} "
+            f"--out {run}",
+            " ".join(eval_cmd[2:]),
+        ],
+        "data": {
+            "train": [{k: s[k] for k in ("scenario", "seed", "images") if k in s} for _, s in train_sets],
+            "held_out": [{k: s[k] for k in ("scenario", "seed", "images") if k in s} for _, s in test_sets],
+        },
+        "training": {"epochs_done": len(rows), "machine": machine(), **tr},
+        "metrics": metrics,
+    }
+    (folder / "card.json").write_text(json.dumps(card, indent=2) + "\n")
+    return card
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, default=Path("data"))
+    parser.add_argument("--runs", type=Path, default=Path("runs"))
+    parser.add_argument("--models", type=Path, default=ROOT / "models")
+    parser.add_argument("--archs", nargs="*", default=["simam-grcnn", "grcnn", "cbam-grcnn"])
+    parser.add_argument("--no-holes", action="store_true")
+    args = parser.parse_args()
+    for arch in args.archs:
+        card = ship_grasp(arch, args.data, args.runs, args.models)
+        print(f"{card['name']}: {json.dumps(card['metrics'])}")
+    if not args.no_holes:
+        card = ship_holes(args.data, args.runs, args.models)
+        print(f"holes-yolov8n: map50={card['metrics'].get('map50')}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,51 @@
+#!/usr/bin/env bash
+# The recipe of the shipped models: generate the synthetic data in the simulated cell, train the three grasp
+# networks on the same data and budget, train the YOLOv8n hole detector, evaluate each on held-out sets generated
+# with other seeds, and write models/<name>/ with card.json. Every step is skipped when its output exists, and the
+# training steps resume from their last checkpoint, so an interrupted recipe continues where it stopped.
+#
+#   bash scripts/train_models.sh            # all of it (hours on 2 CPU cores: see docs/results.md)
+#   STEPS="data holes" bash scripts/train_models.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+G=.venv/bin/graspfill
+DATA=${DATA:-data}
+RUNS=${RUNS:-runs}
+STEPS=${STEPS:-"data grasp holes ship"}
+ARCHS=${ARCHS:-"simam-grcnn grcnn cbam-grcnn"}
+LOG="$RUNS/recipe-commands.txt"
+mkdir -p "$DATA" "$RUNS"
+
+step() { printf '%s\n' "$*" >> "$LOG"; echo "+ $*" >&2; "$@"; }
+has() { [[ " $STEPS " == *" $1 "* ]]; }
+
+# Grasp training budget, identical for the three architectures.
+GRASP_TRAIN=(--format jacquard --depth stereo --channels 16 --input-size 160 --epochs 12 --batches-per-epoch 150
+             --batch-size 8 --optimizer adam --lr 1e-3 --seed 123)
+
+if has data; then
+  [ -d "$DATA/grasp_train/field" ] || step $G data grasp --scenario scenarios/field.yaml --count 1200 --seed 100 --out "$DATA/grasp_train/field" --json
+  [ -d "$DATA/grasp_train/lab" ]   || step $G data grasp --scenario scenarios/lab.yaml --count 800 --seed 200 --out "$DATA/grasp_train/lab" --json
+  [ -d "$DATA/grasp_test/field" ]  || step $G data grasp --scenario scenarios/field.yaml --count 200 --seed 9100 --out "$DATA/grasp_test/field" --json
+  [ -d "$DATA/grasp_test/lab" ]    || step $G data grasp --scenario scenarios/lab.yaml --count 100 --seed 9200 --out "$DATA/grasp_test/lab" --json
+  [ -d "$DATA/holes_field" ]       || step $G data holes --scenario scenarios/field.yaml --count 500 --seed 300 --out "$DATA/holes_field" --json
+  [ -d "$DATA/holes_test_field" ]  || step $G data holes --scenario scenarios/field.yaml --count 200 --seed 9300 --out "$DATA/holes_test_field" --json
+fi
+
+if has grasp; then
+  for arch in $ARCHS; do
+    out="$RUNS/explosive-$arch"
+    if [ -f "$out/last.pt" ]; then resume=(--resume); else resume=(); fi
+    step $G grasp train --data "$DATA/grasp_train" --arch "$arch" "${GRASP_TRAIN[@]}" --out "$out" "${resume[@]}" --json
+  done
+fi
+
+if has holes; then
+  out="$RUNS/holes-yolov8n"
+  if [ -f "$out/ultralytics/weights/last.pt" ]; then resume=(--resume); else resume=(); fi
+  step $G holes train --data "$DATA/holes_field" --model yolov8n.yaml --epochs 30 --imgsz 320 --batch 16 --seed 0 --workers 1 --out "$out" "${resume[@]}" --json
+fi
+
+if has ship; then
+  step .venv/bin/python scripts/ship_models.py --data "$DATA" --runs "$RUNS" --archs $ARCHS
+fi
