@@ -197,7 +197,7 @@ def run_job(
             senses.localiser,
             calibration.matrix(),
             scenario.cell,
-            ControllerConfig.for_scenario(scenario, geometry=cell.arm.gripper),
+            ControllerConfig.for_scenario(scenario, geometry=cell.arm),
             Hooks(after_lift=after_lift, on_outcome=on_outcome, on_detections=on_detections),
             T_home=devices.T_home,
         )
@@ -331,7 +331,7 @@ def dry_run_job(
             senses.localiser,
             calibration.matrix(),
             scenario.cell,
-            ControllerConfig.for_scenario(scenario, geometry=devices.sim_cell.arm.gripper),
+            ControllerConfig.for_scenario(scenario, geometry=devices.sim_cell.arm),
             T_home=devices.T_home,
         )
         q0, t0 = robot.joint_positions(), robot.elapsed()

@@ -100,7 +100,11 @@ def _run_hardware(
     """The same controller on a real cell. Without --execute it plans, checks and prints, and moves nothing."""
     from graspfill.config import CalibrationResult, load_model, load_scenario
     from graspfill.control.executor import ControllerConfig, TaskController
+    from graspfill.control.plan import GripperGeometry
     from graspfill.wiring import DEFAULT_GRASP_MODEL, DEFAULT_HOLE_MODEL, hardware_devices, perception
+
+    # A 2F-85 on the UR flange through its coupling: fingers open along tool y, pads ~163 mm out along tool z.
+    ROBOTIQ_2F85_ON_UR = GripperGeometry.with_opening_along("y", 0.163)
 
     if robot != "ur":
         raise ConfigError(f"--robot must be 'sim' or 'ur', got {robot!r}")
@@ -126,7 +130,7 @@ def _run_hardware(
             senses.localiser,
             calibration.matrix(),
             spec.cell,
-            ControllerConfig.for_scenario(spec),
+            ControllerConfig.for_scenario(spec, geometry=ROBOTIQ_2F85_ON_UR),
             T_home=devices.T_home,
         )
         if not execute:
