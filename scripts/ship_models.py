@@ -23,11 +23,23 @@ ROOT = Path(__file__).resolve().parents[1]
 GRASPFILL = [sys.executable, "-m", "graspfill.cli.main"]
 
 
+def portable(path: str | Path) -> str:
+    """A path as the recipe writes it: relative to the repo, with data/ for the data folder (often a link)."""
+    p = Path(path)
+    for base, name in (((ROOT / "data").resolve(), "data"), (ROOT.resolve(), "")):
+        try:
+            rel = p.resolve().relative_to(base)
+        except ValueError:
+            continue
+        return str(Path(name) / rel) if name else str(rel)
+    return str(p)
+
+
 def dataset_command(kind: str, summary: dict[str, Any], out: Path) -> str:
     scenario = f"scenarios/{summary['scenario']}.yaml"
     extra = f" --size {summary['size']}" if kind == "grasp" and "size" in summary else ""
     count, seed = summary["images"], summary["seed"]
-    return f"graspfill data {kind} --scenario {scenario} --count {count} --seed {seed}{extra} --out {out}"
+    return f"graspfill data {kind} --scenario {scenario} --count {count} --seed {seed}{extra} --out {portable(out)}"
 
 
 def datasets_under(root: Path) -> list[tuple[Path, dict[str, Any]]]:
@@ -54,10 +66,11 @@ def machine() -> str:
 def grasp_train_command(config: dict[str, Any]) -> str:
     t = config["train"]
     return (
-        f"graspfill grasp train --data {t['data']} --format {t['format']} --depth {t['depth']} --arch {t['arch']} "
+        f"graspfill grasp train --data {portable(t['data'])} --format {t['format']} --depth {t['depth']} "
+        f"--arch {t['arch']} "
         f"--channels {t['channels']} --input-size {t['input_size']} --epochs {t['epochs']} "
         f"--batches-per-epoch {t['batches_per_epoch']} --batch-size {t['batch_size']} --optimizer {t['optimizer']} "
-        f"--lr {t['lr']} --seed {t['seed']} --out {t['out']}"
+        f"--lr {t['lr']} --seed {t['seed']} --out {portable(t['out'])}"
     )
 
 
@@ -170,7 +183,7 @@ def ship_holes(data: Path, runs: Path, models: Path) -> dict[str, Any]:
             "train": [{k: s[k] for k in ("scenario", "seed", "images") if k in s} for _, s in train_sets],
             "held_out": [{k: s[k] for k in ("scenario", "seed", "images") if k in s} for _, s in test_sets],
         },
-        "training": {"epochs_done": len(rows), "machine": machine(), **tr},
+        "training": {"epochs_done": len(rows), "machine": machine(), **tr, "data": portable(tr.get("data", ""))},
         "metrics": metrics,
     }
     (folder / "card.json").write_text(json.dumps(card, indent=2) + "\n")

@@ -43,7 +43,7 @@ fi
 if has holes; then
   out="$RUNS/holes-yolov8n"
   if [ -f "$out/ultralytics/weights/last.pt" ]; then resume=(--resume); else resume=(); fi
-  step $G holes train --data "$DATA/holes_field" --model yolov8n.yaml --epochs 30 --imgsz 320 --batch 16 --seed 0 --workers 1 --out "$out" "${resume[@]}" --json
+  step $G holes train --data "$DATA/holes_field" --model yolov8n.yaml --epochs 12 --imgsz 320 --batch 16 --seed 0 --workers 1 --out "$out" "${resume[@]}" --json
 fi
 
 if has ship; then
