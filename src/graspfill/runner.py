@@ -107,6 +107,27 @@ def calibrate_in_cell(
     return result, info
 
 
+def _controller(
+    devices: Devices, senses: Any, calibration: CalibrationResult, scenario: Scenario, hooks: Any = None
+) -> Any:
+    """The task controller on a simulated cell's devices, with the calibrated (never the true) camera mount."""
+    from graspfill.control.executor import ControllerConfig, TaskController
+
+    return TaskController(
+        devices.robot,
+        devices.gripper,
+        devices.camera,
+        senses.grasp_detector,
+        senses.hole_detector,
+        senses.localiser,
+        calibration.matrix(),
+        scenario.cell,
+        ControllerConfig.for_scenario(scenario, geometry=devices.sim_cell.arm),
+        hooks,
+        T_home=devices.T_home,
+    )
+
+
 def run_job(
     scenario_path: str | Path = "scenarios/field.yaml",
     seed: int = 0,
@@ -125,7 +146,7 @@ def run_job(
     progress: Progress | None = None,
 ) -> dict[str, Any]:
     """Run the whole job once and return (and write) the run record `run.json`."""
-    from graspfill.control.executor import ControllerConfig, Hooks, TaskController
+    from graspfill.control.executor import Hooks
     from graspfill.sim import judge
 
     wall0 = time.perf_counter()
@@ -188,18 +209,12 @@ def run_job(
                 n = len(list((out / "detections").glob(f"{kind}_*.png"))) if (out / "detections").is_dir() else 0
                 _draw_detections(kind, frame, detections, out / "detections" / f"{kind}_{n:02d}.png")
 
-        controller = TaskController(
-            devices.robot,
-            devices.gripper,
-            devices.camera,
-            senses.grasp_detector,
-            senses.hole_detector,
-            senses.localiser,
-            calibration.matrix(),
-            scenario.cell,
-            ControllerConfig.for_scenario(scenario, geometry=cell.arm),
+        controller = _controller(
+            devices,
+            senses,
+            calibration,
+            scenario,
             Hooks(after_lift=after_lift, on_outcome=on_outcome, on_detections=on_detections),
-            T_home=devices.T_home,
         )
         say("charging")
         report = controller.run(max_cycles=max_cycles)
@@ -307,8 +322,6 @@ def dry_run_job(
     kinematically (no physics step, no simulated time) and putting it back; calibration, when no file is given,
     runs in a separate copy of the same cell, so the planned cell itself never moves.
     """
-    from graspfill.control.executor import ControllerConfig, TaskController
-
     scenario = load_scenario(scenario_path)
     if calib is not None:
         calibration = load_model(calib, CalibrationResult)
@@ -322,18 +335,7 @@ def dry_run_job(
     senses = perception(grasp_model, hole_model, remote=remote, token=token)
     try:
         robot = devices.robot
-        controller = TaskController(
-            robot,
-            devices.gripper,
-            devices.camera,
-            senses.grasp_detector,
-            senses.hole_detector,
-            senses.localiser,
-            calibration.matrix(),
-            scenario.cell,
-            ControllerConfig.for_scenario(scenario, geometry=devices.sim_cell.arm),
-            T_home=devices.T_home,
-        )
+        controller = _controller(devices, senses, calibration, scenario)
         q0, t0 = robot.joint_positions(), robot.elapsed()
         frames = []
         for T in (controller.P1, controller.P2):
