@@ -25,7 +25,6 @@ from graspfill.control.plan import (
     plan_cycle,
     plan_pick,
     platform_view_pose,
-    released_drop,
     suppress_duplicate_grasps,
     tcp_from_tool,
 )
@@ -105,6 +104,11 @@ def test_fingertips_stay_above_the_platform_for_a_thin_cartridge() -> None:
     assert pick_tcp[2, 3] == pytest.approx(GEOMETRY.fingertip_below_tcp + PARAMS.platform_clearance)
 
 
+PUSH_NAMES = ["open_for_rear", "turn_for_rear", "behind_rear", "take_rear", "close_on_rear", "slide_in",
+              "release_in_hole", "clear_rear", "close_for_push", "push_near", "push", "retract"]  # fmt: skip
+PUSHING = {"turn_for_rear", "behind_rear", "take_rear", "slide_in", "clear_rear", "push_near", "push", "retract"}
+
+
 @pytest.mark.parametrize("tilt_deg", [0.0, 20.0])
 def test_fill_steps_put_the_cartridge_axis_on_the_hole_axis(tilt_deg: float) -> None:
     # A hole drilled into the face and tilted down by tilt_deg.
@@ -113,53 +117,57 @@ def test_fill_steps_put_the_cartridge_axis_on_the_hole_axis(tilt_deg: float) -> 
     in_hand = nominal_in_hand(0.032, 0.12, GEOMETRY)
     steps = fill_steps(h, in_hand, GEOMETRY, PARAMS)
     names = [s.name for s in steps]
-    assert names == ["in_front_of_hole", "near_hole", "insert", "release", "back_off", "close_for_push",
-                     "turn_for_push", "push", "retract"]  # fmt: skip
+    assert names == ["in_front_of_hole", "near_hole", "insert", "release", "back_off", *PUSH_NAMES]
     by = {s.name: s for s in steps}
     tcp = {n: tcp_from_tool(by[n].target, GEOMETRY) for n in by if by[n].action == "move"}
-    # Released with 22 mm of 120 in a 45 mm hole, the 32 mm cartridge tips until it rests on the lower rim:
-    # the pushing fingertips start at its hanging rear face and end on the hole's lower wall.
-    drop_rear, drop_end = released_drop(h, in_hand, 0.06 - 0.038)
-    assert drop_end == pytest.approx(0.0065)
-    assert drop_rear == pytest.approx(0.0065 + 0.098 * np.tan(min(np.arctan2(0.013, 0.022), np.deg2rad(20.0))))
     down = cartridge_frame_on_hole(h, 0.0)[:3, 2]
-    expected_drop = {"turn_for_push": drop_rear, "push": drop_end, "retract": drop_end}
     for name, T in tcp.items():
-        # Holding the cartridge: its axis (TCP y) along the hole axis; pushing: the fingertips (TCP z) along it.
-        pushing = name in ("turn_for_push", "push", "retract")
+        # Holding the cartridge: its axis (TCP y) on the hole axis; taking its rear end and pushing: the
+        # fingertips (TCP z) on it, the fingers opening up and down (TCP x) so closing lifts a drooping one.
+        pushing = name in PUSHING
         point = T[:3, 3] + (GEOMETRY.fingertip_below_tcp * T[:3, 2] if pushing else 0.0)
         offset = point - h.point
-        across = offset - np.dot(offset, axis) * axis  # TCP (holding) or fingertips (pushing) off the hole axis
-        np.testing.assert_allclose(across, expected_drop.get(name, 0.0) * down, atol=1e-12)
+        np.testing.assert_allclose(offset - np.dot(offset, axis) * axis, 0.0, atol=1e-12)
         np.testing.assert_allclose(T[:3, 2 if pushing else 1], axis, atol=1e-12)
+        if pushing:
+            np.testing.assert_allclose(T[:3, 0], down, atol=1e-12)
     along = {n: float(np.dot(T[:3, 3] - h.point, axis)) for n, T in tcp.items()}
+    tips = {n: along[n] + GEOMETRY.fingertip_below_tcp for n in PUSHING}
     # The paper's 0.2 m in front of the hole is the end effector's (the TCP's) position.
     assert along["in_front_of_hole"] == pytest.approx(-0.2)
-    # Insertion stops with the hand (30 mm ahead of the TCP) 8 mm before the face.
+    # Insertion stops with the hand (30 mm ahead of the TCP) face_clearance before the face; the hand backs out.
     assert along["insert"] == pytest.approx(-(0.030 + PARAMS.face_clearance))
+    assert along["back_off"] == pytest.approx(along["insert"] - PARAMS.back_off)
     rear = along["insert"] - 0.06  # the released cartridge's rear face
-    assert along["back_off"] + 0.010 < rear  # the pads clear the rear end before closing
-    assert along["turn_for_push"] + 0.01 == pytest.approx(rear - PARAMS.push_gap)  # fingertips 10 mm past the TCP
-    assert along["push"] + 0.01 == pytest.approx(PARAMS.charge_depth)  # fingertips at the charge depth
-    assert along["retract"] < along["push"] - 0.15
-    assert by["insert"].speed == by["push"].speed == CellSpec().limits.approach_speed
-    assert by["push"].enters_hole and by["retract"].enters_hole and not by["insert"].enters_hole
+    assert tips["turn_for_rear"] == pytest.approx(rear - PARAMS.turn_gap)
+    assert tips["behind_rear"] == pytest.approx(rear - PARAMS.rear_gap)
+    assert tips["take_rear"] == pytest.approx(rear + 2 * GEOMETRY.pad_reach)  # the pads over the rear end
+    assert tips["slide_in"] == pytest.approx(-PARAMS.face_clearance)  # tips just short of the face
+    assert tips["clear_rear"] < tips["slide_in"] - 2 * GEOMETRY.pad_reach  # pads off the cartridge
+    assert tips["push"] == pytest.approx(PARAMS.charge_depth)
+    assert tips["push_near"] == pytest.approx(PARAMS.charge_depth - PARAMS.push_slow_distance)
+    assert tips["retract"] == pytest.approx(tips["turn_for_rear"])
+    assert by["insert"].speed == CellSpec().limits.approach_speed
+    assert by["push"].speed == PARAMS.push_slow_speed < by["push_near"].speed
+    assert by["release_in_hole"].width == GEOMETRY.max_opening and by["close_for_push"].width == 0.0
+    assert by["push"].enters_hole and by["slide_in"].enters_hole and not by["insert"].enters_hole
     # Inserting, the gripper points as close to down as the hole allows.
     assert tcp["insert"][2, 2] < -0.9
 
 
-def test_the_pushing_hand_can_lean_off_the_axis_with_the_tips_on_it() -> None:
+def test_rolls_about_the_hole_axis_keep_the_cartridge_and_the_tips_on_it() -> None:
     h = hole(0.05)
     in_hand = nominal_in_hand(0.032, 0.12, GEOMETRY)
     straight = {s.name: s for s in fill_steps(h, in_hand, GEOMETRY, PARAMS)}
-    leaning = {s.name: s for s in fill_steps(h, in_hand, GEOMETRY, PARAMS, push_tilt=(30.0, "away"))}
-    T = tcp_from_tool(leaning["push"].target, GEOMETRY)
-    tips = T[:3, 3] + GEOMETRY.fingertip_below_tcp * T[:3, 2]
-    end = h.point + PARAMS.charge_depth * h.axis + 0.0065 * cartridge_frame_on_hole(h, 0.0)[:3, 2]
-    np.testing.assert_allclose(tips, end, atol=1e-12)  # tips at the depth, on the hole's lower wall
-    assert np.degrees(np.arccos(T[:3, 2] @ h.axis)) == pytest.approx(30.0)
-    # The flange leans away from the base: the hole is at +y, so it moves to larger y than the straight push.
-    assert leaning["push"].target[1, 3] > straight["push"].target[1, 3] + 0.05
+    rolled = {s.name: s for s in fill_steps(h, in_hand, GEOMETRY, PARAMS, insert_roll=0.5, push_roll=np.pi / 2)}
+    for name, pushing in (("insert", False), ("push", True)):
+        a, b = (tcp_from_tool(d[name].target, GEOMETRY) for d in (straight, rolled))
+        reach = GEOMETRY.fingertip_below_tcp if pushing else 0.0
+        np.testing.assert_allclose(a[:3, 3] + reach * a[:3, 2], b[:3, 3] + reach * b[:3, 2], atol=1e-12)
+        k = 2 if pushing else 1
+        np.testing.assert_allclose(a[:3, k], b[:3, k], atol=1e-12)  # same axis, turned about it
+        turn = np.degrees(np.arccos(np.clip(a[:3, 0] @ b[:3, 0], -1, 1)))
+        assert turn == pytest.approx(90.0 if pushing else np.degrees(0.5))
 
 
 def test_the_pick_moves_to_the_cartridge_middle_and_back_from_it() -> None:
@@ -171,10 +179,10 @@ def test_the_pick_moves_to_the_cartridge_middle_and_back_from_it() -> None:
     pick = tcp_from_tool(steps[3].target, GEOMETRY)
     np.testing.assert_allclose(pick[:3, 3], [0.0, -0.26, 0.016], atol=1e-12)  # axis_direction is +y for yaw 0
     assert in_hand.front_length == in_hand.rear_length == pytest.approx(0.06)
-    # Automatic shift: back from the middle so that 35 % of the length can go in before the hand meets the face.
+    # Automatic shift: back from the middle so that half the length can go in before the hand meets the face.
     steps, in_hand = plan_pick(g, 0.12, GEOMETRY, PARAMS)
     shift = grasp_shift(0.12, GEOMETRY, PARAMS)
-    assert shift == pytest.approx(0.030 + 0.008 + 0.35 * 0.12 - 0.06)
+    assert shift == pytest.approx(0.030 + PARAMS.face_clearance + PARAMS.insert_fraction * 0.12 - 0.06)
     assert in_hand.front_length == pytest.approx(0.06 + shift)
     front = tcp_from_tool(steps[3].target, GEOMETRY)[:3, 1]
     moved = tcp_from_tool(steps[3].target, GEOMETRY)[:3, 3] - pick[:3, 3]
@@ -210,7 +218,7 @@ def test_plan_cycle_lists_every_waypoint_in_order() -> None:
     names = [s.name for s in plan.steps]
     expected = ["face_view_P1", "platform_view_P2", "above_pick", "open_for_pick", "near_pick", "pick",
                 "close_on_cartridge", "lift", "clearance_P3", "in_front_of_hole", "near_hole", "insert", "release",
-                "back_off", "close_for_push", "turn_for_push", "push", "retract"]  # fmt: skip
+                "back_off", *PUSH_NAMES]  # fmt: skip
     assert names == expected
     # P3 is above both the lift point and the hole approach.
     z = {s.name: tcp_from_tool(s.target, GEOMETRY)[2, 3] for s in plan.steps if s.action == "move"}

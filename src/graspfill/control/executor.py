@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from graspfill.config import CellSpec, Scenario
 from graspfill.control.chain import BaseGrasp, BaseHole, grasps_to_base, hole_to_base
@@ -43,6 +44,7 @@ from graspfill.control.plan import (
     plan_cycle,
     plan_pick,
     platform_view_pose,
+    push_steps,
     suppress_duplicate_grasps,
     tcp_from_tool,
     transfer_and_fill_steps,
@@ -57,7 +59,7 @@ from graspfill.control.safety import (
     route,
 )
 from graspfill.errors import GraspfillError, InputError, LocalizationError, SafetyViolation, UnreachableError
-from graspfill.frames import Matrix4
+from graspfill.frames import Matrix4, rotation_angle_between
 from graspfill.interfaces import (
     Camera,
     GraspDetector,
@@ -287,6 +289,10 @@ class TaskController:
         self._compute = 0.0
         self._last_clearance: Matrix4 | None = None
         self._p3: Matrix4 | None = None
+        self._roll_hint: float | None = None
+        self._planned_width: float | None = None
+        """While checking a plan: the finger opening the gripper will have at the move being checked."""
+        """The roll about the hole axis (degrees) that P3 was planned with: tried first for the fill."""
         # A joint move sweeps the hand along a curve nobody checked against a held cartridge: only when empty.
         self._holding = False
         self._platform_frame: RGBDFrame | None = None
@@ -308,20 +314,26 @@ class TaskController:
             transit=speed is None,
         )
 
-    def _checked(self, steps: Sequence[Step]) -> list[Step]:
-        """Slow rotation-heavy moves and safety-check the steps from the current pose, before any motion."""
+    def _checked(
+        self,
+        steps: Sequence[Step],
+        start: Matrix4 | None = None,
+        held: InHand | str | None = "now",
+        allow_joint_moves: bool | None = None,
+    ) -> list[Step]:
+        """Slow rotation-heavy moves and safety-check the steps from the current pose (or `start`, with `held` in
+        the hand), before any motion."""
         t0 = time.perf_counter()
-        start = self.robot.tool_pose()
         out = route(
             steps,
-            start,
+            self.robot.tool_pose() if start is None else start,
             self.cell,
             self.geometry,
             self.robot,
             self.params.max_rotation_rate,
             face=self.face,
-            held=self._held,
-            allow_joint_moves=not self._holding,
+            held=self._held if isinstance(held, str) else held,
+            allow_joint_moves=(not self._holding) if allow_joint_moves is None else allow_joint_moves,
         )
         self._compute += time.perf_counter() - t0
         return out
@@ -332,7 +344,11 @@ class TaskController:
         i = 0
         while i < len(steps):
             step = steps[i]
-            if step.action == "move" and step.joint_move:
+            if step.action == "move" and step.joint_target is not None:
+                limits = self.cell.limits
+                speed = min(limits.max_joint_speed, self.params.max_rotation_rate)
+                self.robot.move_joints(step.joint_target, speed, limits.max_joint_acceleration)
+            elif step.action == "move" and step.joint_move:
                 if self._holding or not self._joint_transit(step):
                     self._detour(step, depth=2)
             elif step.action == "move":
@@ -344,14 +360,16 @@ class TaskController:
                     if not step.transit:
                         raise
                     base = step.name.split("_via")[0]
-                    i = next(j for j in range(i, len(steps)) if steps[j].name == base)
+                    i = next((j for j in range(i, len(steps)) if steps[j].name == base), -1)
+                    if i < 0:
+                        raise
                     step = steps[i]
                     if self._holding or not self._joint_transit(step):
                         self._detour(step, depth=2)
             elif step.action == "open":
-                width = self.gripper.open(step.width)
+                width = self.gripper.open(step.width, speed=step.speed or None)
             else:
-                width = self.gripper.close(self.config.close_force)
+                width = self.gripper.close(self.config.close_force, speed=step.speed or None)
             if self.robot.is_protective_stopped():
                 raise _ProtectiveStop(step.name)
             if step.action == "move" and step.name in check_reached:
@@ -683,7 +701,13 @@ class TaskController:
             length = self.config.length_for(match.grasp.opening)
             try:
                 planned, hand = plan_pick(
-                    match.grasp, length, self.geometry, self.params, self.cell.limits, self.P2[:3, :3]
+                    match.grasp,
+                    length,
+                    self.geometry,
+                    self.params,
+                    self.cell.limits,
+                    self.P2[:3, :3],
+                    front_toward=match.hole.point,
                 )
             except InfeasiblePlan as exc:
                 refusal = refusal or str(exc)
@@ -736,12 +760,10 @@ class TaskController:
     ) -> tuple[InHand, str | None]:
         """Carry the cartridge to P3 and measure it in the hand there. Returns the in-hand pose and a problem
         (held too far off to insert) or None."""
-        _, planned = self._timed(
-            lambda: transfer_and_fill_steps(hole, nominal, T_lift, self.geometry, self.params, self.cell.limits)
-        )
-        self._p3 = planned[0].target
         self._held = nominal
-        self._go([planned[0]])
+        p3 = self._plan_clearance(hole, nominal, T_lift)
+        self._p3 = p3[-1].target
+        self._execute(p3)
         in_hand, info = self._measure(nominal)
         self._held = in_hand
         outcome.in_hand = info
@@ -751,6 +773,41 @@ class TaskController:
         ):
             return in_hand, f"cartridge held {info['tilt_deg']:.1f} deg / {info['offset_mm']:.1f} mm off in the hand"
         return in_hand, None
+
+    def _plan_clearance(self, hole: BaseHole, nominal: InHand, T_lift: Matrix4) -> list[Step]:
+        """The checked move to P3, already in the insertion orientation: the first roll about the hole axis (and
+        rise over the lift) for which P3 can be reached from the lift and the arm can follow it; the fill is
+        planned again from there with the in-hand measurement, trying this roll first."""
+        error: SafetyViolation | None = None
+        rises = (self.params.clearance_rise, 0.0, -0.05)
+        best: tuple[float, float, list[Step]] | None = None
+        q_now = self._joints()
+        for roll_deg in self.params.rolls_deg or (0.0,):
+            for rise in rises:
+                params = replace(self.params, clearance_rise=rise)
+                _, planned = self._timed(
+                    lambda p=params, r=float(np.deg2rad(roll_deg)): transfer_and_fill_steps(
+                        hole, nominal, T_lift, self.geometry, p, self.cell.limits, insert_roll=r
+                    )
+                )
+                try:
+                    steps = self._checked([planned[0]])
+                    steps, _ = self._followed(steps, self.robot.tool_pose(), self._joints(), self._held)
+                except SafetyViolation as exc:
+                    error = error or exc
+                    continue
+                # The roll that turns the joints least: a cartridge held near its end sticks far out of the hand,
+                # and a long wrist turn sweeps it round (and into) the forearm, pushing it along in the grip.
+                cost = self._joint_travel(steps, q_now)
+                if best is None or cost < best[0]:
+                    best = (cost, float(roll_deg), steps)
+                break
+            if best is not None and best[0] == 0.0:
+                break
+        if best is None:
+            raise error or SafetyViolation("no roll about the hole axis configured (CycleParams.rolls_deg is empty)")
+        self._roll_hint = best[1]
+        return best[2]
 
     def _measure(self, nominal: InHand) -> tuple[InHand, dict[str, Any]]:
         """The cartridge's pose in the hand from the wrist camera, or the nominal one if it cannot be seen."""
@@ -842,22 +899,212 @@ class TaskController:
 
     def _plan_fill(self, hole: BaseHole, in_hand: InHand, T_lift: Matrix4) -> list[Step]:
         """The checked fill steps from P3: the paper's 0.2 m standoff, or a shorter one where the arm cannot reach
-        that far out in front of the hole, with the first lean of the pushing hand that passes the checks."""
+        that far out in front of the hole; the first roll about the hole axis whose insertion passes the checks
+        and can be followed by the arm, then the first roll whose push to depth can, from where the insertion
+        ends."""
         error: SafetyViolation | None = None
+        limits = self.cell.limits
         standoffs = [self.params.standoff, *(s for s in self.params.standoff_fallbacks if s < self.params.standoff)]
+        hint = [self._roll_hint] if self._roll_hint is not None else []
+        rolls = [float(np.deg2rad(r)) for r in [*hint, *(r for r in self.params.rolls_deg if r not in hint)]] or [0.0]
+        q_now = self._joints()
+        push_failures = 0
         for standoff in standoffs:
+            if push_failures >= 2:
+                break
             params = replace(self.params, standoff=standoff)
-            for tilt in self.params.push_tilts:
-                _, planned = self._timed(
-                    lambda t=tilt, p=params: transfer_and_fill_steps(
-                        hole, in_hand, T_lift, self.geometry, p, self.cell.limits, t
+            for roll in rolls:
+                chosen, planned = self._timed(
+                    lambda r=roll, p=params: transfer_and_fill_steps(
+                        hole, in_hand, T_lift, self.geometry, p, limits, insert_roll=r
                     )
                 )
+                n_insert = next(i for i, s in enumerate(planned) if s.name == "back_off") + 1
                 try:
-                    return self._checked(planned[1:])
+                    insertion = self._checked(planned[1:n_insert])
+                    insertion, q_end = self._followed(insertion, self.robot.tool_pose(), q_now, self._held)
                 except SafetyViolation as exc:
                     error = error or exc
-        raise error or SafetyViolation("no push lean configured (CycleParams.push_tilts is empty)")
+                    continue
+                T_end = insertion[-1].target
+                best: tuple[float, list[Step]] | None = None
+                for push_roll in rolls:
+                    push = self._timed(
+                        lambda r=push_roll, p=params, c=chosen: push_steps(hole, c, self.geometry, p, limits, roll=r)
+                    )
+                    try:
+                        checked = self._checked(push, start=T_end, held=None, allow_joint_moves=True)
+                        checked, _ = self._followed(checked, T_end, q_end, None)
+                    except SafetyViolation as exc:
+                        error = error or exc
+                        continue
+                    # The roll whose turn moves the joints least: a long joint move swings the open hand wide,
+                    # near the part of the cartridge that sticks out of the hole.
+                    cost = self._joint_travel(checked, q_end)
+                    if best is None or cost < best[0]:
+                        best = (cost, checked)
+                    if cost == 0.0:
+                        break
+                if best is not None:
+                    return [*insertion, *best[1]]
+                push_failures += 1
+                if push_failures >= 2:  # the push hardly depends on the insertion's roll: do not try them all
+                    break
+        raise error or SafetyViolation("no roll about the hole axis configured (CycleParams.rolls_deg is empty)")
+
+    # ------------------------------------------------------------------ can the arm follow it?
+
+    def _joints(self) -> NDArray[np.float64] | None:
+        try:
+            return np.asarray(self.robot.joint_positions(), dtype=float)
+        except Exception:  # a robot that cannot report its joints: the kinematic follow check is skipped
+            return None
+
+    def _followed(
+        self, steps: Sequence[Step], T_start: Matrix4, q_start: NDArray[np.float64] | None, held: InHand | None
+    ) -> tuple[list[Step], NDArray[np.float64] | None]:
+        """Check that the arm can follow the straight moves on one IK branch from `q_start` (a straight move that
+        crosses a singularity is refused by the robot as it starts, which mid-fill would strand the cartridge),
+        for a robot that offers `inverse_kinematics(T, seed)`; a transit that cannot be followed is turned into a
+        joint move to the first arm configuration (`ik_branches`) whose joint path passes the pose checks and from
+        which the rest can be followed. Returns the steps and the configuration at their end; raises
+        SafetyViolation naming the step otherwise. Without IK the steps are returned unchanged."""
+        ik = getattr(self.robot, "inverse_kinematics", None)
+        if ik is None or q_start is None:
+            return list(steps), q_start
+        t0 = time.perf_counter()
+        self._planned_width = None
+        try:
+            return self._follow_from(list(steps), np.asarray(T_start, dtype=float), q_start, held, depth=2)
+        finally:
+            self._planned_width = None
+            self._compute += time.perf_counter() - t0
+
+    def _follow_from(
+        self, steps: list[Step], T_prev: Matrix4, q: NDArray[np.float64], held: InHand | None, depth: int
+    ) -> tuple[list[Step], NDArray[np.float64]]:
+        out: list[Step] = []
+        for i, step in enumerate(steps):
+            if step.action != "move":
+                if step.action == "close":
+                    self._planned_width = step.width
+                elif step.action == "open":
+                    self._planned_width = self.gripper.max_width if step.width is None else step.width
+                out.append(step)
+                continue
+            if step.joint_move or step.joint_target is not None:
+                q_next = step.joint_target
+                if q_next is None:
+                    solve = joint_solver(self.robot)
+                    q_next = None if solve is None else solve(step.target, q)
+                if q_next is None or not self._within_limits(np.asarray(q_next, dtype=float)):
+                    raise SafetyViolation(f"step '{step.name}': no arm configuration clear of the limits reaches it")
+                q_next = np.asarray(q_next, dtype=float)
+                if held is not None and step.joint_target is None and abs(q_next[0] - q[0]) > 0.05:
+                    # Holding: turn the base first with the arm's shape frozen (what the paper's clearance
+                    # waypoint does), so the cartridge sticking out of the hand is not swept past the arm.
+                    q_turn = q.copy()
+                    q_turn[0] = q_next[0]
+                    turn = replace(step, name=f"{step.name}_base", T_base_tool=self.robot.forward_kinematics(q_turn))  # type: ignore[attr-defined]
+                    if self._joint_move_ok(turn, q, q_turn, held) and self._joint_move_ok(step, q_turn, q_next, held):
+                        out.append(replace(turn, joint_move=True, joint_target=q_turn))
+                        out.append(replace(step, joint_move=True, joint_target=q_next))
+                        q, T_prev = q_next, step.target
+                        continue
+                if step.joint_target is None and not self._joint_move_ok(step, q, q_next, held):
+                    raise SafetyViolation(f"step '{step.name}': the joint move there fails the pose checks")
+                out.append(replace(step, joint_move=True, joint_target=q_next))
+                q, T_prev = q_next, step.target
+                continue
+            q_next = self._follow_line(T_prev, step.target, q)
+            if q_next is None and step.transit and depth > 0:
+                width_here = self._planned_width
+                for q_branch in self._branches(step.target, q):
+                    self._planned_width = width_here
+                    if not self._joint_move_ok(step, q, q_branch, held):
+                        continue
+                    try:
+                        rest, q_end = self._follow_from(steps[i + 1 :], step.target, q_branch, held, depth - 1)
+                    except SafetyViolation:
+                        continue
+                    return [*out, replace(step, joint_move=True, joint_target=q_branch), *rest], q_end
+            if q_next is None:
+                raise SafetyViolation(
+                    f"step '{step.name}': the arm cannot follow the straight move on one branch (it crosses a "
+                    f"singularity or leaves the reach) to {np.round(step.target[:3, 3], 3).tolist()}"
+                )
+            if not self._clear(q_next):
+                raise SafetyViolation(f"step '{step.name}': the arm would strike the cell at the target")
+            if not self._within_limits(q_next):
+                raise SafetyViolation(f"step '{step.name}': a joint ends too near its limit")
+            out.append(step)
+            q, T_prev = q_next, step.target
+        return out, q
+
+    @staticmethod
+    def _joint_travel(steps: Sequence[Step], q: NDArray[np.float64] | None) -> float:
+        """The largest joint travel (rad) of the joint moves among the steps; 0 when all are straight moves."""
+        travel = 0.0
+        for step in steps:
+            if step.joint_target is not None and q is not None:
+                travel = max(travel, float(np.abs(np.asarray(step.joint_target) - q).max()))
+                q = np.asarray(step.joint_target)
+        return travel
+
+    def _follow_line(
+        self, T_a: Matrix4, T_b: Matrix4, q: NDArray[np.float64], resolution: float = 0.005, max_jump: float = 0.3
+    ) -> NDArray[np.float64] | None:
+        """The arm configuration at the end of a straight move followed from `q`, or None when IK fails or jumps
+        more than `max_jump` rad between samples `resolution` apart (a branch change)."""
+        from graspfill.control.safety import interpolate_poses
+
+        length = float(np.linalg.norm(np.asarray(T_b)[:3, 3] - np.asarray(T_a)[:3, 3]))
+        angle = rotation_angle_between(np.asarray(T_a)[:3, :3], np.asarray(T_b)[:3, :3])
+        n = max(2, int(np.ceil(length / resolution)), int(np.ceil(angle / np.deg2rad(2.0))))
+        for T in interpolate_poses(np.asarray(T_a, dtype=float), np.asarray(T_b, dtype=float), n)[1:]:
+            q_next = self.robot.inverse_kinematics(T, q)  # type: ignore[attr-defined]
+            if q_next is None or float(np.abs(np.asarray(q_next) - q).max()) > max_jump:
+                return None
+            q = np.asarray(q_next, dtype=float)
+        return q
+
+    def _branches(self, T: Matrix4, q: NDArray[np.float64]) -> list[NDArray[np.float64]]:
+        branches = getattr(self.robot, "ik_branches", None)
+        if branches is None:
+            return []
+        return [np.asarray(b, dtype=float) for b in branches(T, q) if self._within_limits(np.asarray(b))]
+
+    def _within_limits(self, q: NDArray[np.float64], margin: float = 0.15) -> bool:
+        """Clear of the joint limits by `margin` rad where the robot publishes them (`arm.joint_range`): the robot
+        stops when a joint comes within a fraction of a degree of its limit."""
+        limits = getattr(getattr(self.robot, "arm", None), "joint_range", None)
+        if limits is None:
+            return True
+        lo, hi = np.asarray(limits, dtype=float)[:, 0], np.asarray(limits, dtype=float)[:, 1]
+        return bool(np.all(q > lo + margin) and np.all(q < hi - margin))
+
+    def _clear(self, q: NDArray[np.float64]) -> bool:
+        """The arm at `q`, the fingers as wide as planned there, clear of the static cell, where the robot can tell
+        (the simulated one can)."""
+        check = getattr(self.robot, "collision_free", None)
+        if check is None:
+            return True
+        if self._planned_width is None:
+            return bool(check(q))
+        return bool(check(q, gripper_width=self._planned_width))
+
+    def _joint_move_ok(
+        self, step: Step, q_from: NDArray[np.float64], q_to: NDArray[np.float64], held: InHand | None
+    ) -> bool:
+        """A joint move's flange poses pass the pose checks and the arm stays clear of the cell along it."""
+        if not hasattr(self.robot, "forward_kinematics"):
+            return False
+        n = max(10, int(np.ceil(float(np.abs(q_to - q_from).max()) / 0.05)))
+        try:
+            check_poses(step, joint_path_poses(self.robot, q_from, q_to, n), self.cell, self.geometry, self.face, held)
+        except SafetyViolation:
+            return False
+        return all(self._clear(q_from + (q_to - q_from) * u) for u in np.linspace(0.0, 1.0, 12))
 
     def _redetect(self, hole: BaseHole) -> BaseHole:
         """Look at the face again and take the detection nearest the old estimate, if close enough."""

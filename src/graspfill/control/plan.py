@@ -53,6 +53,9 @@ class GripperGeometry:
     a held cartridge's axis: inserting that end first, the insertion stops before this meets the face."""
     hand_behind: float | None = None
     """The same along TCP -y (None: as `hand_ahead`). A camera on one side makes the hand longer there."""
+    pad_reach: float = 0.012
+    """Half the pads' length along the approach axis (TCP z): taking a cartridge's rear end along the hole axis,
+    the pads hold this much either side of the TCP."""
 
     def reach(self, direction_sign: float) -> float:
         """How far the hand reaches from the TCP along TCP y (+1) or -y (-1), at least the pads."""
@@ -76,6 +79,7 @@ class GripperGeometry:
             base,
             max_opening=float(arm.max_width),
             pad_half_length=float(g.finger_width) / 2.0,
+            pad_reach=float(getattr(g, "pad_half_length", 0.012)),
             fingertip_below_tcp=float(g.tip_z - g.tcp_z),
             hand_ahead=ahead,
             hand_behind=behind,
@@ -100,10 +104,6 @@ class GripperGeometry:
         return cls(T_tool_tcp=make_transform(R, (0.0, 0.0, tcp_offset)), **kw)
 
 
-PushTilt = tuple[float, Literal["away", "down", "toward", "up"]]
-"""How the pushing fingers lean off the hole axis: (degrees, side the flange leans to)."""
-
-
 @dataclass(frozen=True)
 class CycleParams:
     """Distances and margins of one cycle, metres."""
@@ -118,15 +118,28 @@ class CycleParams:
     slow_distance: float = 0.03
     """The last part of a pick or an insertion that is run at the approach speed."""
     open_margin: float = 0.010
-    """Open this much wider than the cartridge before picking or releasing."""
+    """Open this much wider than the cartridge before picking."""
+    release_margin: float = 0.006
+    """Open this much wider than the cartridge to let it go in the hole (not wider: the fingers stay clear of the
+    rim)."""
+    release_speed: float = 0.02
+    """Finger speed when letting go of a cartridge in the hole, m/s (slowly: a fast finger kicks it)."""
     platform_clearance: float = 0.001
     """Fingertips stay this far above the platform."""
-    face_clearance: float = 0.008
-    """Insertion stops with the finger pads this far in front of the face surface."""
-    back_off_margin: float = 0.010
-    """After the release, the pads back off this far behind the cartridge's rear end before closing."""
-    push_gap: float = 0.050
-    """The closed fingertips turn to face the rear end this far behind it (room for the turn), then push."""
+    face_clearance: float = 0.003
+    """Insertion and the slide-in stop with the hand (or the fingertips) this far in front of the face surface."""
+    back_off: float = 0.12
+    """After the first release, the hand backs out along the hole axis this far before turning to the rear end."""
+    rear_gap: float = 0.020
+    """The fingertips line up on the hole axis this far behind the cartridge's rear face before taking it."""
+    turn_gap: float = 0.080
+    """The hand turns to point along the hole axis with its fingertips this far behind the rear face (a turn
+    nearer sweeps the open fingers through the part that sticks out)."""
+    push_speed: float = 0.03
+    push_slow_distance: float = 0.010
+    push_slow_speed: float = 0.005
+    """The last `push_slow_distance` of the push runs at this speed: a fast tip kicks a light cartridge past the
+    target depth."""
     charge_depth: float = 0.005
     """Target depth of the cartridge's rear face below the face surface (the push ends there)."""
     min_clearance: float = 0.002
@@ -137,14 +150,18 @@ class CycleParams:
     """The held cartridge must reach at least this far into the hole before the release."""
     grasp_shift: float | None = None
     """Grasp this far behind the cartridge's middle; None: as far as `insert_fraction` asks (see grasp_shift)."""
-    insert_fraction: float = 0.35
-    """Share of the cartridge's length to have in the hole before the release (it must not tip out)."""
-    end_margin: float = 0.005
+    insert_fraction: float = 0.5
+    """Share of the cartridge's length to have in the hole before the release, as far as the grip allows. Half:
+    the released cartridge barely tips (one released with 35% inside tips 10 deg), and its rear end is taken
+    again along the axis anyway; grasping nearer the end makes it stick out so far from the hand that the
+    transfer sweeps it into the arm."""
+    end_margin: float = 0.004
     """The finger pads stay this far from the cartridge's end."""
     clearance_tcp: tuple[float, float, float] | None = None
     """P3 as a TCP position in the base frame; None: above the midpoint between the lift and the hole approach."""
-    push_tilts: tuple[PushTilt, ...] = ((0.0, "away"), (30.0, "away"), (45.0, "away"), (30.0, "up"), (30.0, "toward"))
-    """Leans of the pushing hand tried in turn until one passes the safety check (see `push_tcp_frame`)."""
+    rolls_deg: tuple[float, ...] = (0, 30, -30, 60, -60, 90, -90, 120, -120, 150, -150, 180)
+    """Rolls about the hole axis tried in turn for the insertion and for the push (both are free to roll) until
+    one passes the checks and the arm can follow it: near the edge of a UR3's reach it is what makes it possible."""
     clearance_rise: float = 0.05
     base_clearance: float = 0.14
     """P3 keeps a held cartridge's ends this far from the robot's base axis."""
@@ -165,13 +182,15 @@ class Step:
     speed: float = 0.0
     acceleration: float = 0.0
     width: float | None = None
-    """Opening for an `open` step, metres."""
+    """Opening for an `open` step, metres; for a `close` step the width it is expected to stop at (planning)."""
     enters_hole: bool = False
     """The fingers enter the hole mouth on purpose (keep-out zones do not apply to the TCP on this step)."""
     transit: bool = False
     """A move between work areas whose exact path does not matter: it may go round the base (see safety.route)."""
     joint_move: bool = False
     """Run as a joint move (the straight line is not followable; safety.route checked the joint path)."""
+    joint_target: NDArray[np.float64] | None = None
+    """For a joint move: the arm configuration to go to (chosen so the straight moves after it can be followed)."""
 
     @property
     def target(self) -> Matrix4:
@@ -373,9 +392,15 @@ def cartridge_frame_on_hole(hole: BaseHole, s: float) -> Matrix4:
     return make_transform(np.column_stack([x, y, z]), hole.point + s * y)
 
 
-def fill_tool_pose(hole: BaseHole, in_hand: InHand, s: float) -> Matrix4:
-    """Flange pose that puts the held cartridge's axis on the hole axis, its origin `s` along it."""
-    return cartridge_frame_on_hole(hole, s) @ invert(in_hand.T_tool_cartridge)
+def _roll_about_y(roll: float) -> Matrix4:
+    c, s = np.cos(roll), np.sin(roll)
+    return make_transform(np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]))
+
+
+def fill_tool_pose(hole: BaseHole, in_hand: InHand, s: float, roll: float = 0.0) -> Matrix4:
+    """Flange pose that puts the held cartridge's axis on the hole axis, its origin `s` along it, rolled `roll`
+    radians about the axis (0: the approach axis as near straight down as the hole axis allows)."""
+    return cartridge_frame_on_hole(hole, s) @ _roll_about_y(roll) @ invert(in_hand.T_tool_cartridge)
 
 
 def front_side(in_hand: InHand, geometry: GripperGeometry) -> float:
@@ -431,9 +456,11 @@ def plan_pick(
     params: CycleParams = CycleParams(),
     limits: MotionLimits = MotionLimits(),
     R_ref: NDArray[np.float64] | None = None,
+    front_toward: NDArray[np.float64] | None = None,
 ) -> tuple[list[Step], InHand]:
     """above_pick -> open -> near_pick -> pick (slow) -> close -> lift (back to above_pick), and how the
-    cartridge will sit in the hand if the grasp goes as planned.
+    cartridge will sit in the hand if the grasp goes as planned. With `front_toward` (the hole), the grasp is
+    turned half a turn if needed so that the end that goes in first points towards it.
 
     The pick point is the cartridge's middle (from the grasp's measured extent along the axis when known, else
     the grasp centre) moved `grasp_shift` towards the end that will be the rear.
@@ -444,6 +471,12 @@ def plan_pick(
             f"({geometry.max_opening * 1000:.0f} mm)"
         )
     T_pick = pick_tcp_pose(grasp, geometry, params, R_ref)
+    if front_toward is not None:
+        # Pick so that the end going in first already points towards the hole: the transfer then turns the
+        # wrist least, and a cartridge held near its end sticking out of the hand is not swept round the arm.
+        to_hole = np.asarray(front_toward, dtype=float)[:2] - T_pick[:2, 3]
+        if float(np.dot(geometry.short_side * T_pick[:2, 1], to_hole)) < 0:
+            T_pick[:3, :3] = T_pick[:3, :3] @ np.diag([-1.0, -1.0, 1.0])
     if grasp.extent is not None:
         back, forward = grasp.extent
         T_pick[:3, 3] += grasp.axis_direction * (forward - back) / 2.0
@@ -544,67 +577,37 @@ def clearance_step(
     return _move("clearance_P3", tool_from_tcp(T, geometry), limits.max_tcp_speed, limits, transit=True)
 
 
-def push_tcp_frame(
-    hole: BaseHole, s_tips: float, geometry: GripperGeometry, tilt: PushTilt = (0.0, "away"), drop: float = 0.0
-) -> Matrix4:
-    """TCP pose for pushing with the closed fingertips: the tips `s_tips` along the hole axis and `drop` below it,
-    the approach axis along the hole axis leaned by `tilt` so the flange sits off the axis (to the side away from
-    the robot's base, or up/down), where a flange straight behind the hole would be too near the base to reach."""
+def push_tcp_frame(hole: BaseHole, s_tips: float, geometry: GripperGeometry, roll: float = 0.0) -> Matrix4:
+    """TCP pose for working along the hole axis with the fingertips: the approach axis (TCP z) along the hole axis,
+    the tips `s_tips` along it from the filling point (negative: in front of the face), the opening direction
+    (TCP x) rolled `roll` radians about the axis from straight down, so the fingers open above and below the
+    cartridge: closing on a cartridge lying on the bore's lower wall lifts it back onto the axis."""
     T_cart = cartridge_frame_on_hole(hole, 0.0)
-    axis = T_cart[:3, 1]
-    angle, side = np.deg2rad(tilt[0]), tilt[1]
-    if side in ("away", "toward"):
-        e = np.cross(axis, [0.0, 0.0, 1.0])
-        e = e / np.linalg.norm(e) if np.linalg.norm(e) > 1e-6 else T_cart[:3, 0]
-        if np.dot(e[:2], hole.point[:2]) < 0:
-            e = -e  # e points away from the base axis
-        e = e if side == "away" else -e
-    else:
-        e = -T_cart[:3, 2] if side == "up" else T_cart[:3, 2]  # cartridge z is "down" across the axis
-    z = np.cos(angle) * axis - np.sin(angle) * e  # the flange, behind the TCP along -z, leans towards +e
-    x = T_cart[:3, 0] - np.dot(T_cart[:3, 0], z) * z
-    if np.linalg.norm(x) < 1e-6:
-        x = np.cross(z, T_cart[:3, 2])
-    x /= np.linalg.norm(x)
-    tips = hole.point + s_tips * axis + drop * T_cart[:3, 2]
-    return make_transform(np.column_stack([x, np.cross(z, x), z]), tips - geometry.fingertip_below_tcp * z)
+    axis, down, side = T_cart[:3, 1], T_cart[:3, 2], T_cart[:3, 0]
+    x = np.cos(roll) * down + np.sin(roll) * side
+    tips = hole.point + s_tips * axis
+    return make_transform(np.column_stack([x, np.cross(axis, x), axis]), tips - geometry.fingertip_below_tcp * axis)
 
 
-def released_drop(hole: BaseHole, in_hand: InHand, inserted: float, max_tilt_deg: float = 20.0) -> tuple[float, float]:
-    """How far below the hole axis the released cartridge's rear-face centre lies, and where it ends up (lying on
-    the hole's lower wall): (at the release, at the end of the push), metres.
-
-    With its centre of mass outside, the cartridge tips until its front end presses on the top of the hole and its
-    body on the lower rim: tan(tilt) = clearance / inserted length; the rear face then hangs clearance / 2 plus
-    the sticking-out length times tan(tilt) low. The push starts there and ends on the lower wall. Unknown hole
-    diameter: no drop."""
-    if hole.diameter is None:
-        return 0.0, 0.0
-    clearance = max(0.0, hole.diameter - in_hand.diameter)
-    length = in_hand.front_length + in_hand.rear_length
-    outside = length - inserted
-    if inserted >= length / 2 or inserted <= 0:
-        return clearance / 2, clearance / 2
-    tilt = min(np.arctan2(clearance, inserted), np.deg2rad(max_tilt_deg))
-    return clearance / 2 + outside * float(np.tan(tilt)), clearance / 2
+def insertion_depths(in_hand: InHand, geometry: GripperGeometry, params: CycleParams) -> tuple[float, float]:
+    """Where the held cartridge's origin (level with the TCP) and its rear face end along the hole axis after the
+    insertion, which stops with the hand `face_clearance` in front of the face."""
+    s_insert = -(geometry.reach(front_side(in_hand, geometry)) + params.face_clearance)
+    return s_insert, s_insert - in_hand.rear_length
 
 
-def fill_steps(
+def insertion_steps(
     hole: BaseHole,
     in_hand: InHand,
     geometry: GripperGeometry = GripperGeometry(),
     params: CycleParams = CycleParams(),
     limits: MotionLimits = MotionLimits(),
-    push_tilt: PushTilt = (0.0, "away"),
+    roll: float = 0.0,
 ) -> list[Step]:
-    """in_front_of_hole -> near_hole -> insert (slow) -> release -> back_off -> close -> turn_for_push -> push
-    (slow) -> retract. `push_tilt` leans the pushing hand off the hole axis (see `push_tcp_frame`).
-
-    The insertion stops with the hand `face_clearance` in front of the face, the tip part-way in. The cartridge
-    is released, the open fingers slide back past its rear end and close, the hand turns so the closed
-    fingertips point along the hole axis, and they push the rear face to `charge_depth`.
-    """
-    s_insert = -(geometry.reach(front_side(in_hand, geometry)) + params.face_clearance)
+    """in_front_of_hole -> near_hole -> insert (slow) -> release -> back_off: the cartridge on the hole axis from
+    the paper's standoff until the hand is `face_clearance` from the face, let go, the hand backed out along the
+    axis. Held near its rear end, most of the cartridge is in the hole when it is let go."""
+    s_insert, _ = insertion_depths(in_hand, geometry, params)
     reach = in_hand.front_length + s_insert
     if reach < params.min_insertion:
         raise InfeasiblePlan(
@@ -615,28 +618,74 @@ def fill_steps(
     # The paper's (P_fill, 0, -0.2, 0): the end effector 0.2 m in front, and the tip clear of the face.
     s_front = -max(params.standoff, in_hand.front_length + params.slow_distance)
     s_near = min(-(params.slow_distance + in_hand.front_length), s_insert)
-    s_rear = s_insert - in_hand.rear_length  # where the released cartridge's rear face is
-    s_back = s_rear - (geometry.pad_half_length + params.back_off_margin)
-    s_turn = s_rear - params.push_gap  # fingertips, from here on
-    s_push = params.charge_depth
-    release_width = min(geometry.max_opening, in_hand.diameter + params.open_margin)
+    release_width = min(geometry.max_opening, in_hand.diameter + params.release_margin)
     fast, slow = limits.max_tcp_speed, limits.approach_speed
-    drop_rear, drop_end = released_drop(hole, in_hand, reach)
-    push_tool = [
-        tool_from_tcp(push_tcp_frame(hole, s_turn, geometry, push_tilt, drop_rear), geometry),
-        tool_from_tcp(push_tcp_frame(hole, s_push, geometry, push_tilt, drop_end), geometry),
-    ]
-    retract = tool_from_tcp(push_tcp_frame(hole, s_push - params.standoff, geometry, push_tilt, drop_end), geometry)
     return [
-        _move("in_front_of_hole", fill_tool_pose(hole, in_hand, s_front), fast, limits, transit=True),
-        _move("near_hole", fill_tool_pose(hole, in_hand, s_near), fast * 0.6, limits),
-        _move("insert", fill_tool_pose(hole, in_hand, s_insert), slow, limits),
-        Step(name="release", action="open", width=release_width),
-        _move("back_off", fill_tool_pose(hole, in_hand, s_back), slow * 2, limits),
-        Step(name="close_for_push", action="close"),
-        _move("turn_for_push", push_tool[0], fast * 0.6, limits, transit=True),
-        _move("push", push_tool[1], slow, limits, enters_hole=True),
-        _move("retract", retract, fast * 0.6, limits, enters_hole=True),
+        _move("in_front_of_hole", fill_tool_pose(hole, in_hand, s_front, roll), fast, limits, transit=True),
+        _move("near_hole", fill_tool_pose(hole, in_hand, s_near, roll), fast * 0.6, limits),
+        _move("insert", fill_tool_pose(hole, in_hand, s_insert, roll), slow, limits),
+        Step(name="release", action="open", width=release_width, speed=params.release_speed),
+        _move("back_off", fill_tool_pose(hole, in_hand, s_insert - params.back_off, roll), slow * 2, limits),
+    ]
+
+
+def push_steps(
+    hole: BaseHole,
+    in_hand: InHand,
+    geometry: GripperGeometry = GripperGeometry(),
+    params: CycleParams = CycleParams(),
+    limits: MotionLimits = MotionLimits(),
+    roll: float = 0.0,
+) -> list[Step]:
+    """After the release: take the rear end along the hole axis and push the cartridge to `charge_depth`.
+
+    open_for_rear -> turn_for_rear (tips on the axis `turn_gap` behind the rear face) -> behind_rear (`rear_gap`
+    behind it) -> take_rear (the pads over
+    the rear end) -> close_on_rear -> slide_in (tips `face_clearance` short of the face) -> release_in_hole
+    (fully, slowly: with the fingers above and below it the cartridge rests on the lower one, which would drag it
+    back out) -> clear_rear (pads back off it) -> close_for_push -> push_near -> push (the last
+    `push_slow_distance` slowly, tips at the charge depth) -> retract (to where the hand turned)."""
+    _, s_rear = insertion_depths(in_hand, geometry, params)
+    fast, slow = limits.max_tcp_speed, limits.approach_speed
+    pad = geometry.pad_reach
+    s_take = min(s_rear + 2.0 * pad, -params.face_clearance)
+    s_slid = -params.face_clearance
+    s_clear = s_slid - (2.0 * pad + 0.01)
+
+    def at(name: str, s_tips: float, speed: float, enters_hole: bool = False, transit: bool = False) -> Step:
+        T = tool_from_tcp(push_tcp_frame(hole, s_tips, geometry, roll), geometry)
+        return _move(name, T, speed, limits, enters_hole=enters_hole, transit=transit)
+
+    return [
+        Step(name="open_for_rear", action="open", width=geometry.max_opening),
+        at("turn_for_rear", s_rear - params.turn_gap, fast, transit=True),
+        at("behind_rear", s_rear - params.rear_gap, slow * 2),
+        at("take_rear", s_take, slow, enters_hole=True),
+        Step(name="close_on_rear", action="close", width=in_hand.diameter),
+        at("slide_in", s_slid, slow, enters_hole=True),
+        Step(name="release_in_hole", action="open", width=geometry.max_opening, speed=params.release_speed),
+        at("clear_rear", s_clear, slow, enters_hole=True),
+        Step(name="close_for_push", action="close", width=0.0),
+        at("push_near", params.charge_depth - params.push_slow_distance, params.push_speed, enters_hole=True),
+        at("push", params.charge_depth, params.push_slow_speed, enters_hole=True),
+        at("retract", s_rear - params.turn_gap, fast * 0.6, enters_hole=True),
+    ]
+
+
+def fill_steps(
+    hole: BaseHole,
+    in_hand: InHand,
+    geometry: GripperGeometry = GripperGeometry(),
+    params: CycleParams = CycleParams(),
+    limits: MotionLimits = MotionLimits(),
+    insert_roll: float = 0.0,
+    push_roll: float = 0.0,
+) -> list[Step]:
+    """The insertion (`insertion_steps`) and then the push to depth (`push_steps`), each with its own roll about
+    the hole axis."""
+    return [
+        *insertion_steps(hole, in_hand, geometry, params, limits, insert_roll),
+        *push_steps(hole, in_hand, geometry, params, limits, push_roll),
     ]
 
 
@@ -678,11 +727,12 @@ def transfer_and_fill_steps(
     geometry: GripperGeometry,
     params: CycleParams,
     limits: MotionLimits,
-    push_tilt: PushTilt = (0.0, "away"),
+    insert_roll: float = 0.0,
+    push_roll: float = 0.0,
 ) -> tuple[InHand, list[Step]]:
     """P3 and the fill steps for a cartridge held as `in_hand` (the insertion end chosen here)."""
     chosen = choose_insertion_end(hole, in_hand, np.asarray(T_lift_tool)[:3, :3], geometry)
-    fill = fill_steps(hole, chosen, geometry, params, limits, push_tilt)
+    fill = fill_steps(hole, chosen, geometry, params, limits, insert_roll, push_roll)
     reach = max(chosen.front_length, chosen.rear_length) + params.base_clearance
     p3 = clearance_step(T_lift_tool, fill[0].target, geometry, params, limits, min_radius=reach)
     return chosen, [p3, *fill]
