@@ -162,6 +162,9 @@ class CycleParams:
     rolls_deg: tuple[float, ...] = (0, 30, -30, 60, -60, 90, -90, 120, -120, 150, -150, 180)
     """Rolls about the hole axis tried in turn for the insertion and for the push (both are free to roll) until
     one passes the checks and the arm can follow it: near the edge of a UR3's reach it is what makes it possible."""
+    push_rolls_deg: tuple[float, ...] = (0, 180, 20, -20, 160, -160)
+    """Rolls tried for taking the rear end and pushing: the fingers must open above and below the cartridge (roll
+    near 0 or 180), since closing on a released cartridge that droops is what lifts it back onto the axis."""
     clearance_rise: float = 0.05
     base_clearance: float = 0.14
     """P3 keeps a held cartridge's ends this far from the robot's base axis."""
