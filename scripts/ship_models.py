@@ -100,6 +100,11 @@ def ship_grasp(arch: str, data: Path, runs: Path, models: Path) -> dict[str, Any
         "--json",
     ]
     metrics = run_json(eval_cmd)
+    keys = ("iou_accuracy", "accuracy", "precision", "recall", "f1", "ms_per_image", "n_images")
+    by_scenario = {}
+    for sub in sorted(p for p in test_root.iterdir() if p.is_dir()):
+        sub_metrics = run_json([*eval_cmd[:4], str(sub), *eval_cmd[5:]])
+        by_scenario[sub.name] = {k: sub_metrics[k] for k in keys if k in sub_metrics}
     info = run_json(
         [
             *GRASPFILL,
@@ -141,11 +146,8 @@ def ship_grasp(arch: str, data: Path, runs: Path, models: Path) -> dict[str, Any
             "machine": machine(),
             "log": [{k: float(v) for k, v in r.items()} for r in rows],
         },
-        "metrics": {
-            k: metrics[k]
-            for k in ("iou_accuracy", "accuracy", "precision", "recall", "f1", "ms_per_image", "n_images")
-            if k in metrics
-        },
+        "metrics": {k: metrics[k] for k in keys if k in metrics},
+        "metrics_by_scenario": by_scenario,
     }
     (folder / "card.json").write_text(json.dumps(card, indent=2) + "\n")
     return card
