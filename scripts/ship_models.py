@@ -49,8 +49,14 @@ def datasets_under(root: Path) -> list[tuple[Path, dict[str, Any]]]:
     return found
 
 
+def as_cli(cmd: list[str]) -> str:
+    """The command as a user types it (`graspfill ...`), with repo-relative paths."""
+    words = ["graspfill", *cmd[len(GRASPFILL) :]] if cmd[: len(GRASPFILL)] == GRASPFILL else cmd
+    return " ".join(portable(w) if w.startswith("/") else w for w in words)
+
+
 def run_json(cmd: list[str]) -> dict[str, Any]:
-    print("+", " ".join(cmd[2:] if cmd[:2] == GRASPFILL[:2] else cmd), file=sys.stderr)
+    print("+", as_cli(cmd), file=sys.stderr)
     done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     if done.returncode != 0:
         sys.exit(f"failed: {' '.join(cmd)}\n{done.stderr[-2000:]}")
@@ -103,7 +109,7 @@ def ship_grasp(arch: str, data: Path, runs: Path, models: Path) -> dict[str, Any
     keys = ("iou_accuracy", "accuracy", "precision", "recall", "f1", "ms_per_image", "n_images")
     by_scenario = {}
     for sub in sorted(p for p in test_root.iterdir() if p.is_dir()):
-        sub_metrics = run_json([*eval_cmd[:4], str(sub), *eval_cmd[5:]])
+        sub_metrics = run_json([*eval_cmd[:6], str(sub), *eval_cmd[7:]])
         by_scenario[sub.name] = {k: sub_metrics[k] for k in keys if k in sub_metrics}
     info = run_json(
         [
@@ -133,7 +139,7 @@ def ship_grasp(arch: str, data: Path, runs: Path, models: Path) -> dict[str, Any
         + [
             grasp_train_command(config),
             "graspfill grasp export --weights " + str(run / "best.pt") + f" --out {folder}",
-            " ".join(eval_cmd[2:]),
+            as_cli(eval_cmd),
         ],
         "data": {
             "train": [{k: s[k] for k in ("scenario", "seed", "images") if k in s} for _, s in train_sets],
@@ -179,7 +185,7 @@ def ship_holes(data: Path, runs: Path, models: Path) -> dict[str, Any]:
             f"graspfill holes train --data {tr.get('data')} --model {model_json.get('arch')} --epochs "
             f"{tr.get('epochs')} --imgsz {model_json.get('imgsz')} --batch {tr.get('batch')} --seed {tr.get('seed')} "
             f"--out {run}",
-            " ".join(eval_cmd[2:]),
+            as_cli(eval_cmd),
         ],
         "data": {
             "train": [{k: s[k] for k in ("scenario", "seed", "images") if k in s} for _, s in train_sets],
