@@ -93,7 +93,7 @@ class ControllerConfig:
     default_length: float = 0.20
     measure_in_hand: bool = True
     max_in_hand_tilt_deg: float = 10.0
-    trusted_in_hand_tilt_deg: float = 3.0
+    trusted_in_hand_tilt_deg: float = 8.0
     """An in-hand reading tilted more than this is recorded but not used (the nominal pose is): a parallel grip on a
     cylinder lying on a flat platform holds it within a fraction of a degree (the judge measured < 0.5 mm off),
     while the fit misreads a short cartridge whose far end is out of the wrist camera's view by up to 20 deg."""
@@ -823,7 +823,10 @@ class TaskController:
         width, length = nominal.diameter, nominal.front_length + nominal.rear_length
         if not self.config.measure_in_hand:
             return nominal, {"measured": False}
-        frame = self.camera.capture()
+        try:
+            frame = self.camera.capture()
+        except InputError as exc:  # e.g. a frame with no valid depth at all: the camera is blinded
+            return nominal, {"measured": False, "note": f"no usable wrist frame: {exc}"}
         try:
             m: InHandMeasurement = self._timed(
                 lambda: measure_in_hand(
