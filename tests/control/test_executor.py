@@ -216,3 +216,47 @@ def test_a_transit_across_the_base_becomes_a_checked_joint_move() -> None:
     report = controller.run()
     assert robot.joint_moves >= 1
     assert report.outcomes and report.outcomes[0].fill_done, report.outcomes[0].reason if report.outcomes else report
+
+
+class KinematicRobot(FakeRobot):
+    """A fake with 'kinematics': joint angles are the flange position (and a spare joint) except that the arm has
+    to flip its spare joint by pi to get past x = 0.30, as a UR wrist does past a singularity."""
+
+    def q_at(self, T: np.ndarray, flipped: bool) -> np.ndarray:
+        p = np.asarray(T)[:3, 3]
+        return np.array([p[0], p[1], p[2], np.pi if flipped else 0.0, 0.0, 0.0])
+
+    def inverse_kinematics(self, T: np.ndarray, q_seed: np.ndarray | None = None) -> np.ndarray | None:
+        return self.q_at(T, np.asarray(T)[0, 3] > 0.30) if self.is_reachable(T) else None
+
+    def ik_branches(self, T: np.ndarray, q_seed: np.ndarray | None = None) -> list[np.ndarray]:
+        q = self.inverse_kinematics(T)
+        return [] if q is None else [q]
+
+    def forward_kinematics(self, q: np.ndarray) -> np.ndarray:
+        return make_transform(self.pose[:3, :3], q[:3])
+
+    def joint_positions(self) -> np.ndarray:
+        return self.q_at(self.pose, self.pose[0, 3] > 0.30)
+
+
+def test_a_straight_move_the_arm_cannot_follow_becomes_a_joint_move_or_is_refused() -> None:
+    from dataclasses import replace
+
+    from graspfill.control.plan import Step
+    from graspfill.errors import SafetyViolation
+
+    robot = KinematicRobot()
+    controller, _, _ = build(make_world(1), robot=robot)
+    start = robot.tool_pose()
+    near = start.copy()
+    near[:3, 3] = (0.25, -0.15, 0.40)
+    across = start.copy()
+    across[:3, 3] = (0.35, -0.15, 0.40)
+    step = Step(name="over", action="move", T_base_tool=near, speed=0.1, acceleration=0.5, transit=True)
+    (kept,), _ = controller._followed([step], start, robot.joint_positions(), None)
+    assert kept.joint_target is None  # followed on one branch: stays a straight move
+    steps, q_end = controller._followed([replace(step, T_base_tool=across)], start, robot.joint_positions(), None)
+    assert steps[0].joint_move and steps[0].joint_target is not None and q_end[3] == pytest.approx(np.pi)
+    with pytest.raises(SafetyViolation, match="cannot follow the straight move"):
+        controller._followed([replace(step, T_base_tool=across, transit=False)], start, robot.joint_positions(), None)
