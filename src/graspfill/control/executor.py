@@ -400,6 +400,8 @@ class TaskController:
             check_poses(step, joint_path_poses(self.robot, q0, q1, n), self.cell, self.geometry, self.face, self._held)
         except SafetyViolation:
             return False
+        if not all(self._clear(q0 + (q1 - q0) * u) for u in np.linspace(0.0, 1.0, 12)):
+            return False  # the arm's links would strike the cell on the way (the face, from the face view)
         limits = self.cell.limits
         speed = min(limits.max_joint_speed, self.params.max_rotation_rate)
         try:
@@ -1010,6 +1012,8 @@ class TaskController:
                     solve = joint_solver(self.robot)
                     q_next = None if solve is None else solve(step.target, q)
                 if q_next is None or not self._within_limits(np.asarray(q_next, dtype=float)):
+                    if step.joint_target is None:  # leave it to the executor's own ways there (detours)
+                        return [*out, *steps[i:]], q
                     raise SafetyViolation(f"step '{step.name}': no arm configuration clear of the limits reaches it")
                 q_next = np.asarray(q_next, dtype=float)
                 if held is not None and step.joint_target is None and abs(q_next[0] - q[0]) > 0.05:
@@ -1024,7 +1028,7 @@ class TaskController:
                         q, T_prev = q_next, step.target
                         continue
                 if step.joint_target is None and not self._joint_move_ok(step, q, q_next, held):
-                    raise SafetyViolation(f"step '{step.name}': the joint move there fails the pose checks")
+                    return [*out, *steps[i:]], q  # the executor finds another way (a detour round the base)
                 out.append(replace(step, joint_move=True, joint_target=q_next))
                 q, T_prev = q_next, step.target
                 continue
