@@ -729,7 +729,9 @@ class TaskController:
             ):
                 continue
             try:
-                return match, self._checked(planned), hand
+                checked = self._checked(planned)
+                checked, _ = self._followed(checked, self.robot.tool_pose(), self._joints(), None)
+                return match, checked, hand
             except SafetyViolation as exc:
                 refusal = refusal or str(exc)
         return refusal
