@@ -453,7 +453,12 @@ class TaskController:
             steps.append(self._move_step("clearance_P3", self._last_clearance))
             self._last_clearance = None
         steps.append(self._move_step(name, T))
-        self._go(steps)
+        try:
+            self._go(steps)
+        except SafetyViolation:
+            if len(steps) == 1 or self._holding:
+                raise
+            self._go(steps[1:])  # the hand is empty: straight there (or the detours), not through P3
 
     # ------------------------------------------------------------------ perception
 
@@ -805,13 +810,21 @@ class TaskController:
                 )
                 try:
                     steps = self._checked([planned[0]])
-                    steps, _ = self._followed(steps, self.robot.tool_pose(), self._joints(), self._held)
+                    steps, q_p3 = self._followed(steps, self.robot.tool_pose(), self._joints(), self._held)
+                    # On from P3 to the hole straight, with no detour round the base: a detour swings the
+                    # cartridge sticking out of the hand past the arm (seen: into it, at the detour's end).
                 except SafetyViolation as exc:
                     error = error or exc
                     continue
+                try:
+                    onward = self._checked([planned[1]], start=steps[-1].target)
+                    onward, _ = self._followed(onward, steps[-1].target, q_p3, self._held)
+                    detour = any(s.joint_move or "_via" in s.name for s in onward)
+                except SafetyViolation:
+                    detour = True  # the fill planning decides (another standoff or hole)
                 # The roll that turns the joints least: a cartridge held near its end sticks far out of the hand,
                 # and a long wrist turn sweeps it round (and into) the forearm, pushing it along in the grip.
-                cost = self._joint_travel(steps, q_now)
+                cost = self._joint_travel(steps, q_now) + (10.0 if detour else 0.0)
                 if best is None or cost < best[0]:
                     best = (cost, float(roll_deg), steps)
                 break
@@ -865,9 +878,16 @@ class TaskController:
         for attempt in range(cfg.max_insert_attempts):
             outcome.insert_retries = attempt
             try:
-                steps = self._plan_fill(hole, in_hand, T_lift)
+                steps = self._plan_fill(hole, in_hand, T_lift, allow_detour=attempt > 0 or not others)
             except (SafetyViolation, InfeasiblePlan) as exc:
-                alternative = self._other_hole(in_hand, T_lift, others, match.hole.point) if attempt == 0 else None
+                alternative = None
+                if attempt == 0:  # another hole reached without a detour, else this one with it, else any
+                    alternative = self._other_hole(in_hand, T_lift, others, match.hole.point, allow_detour=False)
+                    if alternative is None:
+                        try:
+                            alternative = (match.hole_index, hole, self._plan_fill(hole, in_hand, T_lift))
+                        except (SafetyViolation, InfeasiblePlan):
+                            alternative = self._other_hole(in_hand, T_lift, others, match.hole.point)
                 if alternative is None:
                     outcome.reason = f"fill refused before moving: {exc}"
                     self._put_back(pick)
@@ -902,18 +922,23 @@ class TaskController:
             return
 
     def _other_hole(
-        self, in_hand: InHand, T_lift: Matrix4, others: Sequence[tuple[int, BaseHole]], near: np.ndarray
+        self,
+        in_hand: InHand,
+        T_lift: Matrix4,
+        others: Sequence[tuple[int, BaseHole]],
+        near: np.ndarray,
+        allow_detour: bool = True,
     ) -> tuple[int, BaseHole, list[Step]] | None:
         """The nearest other free hole the held cartridge fits and a safe fill can be planned for."""
         fitting = [(i, h) for i, h in others if fits(in_hand.diameter, h, self.params)]
         for i, h in sorted(fitting, key=lambda ih: float(np.linalg.norm(ih[1].point - near))):
             try:
-                return i, h, self._plan_fill(h, in_hand, T_lift)
+                return i, h, self._plan_fill(h, in_hand, T_lift, allow_detour)
             except (SafetyViolation, InfeasiblePlan):
                 continue
         return None
 
-    def _plan_fill(self, hole: BaseHole, in_hand: InHand, T_lift: Matrix4) -> list[Step]:
+    def _plan_fill(self, hole: BaseHole, in_hand: InHand, T_lift: Matrix4, allow_detour: bool = True) -> list[Step]:
         """The checked fill steps from P3: the paper's 0.2 m standoff, or a shorter one where the arm cannot reach
         that far out in front of the hole; the first roll about the hole axis whose insertion passes the checks
         and can be followed by the arm, then the first roll whose push to depth can, from where the insertion
@@ -925,6 +950,7 @@ class TaskController:
         rolls = [float(np.deg2rad(r)) for r in [*hint, *(r for r in self.params.rolls_deg if r not in hint)]] or [0.0]
         q_now = self._joints()
         push_failures = 0
+        fallback: list[Step] | None = None
         for standoff in standoffs:
             if push_failures >= 2:
                 break
@@ -962,10 +988,20 @@ class TaskController:
                     if cost == 0.0:
                         break
                 if best is not None:
-                    return [*insertion, *best[1]]
+                    plan = [*insertion, *best[1]]
+                    if not any("_via" in s.name for s in insertion):
+                        return plan
+                    # A detour round the base swings the cartridge sticking out of the hand past the arm (seen:
+                    # into it): keep looking for a way in without one, this plan as the last resort.
+                    fallback = fallback or plan
+                    break
                 push_failures += 1
                 if push_failures >= 2:  # the push hardly depends on the insertion's roll: do not try them all
                     break
+        if fallback is not None:
+            if allow_detour:
+                return fallback
+            raise SafetyViolation("this hole is reached only through a detour round the base with the cartridge held")
         raise error or SafetyViolation("no roll about the hole axis configured (CycleParams.rolls_deg is empty)")
 
     # ------------------------------------------------------------------ can the arm follow it?

@@ -571,11 +571,15 @@ def clearance_step(
     if params.clearance_tcp is not None:
         p = np.asarray(params.clearance_tcp, dtype=float)
     else:
-        p = 0.5 * (p_lift + T_front_tcp[:3, 3])
-        p[2] = max(p_lift[2], T_front_tcp[2, 3]) + params.clearance_rise
-        r = float(np.hypot(p[0], p[1]))
-        if 1e-6 < r < min_radius:
-            p[:2] *= min_radius / r
+        # Above the lift and the hole approach, at the middle azimuth round the base and no nearer its axis than
+        # either end: the straight moves there and on then stay out from the base (a chord's midpoint between
+        # two points far apart round the base comes close to its axis, and the held cartridge with it).
+        p_front = T_front_tcp[:3, 3]
+        az_a, az_b = float(np.arctan2(p_lift[1], p_lift[0])), float(np.arctan2(p_front[1], p_front[0]))
+        az = az_a + ((az_b - az_a + np.pi) % (2 * np.pi) - np.pi) / 2
+        r = max(float(np.hypot(*p_lift[:2])), float(np.hypot(*p_front[:2])), min_radius)
+        z = max(p_lift[2], p_front[2]) + params.clearance_rise
+        p = np.array([r * np.cos(az), r * np.sin(az), z])
     T = make_transform(T_front_tcp[:3, :3], p)
     return _move("clearance_P3", tool_from_tcp(T, geometry), limits.max_tcp_speed, limits, transit=True)
 
