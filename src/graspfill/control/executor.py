@@ -395,17 +395,20 @@ class TaskController:
         if q1 is None:
             return False
         q1 = np.asarray(q1, dtype=float)
-        n = max(10, int(np.ceil(float(np.abs(q1 - q0).max()) / 0.05)))
-        try:
-            check_poses(step, joint_path_poses(self.robot, q0, q1, n), self.cell, self.geometry, self.face, self._held)
-        except SafetyViolation:
+        # Straight in joint space, else the base first with the arm's shape frozen (out of the face view the
+        # straight joint path swings the wrist into the face).
+        q_turn = q0.copy()
+        q_turn[0] = q1[0]
+        for path in ([q1], [q_turn, q1]):
+            if all(self._joint_move_ok(step, a, b, self._held) for a, b in zip([q0, *path[:-1]], path, strict=True)):
+                break
+        else:
             return False
-        if not all(self._clear(q0 + (q1 - q0) * u) for u in np.linspace(0.0, 1.0, 12)):
-            return False  # the arm's links would strike the cell on the way (the face, from the face view)
         limits = self.cell.limits
         speed = min(limits.max_joint_speed, self.params.max_rotation_rate)
         try:
-            self.robot.move_joints(q1, speed, limits.max_joint_acceleration)
+            for q in path:
+                self.robot.move_joints(q, speed, limits.max_joint_acceleration)
         except UnreachableError:
             return False
         return True
