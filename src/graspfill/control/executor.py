@@ -803,35 +803,41 @@ class TaskController:
         rises = (self.params.clearance_rise, 0.0, -0.05)
         best: tuple[float, float, list[Step]] | None = None
         q_now = self._joints()
-        for roll_deg in self.params.rolls_deg or (0.0,):
-            for rise in rises:
-                params = replace(self.params, clearance_rise=rise)
-                _, planned = self._timed(
-                    lambda p=params, r=float(np.deg2rad(roll_deg)): transfer_and_fill_steps(
-                        hole, nominal, T_lift, self.geometry, p, self.cell.limits, insert_roll=r
-                    )
+        candidates = [(roll, rise, arc) for arc in (False, True) for roll in self.params.rolls_deg or (0.0,)
+                      for rise in rises]  # fmt: skip
+        tried: set[tuple[float, bool]] = set()
+        for roll_deg, rise, on_arc in candidates:
+            if on_arc and best is not None and best[0] < 10.0:
+                break  # P3 over the chord reaches the hole without a detour: no need for the arc
+            if (roll_deg, on_arc) in tried:
+                continue  # this roll already has its P3 (the first rise that worked)
+            params = replace(self.params, clearance_rise=rise, clearance_on_arc=on_arc)
+            _, planned = self._timed(
+                lambda p=params, r=float(np.deg2rad(roll_deg)): transfer_and_fill_steps(
+                    hole, nominal, T_lift, self.geometry, p, self.cell.limits, insert_roll=r
                 )
-                try:
-                    steps = self._checked([planned[0]])
-                    steps, q_p3 = self._followed(steps, self.robot.tool_pose(), self._joints(), self._held)
-                    # On from P3 to the hole straight, with no detour round the base: a detour swings the
-                    # cartridge sticking out of the hand past the arm (seen: into it, at the detour's end).
-                except SafetyViolation as exc:
-                    error = error or exc
-                    continue
-                try:
-                    onward = self._checked([planned[1]], start=steps[-1].target)
-                    onward, _ = self._followed(onward, steps[-1].target, q_p3, self._held)
-                    detour = any(s.joint_move or "_via" in s.name for s in onward)
-                except SafetyViolation:
-                    detour = True  # the fill planning decides (another standoff or hole)
-                # The roll that turns the joints least: a cartridge held near its end sticks far out of the hand,
-                # and a long wrist turn sweeps it round (and into) the forearm, pushing it along in the grip.
-                cost = self._joint_travel(steps, q_now) + (10.0 if detour else 0.0)
-                if best is None or cost < best[0]:
-                    best = (cost, float(roll_deg), steps)
-                break
-            if best is not None and best[0] == 0.0:
+            )
+            try:
+                steps = self._checked([planned[0]])
+                steps, q_p3 = self._followed(steps, self.robot.tool_pose(), self._joints(), self._held)
+            except SafetyViolation as exc:
+                error = error or exc
+                continue
+            # On from P3 to the hole straight, with no detour round the base: a detour swings the cartridge
+            # sticking out of the hand past the arm (seen: into it, at the detour's end).
+            try:
+                onward = self._checked([planned[1]], start=steps[-1].target)
+                onward, _ = self._followed(onward, steps[-1].target, q_p3, self._held)
+                detour = any(s.joint_move or "_via" in s.name for s in onward)
+            except SafetyViolation:
+                detour = True  # the fill planning decides (another standoff or hole)
+            # The roll that turns the joints least: a cartridge held near its end sticks far out of the hand, and
+            # a long wrist turn sweeps it round (and into) the forearm, pushing it along in the grip.
+            cost = self._joint_travel(steps, q_now) + (10.0 if detour else 0.0)
+            if best is None or cost < best[0]:
+                best = (cost, float(roll_deg), steps)
+            tried.add((roll_deg, on_arc))
+            if best[0] == 0.0:
                 break
         if best is None:
             raise error or SafetyViolation("no roll about the hole axis configured (CycleParams.rolls_deg is empty)")

@@ -166,6 +166,8 @@ class CycleParams:
     """Rolls tried for taking the rear end and pushing: the fingers must open above and below the cartridge (roll
     near 0 or 180), since closing on a released cartridge that droops is what lifts it back onto the axis."""
     clearance_rise: float = 0.05
+    clearance_on_arc: bool = False
+    """P3 at the middle azimuth round the base instead of above the chord's midpoint (see `clearance_step`)."""
     base_clearance: float = 0.14
     """P3 keeps a held cartridge's ends this far from the robot's base axis."""
     max_rotation_rate: float = 1.0
@@ -571,15 +573,23 @@ def clearance_step(
     if params.clearance_tcp is not None:
         p = np.asarray(params.clearance_tcp, dtype=float)
     else:
-        # Above the lift and the hole approach, at the middle azimuth round the base and no nearer its axis than
-        # either end: the straight moves there and on then stay out from the base (a chord's midpoint between
-        # two points far apart round the base comes close to its axis, and the held cartridge with it).
+        # Above the midpoint of the lift and the hole approach, pushed out to `min_radius`; or (clearance_on_arc)
+        # at their middle azimuth round the base and no nearer its axis than either end, so the straight moves
+        # there and on stay out from the base (the chord's midpoint between two points far apart round the base
+        # comes close to its axis, and the held cartridge with it).
         p_front = T_front_tcp[:3, 3]
-        az_a, az_b = float(np.arctan2(p_lift[1], p_lift[0])), float(np.arctan2(p_front[1], p_front[0]))
-        az = az_a + ((az_b - az_a + np.pi) % (2 * np.pi) - np.pi) / 2
-        r = max(float(np.hypot(*p_lift[:2])), float(np.hypot(*p_front[:2])), min_radius)
         z = max(p_lift[2], p_front[2]) + params.clearance_rise
-        p = np.array([r * np.cos(az), r * np.sin(az), z])
+        if params.clearance_on_arc:
+            az_a, az_b = float(np.arctan2(p_lift[1], p_lift[0])), float(np.arctan2(p_front[1], p_front[0]))
+            az = az_a + ((az_b - az_a + np.pi) % (2 * np.pi) - np.pi) / 2
+            r = max(float(np.hypot(*p_lift[:2])), float(np.hypot(*p_front[:2])), min_radius)
+            p = np.array([r * np.cos(az), r * np.sin(az), z])
+        else:
+            p = 0.5 * (p_lift + p_front)
+            p[2] = z
+            r = float(np.hypot(p[0], p[1]))
+            if 1e-6 < r < min_radius:
+                p[:2] *= min_radius / r
     T = make_transform(T_front_tcp[:3, :3], p)
     return _move("clearance_P3", tool_from_tcp(T, geometry), limits.max_tcp_speed, limits, transit=True)
 
