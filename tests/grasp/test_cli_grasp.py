@@ -91,3 +91,14 @@ def test_bad_data_is_a_one_line_error(tiny_run, tmp_path: Path) -> None:
     assert result.returncode != 0
     assert "Traceback" not in result.stderr
     assert "DatasetError" in result.stderr and "nowhere" in result.stderr
+
+
+def test_export_writes_a_model_folder_the_detector_loads(tiny_run, tmp_path: Path) -> None:
+    from graspfill.grasp.detector import GrcnnGraspDetector
+
+    _, run, _ = tiny_run
+    invoke("export", "--weights", str(run / "best.pt"), "--out", str(tmp_path / "model"))
+    assert (tmp_path / "model" / "weights.pt").is_file()
+    meta = json.loads((tmp_path / "model" / "model.json").read_text())
+    assert meta["exported_from"] == str(run / "best.pt")
+    GrcnnGraspDetector.from_path(tmp_path / "model")

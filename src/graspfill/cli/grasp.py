@@ -291,5 +291,5 @@ def export_command(
     """Write a shipped model folder (weights.pt state_dict + model.json) from a run or checkpoint."""
     from graspfill.grasp.checkpoint import export_model
 
-    folder = export_model(weights, out, source=str(weights))
+    folder = export_model(weights, out, exported_from=str(weights))
     emit_json({"model": str(folder)})
