@@ -107,6 +107,18 @@ def configure_torch() -> None:
     import torch
 
     torch.set_num_threads(cpu_threads())
+    preload_triton()
+
+
+def preload_triton() -> None:
+    """Import triton (if torch ships it) before any MuJoCo render.
+
+    torch imports triton lazily (through torch._dynamo, e.g. when ultralytics first loads torchvision.ops); if that
+    happens after Mesa's EGL/OSMesa driver has loaded its LLVM, triton's own LLVM clashes with it and the process
+    dies with a segmentation fault. Loaded first, both coexist.
+    """
+    with contextlib.suppress(ImportError):
+        import triton  # noqa: F401
 
 
 def configure_ultralytics() -> None:

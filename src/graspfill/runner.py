@@ -154,10 +154,12 @@ def run_job(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     scenario = load_scenario(scenario_path)
+    # Load the networks before the cell's first render: torch's lazily imported triton crashes the process
+    # when its bundled LLVM loads after Mesa's (which the EGL/OSMesa renderer brings in).
+    senses = perception(grasp_model, hole_model, remote=remote, token=token)
     say(f"building the cell ({scenario.name}, seed {seed})")
     devices = simulated_devices(scenario, seed, calibration_board=True)
     cell = devices.sim_cell
-    senses = perception(grasp_model, hole_model, remote=remote, token=token)
     recorder = None
     try:
         if video:
@@ -323,6 +325,7 @@ def dry_run_job(
     runs in a separate copy of the same cell, so the planned cell itself never moves.
     """
     scenario = load_scenario(scenario_path)
+    senses = perception(grasp_model, hole_model, remote=remote, token=token)  # before any render: see run_job
     if calib is not None:
         calibration = load_model(calib, CalibrationResult)
     else:
@@ -332,7 +335,6 @@ def dry_run_job(
         finally:
             scratch.close()
     devices = simulated_devices(scenario, seed, calibration_board=True)
-    senses = perception(grasp_model, hole_model, remote=remote, token=token)
     try:
         robot = devices.robot
         controller = _controller(devices, senses, calibration, scenario)
