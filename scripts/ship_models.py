@@ -35,6 +35,13 @@ def portable(path: str | Path) -> str:
     return str(p)
 
 
+def write_card(folder: Path, card: dict[str, Any]) -> None:
+    """card.json with every machine path made repo-relative (data/ may be a link to another disk)."""
+    text = json.dumps(card, indent=2) + "\n"
+    text = text.replace(str((ROOT / "data").resolve()), "data").replace(str(ROOT.resolve()) + "/", "")
+    (folder / "card.json").write_text(text)
+
+
 def dataset_command(kind: str, summary: dict[str, Any], out: Path) -> str:
     scenario = f"scenarios/{summary['scenario']}.yaml"
     extra = f" --size {summary['size']}" if kind == "grasp" and "size" in summary else ""
@@ -155,7 +162,7 @@ def ship_grasp(arch: str, data: Path, runs: Path, models: Path) -> dict[str, Any
         "metrics": {k: metrics[k] for k in keys if k in metrics},
         "metrics_by_scenario": by_scenario,
     }
-    (folder / "card.json").write_text(json.dumps(card, indent=2) + "\n")
+    write_card(folder, card)
     return card
 
 
@@ -194,7 +201,7 @@ def ship_holes(data: Path, runs: Path, models: Path) -> dict[str, Any]:
         "training": {"epochs_done": len(rows), "machine": machine(), **tr, "data": portable(tr.get("data", ""))},
         "metrics": metrics,
     }
-    (folder / "card.json").write_text(json.dumps(card, indent=2) + "\n")
+    write_card(folder, card)
     return card
 
 
