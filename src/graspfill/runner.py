@@ -112,6 +112,7 @@ def _controller(
 ) -> Any:
     """The task controller on a simulated cell's devices, with the calibrated (never the true) camera mount."""
     from graspfill.control.executor import ControllerConfig, TaskController
+    from graspfill.synth.grasps import GRASP_MARGIN  # the shipped grasp models learned openings with this margin
 
     return TaskController(
         devices.robot,
@@ -122,7 +123,7 @@ def _controller(
         senses.localiser,
         calibration.matrix(),
         scenario.cell,
-        ControllerConfig.for_scenario(scenario, geometry=devices.sim_cell.arm),
+        ControllerConfig.for_scenario(scenario, geometry=devices.sim_cell.arm, grasp_opening_margin=GRASP_MARGIN),
         hooks,
         T_home=devices.T_home,
     )

@@ -260,3 +260,12 @@ def test_a_straight_move_the_arm_cannot_follow_becomes_a_joint_move_or_is_refuse
     assert steps[0].joint_move and steps[0].joint_target is not None and q_end[3] == pytest.approx(np.pi)
     with pytest.raises(SafetyViolation, match="cannot follow the straight move"):
         controller._followed([replace(step, T_base_tool=across, transit=False)], start, robot.joint_positions(), None)
+
+
+def test_a_predicted_opening_becomes_a_cartridge_diameter_snapped_to_a_known_kind() -> None:
+    from graspfill.control.executor import ControllerConfig
+
+    cfg = ControllerConfig(cartridge_sizes=((0.007, 0.08), (0.009, 0.08)), grasp_opening_margin=0.012)
+    assert cfg.diameter_for(0.0205) == 0.009  # 8.5 mm after the margin: the 9 mm kind
+    assert cfg.diameter_for(0.0188) == 0.007
+    assert abs(cfg.diameter_for(0.040) - 0.028) < 1e-9  # far from every kind: kept as estimated

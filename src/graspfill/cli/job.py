@@ -101,6 +101,7 @@ def _run_hardware(
     from graspfill.config import CalibrationResult, load_model, load_scenario
     from graspfill.control.executor import ControllerConfig, TaskController
     from graspfill.control.plan import GripperGeometry
+    from graspfill.synth.grasps import GRASP_MARGIN
     from graspfill.wiring import DEFAULT_GRASP_MODEL, DEFAULT_HOLE_MODEL, hardware_devices, perception
 
     # A 2F-85 on the UR flange through its coupling: fingers open along tool y, pads ~163 mm out along tool z.
@@ -130,7 +131,7 @@ def _run_hardware(
             senses.localiser,
             calibration.matrix(),
             spec.cell,
-            ControllerConfig.for_scenario(spec, geometry=ROBOTIQ_2F85_ON_UR),
+            ControllerConfig.for_scenario(spec, geometry=ROBOTIQ_2F85_ON_UR, grasp_opening_margin=GRASP_MARGIN),
             T_home=devices.T_home,
         )
         if not execute:

@@ -91,6 +91,11 @@ class ControllerConfig:
     cartridge_sizes: tuple[tuple[float, float], ...] = ()
     """(diameter, length) of the cartridge kinds in the cell, metres; the length is looked up by diameter."""
     default_length: float = 0.20
+    grasp_opening_margin: float = 0.0
+    """The grasp network predicts the jaw opening its training labels used: the cartridge's diameter plus this
+    margin (`graspfill data grasp` labels openings so). Subtracted to estimate the diameter."""
+    snap_tolerance: float = 0.004
+    """An estimated diameter within this of a known cartridge kind is taken as that kind."""
     measure_in_hand: bool = True
     max_in_hand_tilt_deg: float = 10.0
     trusted_in_hand_tilt_deg: float = 8.0
@@ -123,6 +128,15 @@ class ControllerConfig:
         if depth_mm is not None:
             params = replace(params, charge_depth=depth_mm / 1000.0)
         return cls(cartridge_sizes=sizes, params=params, **overrides)
+
+    def diameter_for(self, opening: float) -> float:
+        """The cartridge diameter a predicted grasp opening stands for, snapped to a known kind when close."""
+        diameter = max(opening - self.grasp_opening_margin, 1e-3)
+        if self.cartridge_sizes:
+            nearest = min((s[0] for s in self.cartridge_sizes), key=lambda d: abs(d - diameter))
+            if abs(nearest - diameter) <= self.snap_tolerance:
+                return nearest
+        return diameter
 
     def length_for(self, diameter: float) -> float:
         if not self.cartridge_sizes:
@@ -498,6 +512,9 @@ class TaskController:
             if self.hooks.on_detections:
                 self.hooks.on_detections("grasps", frame, list(detections))
             placed, _ = grasps_to_base(list(detections), frame, self.T_tool_camera)
+            # From here on a grasp's `opening` is the estimated cartridge diameter (the network's opening
+            # includes the labels' margin).
+            placed = [replace(b, opening=self.config.diameter_for(b.opening)) for b in placed]
             return suppress_duplicate_grasps(placed, axis_reach=max(s[1] for s in self._sizes()) / 2 + 0.02)
 
         return self._timed(work)
