@@ -18,7 +18,7 @@ def register(app: typer.Typer) -> None:
 def doctor(json_out: bool = typer.Option(False, "--json", help="Print the checks as JSON.")) -> None:
     """Check the install: versions, CPU threads, headless MuJoCo rendering, the ultralytics font, offline mode."""
     from graspfill import __version__
-    from graspfill._runtime import configure_torch, cpu_threads
+    from graspfill._runtime import configure_torch, cpu_threads, preload_triton
 
     configure_torch()
     checks: dict[str, object] = {"graspfill": __version__, "python": platform.python_version()}
@@ -36,6 +36,7 @@ def doctor(json_out: bool = typer.Option(False, "--json", help="Print the checks
             "<mujoco><visual><quality offsamples='0'/></visual><worldbody>"
             "<geom type='plane' size='1 1 0.1'/></worldbody></mujoco>"
         )
+        preload_triton()
         with mujoco.Renderer(model, 48, 64) as renderer:
             renderer.update_scene(mujoco.MjData(model))
             renderer.render()

@@ -16,6 +16,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from graspfill._runtime import preload_triton
 from graspfill.errors import SimulationError
 from graspfill.frames import Intrinsics, Matrix4, check_transform, make_transform
 from graspfill.interfaces import RGBDFrame
@@ -59,6 +60,7 @@ class CellRenderer:
         self.model = model
         self.width = width
         self.height = height
+        preload_triton()  # before Mesa's LLVM: see graspfill._runtime.preload_triton
         self._renderer: mujoco.Renderer | None = mujoco.Renderer(model, height, width)
         self._viewpoint = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, VIEWPOINT_CAMERA)
 

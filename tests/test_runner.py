@@ -1,0 +1,72 @@
+"""The whole job in the simulated cell: calibration against the true mount, the dry run, a short scored run."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from graspfill.config import CalibrationResult, load_model, load_scenario
+from graspfill.runner import calibrate_in_cell, dry_run_job
+from graspfill.wiring import DEFAULT_GRASP_MODEL, DEFAULT_HOLE_MODEL, simulated_devices
+
+ROOT = Path(__file__).resolve().parents[1]
+FIELD = ROOT / "scenarios" / "field.yaml"
+
+
+@pytest.fixture(scope="module")
+def field_calibration(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    """Calibrate once in the field cell of seed 0 and keep the file for the other tests."""
+    from graspfill.config import save_model
+
+    scenario = load_scenario(FIELD)
+    devices = simulated_devices(scenario, 0, calibration_board=True)
+    try:
+        result, info = calibrate_in_cell(devices, scenario, 0, views=12, method="park")
+    finally:
+        devices.close()
+    path = save_model(result, tmp_path_factory.mktemp("calib") / "calib.yaml")
+    return path, info
+
+
+def test_calibration_in_the_cell_is_within_2mm_and_half_a_degree(field_calibration: tuple[Path, dict]) -> None:
+    path, info = field_calibration
+    assert info["translation_error_mm"] < 2.0
+    assert info["rotation_error_deg"] < 0.5
+    assert info["views"] >= 10
+    loaded = load_model(path, CalibrationResult)
+    assert np.asarray(loaded.T_tool_camera).shape == (4, 4)
+
+
+def test_dry_run_plans_every_cycle_and_moves_nothing(field_calibration: tuple[Path, dict]) -> None:
+    path, _ = field_calibration
+    plan = dry_run_job(FIELD, 0, calib=path, grasp_model=DEFAULT_GRASP_MODEL, hole_model=DEFAULT_HOLE_MODEL)
+    # dry_run_job raises if simulated time advanced; here we check that it saw the cell and planned for it
+    assert plan.holes, "the shipped hole detector found no hole at the face viewing point"
+    assert plan.grasps, "the shipped grasp network found no grasp at the platform viewing point"
+    assert plan.view_steps
+    text = plan.format()
+    assert "face_view_P1" in text and "platform_view_P2" in text
+    json.dumps(plan.to_dict())
+
+
+def test_remote_perception_plans_the_same_run_as_in_process(field_calibration: tuple[Path, dict]) -> None:
+    """`--remote HOST:PORT`: the controller plans the same cycles through the service as with local models."""
+    from graspfill.holes.localize import HoleLocalizer
+    from graspfill.service.server import InferenceServer
+    from graspfill.wiring import perception
+
+    path, _ = field_calibration
+    local = perception(DEFAULT_GRASP_MODEL, DEFAULT_HOLE_MODEL)
+    server = InferenceServer(local.grasp_detector, local.hole_detector, HoleLocalizer().localize, port=0)
+    port = server.start()
+    try:
+        remote_plan = dry_run_job(FIELD, 0, calib=path, remote=f"127.0.0.1:{port}")
+    finally:
+        server.stop()
+        local.close()
+    local_plan = dry_run_job(FIELD, 0, calib=path)
+    assert remote_plan.to_dict() == local_plan.to_dict()
+
