@@ -31,3 +31,26 @@ def test_project_error_is_one_line_without_traceback(tmp_path: Path) -> None:
     assert out.returncode != 0
     assert "Traceback" not in out.stderr
     assert "ConfigError" in out.stderr and "bad.yaml" in out.stderr
+
+
+def test_hardware_run_without_the_extra_names_the_fix(tmp_path: Path) -> None:
+    calib = tmp_path / "calib.yaml"
+    calib.write_text("T_tool_camera: [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]\nmethod: park\nn_views: 10\n")
+    out = subprocess.run(
+        [
+            *GRASPFILL,
+            "run",
+            "--robot",
+            "ur",
+            "--robot-host",
+            "127.0.0.1",
+            "--camera",
+            "realsense",
+            "--calib",
+            str(calib),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode != 0 and "Traceback" not in out.stderr
+    assert "HardwareError" in out.stderr and "graspfill[hardware]" in out.stderr

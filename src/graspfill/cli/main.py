@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 
 import typer
+from rich.markup import escape
 
 from graspfill import __version__
 from graspfill._runtime import configure
@@ -48,7 +49,8 @@ def run() -> None:
     try:
         app()
     except GraspfillError as exc:
-        console.print(f"[bold red]error:[/] {type(exc).__name__}: {exc}", highlight=False, soft_wrap=True)
+        # escape(): messages such as "pip install 'graspfill[hardware]'" must not be read as rich markup
+        console.print(f"[bold red]error:[/] {type(exc).__name__}: {escape(str(exc))}", highlight=False, soft_wrap=True)
         sys.exit(exc.exit_code)
     except KeyboardInterrupt:
         console.print("[yellow]interrupted[/]")
