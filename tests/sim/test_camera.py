@@ -95,8 +95,7 @@ def test_d435i_noise_grows_with_distance_squared_and_is_quantised() -> None:
 def test_sim_camera_captures_a_frame_with_the_flange_pose() -> None:
     scenario = load_scenario(ROOT / "scenarios" / "lab.yaml")
     cell = build_cell(scenario, seed=4)
-    if flange_pose(cell.model, cell.data) is None:
-        pytest.skip("the arm (graspfill.sim.arm) is not in the cell yet")
+    assert flange_pose(cell.model, cell.data) is not None, "the cell has no arm"
     with SimCamera(cell, width=96, height=72) as camera:
         assert isinstance(camera, Camera)
         frame = camera.capture()
