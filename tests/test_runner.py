@@ -71,7 +71,6 @@ def test_remote_perception_plans_the_same_run_as_in_process(field_calibration: t
     assert remote_plan.to_dict() == local_plan.to_dict()
 
 
-
 @pytest.mark.slow
 def test_a_short_run_charges_a_hole_with_the_shipped_models(tmp_path: Path) -> None:
     """The main job, scored by the judge: at least one cartridge grasped and filled within the paper's criteria."""
