@@ -25,12 +25,12 @@ class OverviewRecorder:
         self.frames: list[np.ndarray] = []
         self._renderer = CellRenderer(cell.model, width, height)
         self._stepper = robot.stepper
-        self._next = self._stepper.time()
+        self._next = self._stepper.time
         original = self._stepper.tick
 
         def tick(*args: Any, **kwargs: Any) -> Any:
             result = original(*args, **kwargs)
-            if self._stepper.time() >= self._next:
+            if self._stepper.time >= self._next:
                 self._next += self.period
                 self.frames.append(self._renderer.render(cell.data, camera="overview", depth=False).rgb)
             return result
