@@ -49,7 +49,8 @@ def list_models(
         table.add_column(column)
     for card in cards:
         metrics = card.get("metrics", {})
-        shown = ", ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in metrics.items())
+        scalars = {k: v for k, v in metrics.items() if isinstance(v, int | float) and not isinstance(v, bool)}
+        shown = ", ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in scalars.items())
         table.add_row(card["name"], str(card.get("task", "")), str(card.get("arch", "")), shown or "-")
     console.print(table)
     if not cards:
