@@ -24,6 +24,15 @@ from graspfill.grasp.preprocess import View, network_input, prepare_view  # noqa
 from graspfill.interfaces import ImageGrasp, RGBDFrame, validate_rgbd  # noqa: E402
 
 
+def image_grasps(maps: NDArray[np.float32], view: View, settings: PostprocessSettings) -> list[ImageGrasp]:
+    """Ranked grasps of output maps, mapped from network-input pixels back to the full image (any backend)."""
+    grasps = []
+    for g in grasps_from_maps(maps, settings):
+        x, y, width = view.to_image(g.x, g.y, g.width)
+        grasps.append(ImageGrasp(x=x, y=y, angle=g.angle, width=width, quality=g.quality, length=g.length / view.scale))
+    return grasps
+
+
 class GrcnnGraspDetector:
     """A GR-ConvNet-family network behind the `GraspDetector` protocol."""
 
@@ -64,13 +73,7 @@ class GrcnnGraspDetector:
         """Grasps in full-image pixels, best first."""
         validate_rgbd(rgb, depth)
         maps, view = self.predict_maps(rgb, depth)
-        grasps = []
-        for g in grasps_from_maps(maps, self.settings):
-            x, y, width = view.to_image(g.x, g.y, g.width)
-            grasps.append(
-                ImageGrasp(x=x, y=y, angle=g.angle, width=width, quality=g.quality, length=g.length / view.scale)
-            )
-        return grasps
+        return image_grasps(maps, view, self.settings)
 
     def detect_grasps(self, frame: RGBDFrame) -> list[ImageGrasp]:
         return self.detect(frame.rgb, frame.depth)

@@ -193,17 +193,11 @@ class OnnxGraspDetector:
         return maps, view
 
     def detect(self, rgb: NDArray[np.uint8], depth: NDArray[np.floating]) -> list[ImageGrasp]:
-        from graspfill.grasp.postprocess import grasps_from_maps
+        from graspfill.grasp.detector import image_grasps
 
         validate_rgbd(rgb, depth)
         maps, view = self.predict_maps(rgb, depth)
-        grasps = []
-        for g in grasps_from_maps(maps, self.settings):
-            x, y, width = view.to_image(g.x, g.y, g.width)
-            grasps.append(
-                ImageGrasp(x=x, y=y, angle=g.angle, width=width, quality=g.quality, length=g.length / view.scale)
-            )
-        return grasps
+        return image_grasps(maps, view, self.settings)
 
     def detect_grasps(self, frame: RGBDFrame) -> list[ImageGrasp]:
         return self.detect(frame.rgb, frame.depth)
