@@ -6,12 +6,15 @@
 #
 #   bash scripts/train_models.sh            # all of it (hours on 2 CPU cores: see docs/results.md)
 #   STEPS="data holes" bash scripts/train_models.sh
+#   STEPS="holes-compare" bash scripts/train_models.sh   # yolov8s and yolo11n for the Table 3 comparison
 set -euo pipefail
 cd "$(dirname "$0")/.."
 G=.venv/bin/graspfill
 DATA=${DATA:-data}
 RUNS=${RUNS:-runs}
 STEPS=${STEPS:-"data grasp holes ship"}
+# Hole-detector families compared with yolov8n on the same data and budget (the paper's Table 3): step holes-compare.
+HOLE_MODELS=${HOLE_MODELS:-"yolov8s yolo11n"}
 ARCHS=${ARCHS:-"simam-grcnn grcnn cbam-grcnn"}
 LOG="$RUNS/recipe-commands.txt"
 mkdir -p "$DATA" "$RUNS"
@@ -44,6 +47,14 @@ if has holes; then
   out="$RUNS/holes-yolov8n"
   if [ -f "$out/ultralytics/weights/last.pt" ]; then resume=(--resume); else resume=(); fi
   step $G holes train --data "$DATA/holes_field" --model yolov8n.yaml --epochs 12 --imgsz 320 --batch 16 --seed 0 --workers 1 --out "$out" "${resume[@]}" --json
+fi
+
+if has holes-compare; then
+  for model in $HOLE_MODELS; do
+    out="$RUNS/holes-$model"
+    if [ -f "$out/ultralytics/weights/last.pt" ]; then resume=(--resume); else resume=(); fi
+    [ -f "$out/model/weights.pt" ] || step $G holes train --data "$DATA/holes_field" --model "$model.yaml" --epochs 12 --imgsz 320 --batch 16 --seed 0 --workers 1 --out "$out" "${resume[@]}" --json
+  done
 fi
 
 if has ship; then

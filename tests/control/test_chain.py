@@ -115,3 +115,45 @@ def test_extent_along_the_axis_finds_the_cartridge_ends_in_the_depth_image() -> 
     # A line that runs out of the image before the cartridge ends gives no extent.
     long_depth = raycast_cylinders(K_small, [(centre[:3], axis, 0.016, 0.5)], plane)
     assert extent_along_axis(g, RGBDFrame(frame.rgb, long_depth, K_small, T_BASE_TOOL_DOWN), T_TOOL_CAMERA) is None
+
+
+def test_extent_with_a_known_length_needs_one_end_in_view() -> None:
+    K_small = Intrinsics.from_fovy(np.deg2rad(42.5), 320, 240)
+    T_camera_base = invert(T_BASE_TOOL_DOWN @ T_TOOL_CAMERA)
+    axis = T_camera_base[:3, :3] @ np.array([0.0, 1.0, 0.0])
+    plane = (T_camera_base[:3, 3], T_camera_base[:3, 2])
+    # A 0.6 m cartridge whose near end is 4 cm behind the grasp and whose far end is well out of the image.
+    centre = T_camera_base @ np.array([0.1, -0.3 + 0.26, 0.016, 1.0])
+    depth = raycast_cylinders(K_small, [(centre[:3], axis, 0.016, 0.30)], plane)
+    frame = RGBDFrame(np.zeros((240, 320, 3), np.uint8), depth, K_small, T_BASE_TOOL_DOWN)
+    u, v = K_small.project((T_camera_base @ np.array([0.1, -0.3, 0.032, 1.0]))[:3])
+    g = grasp_to_base(ImageGrasp(u, v, 0.0, 20.0, 0.9), depth, K_small, T_BASE_TOOL_DOWN, T_TOOL_CAMERA)
+    assert extent_along_axis(g, frame, T_TOOL_CAMERA) is None  # length unknown: the far end is not seen
+    back, forward = extent_along_axis(g, frame, T_TOOL_CAMERA, length=0.60)
+    assert back == pytest.approx(0.04, abs=0.004)
+    assert forward == pytest.approx(0.56, abs=0.004)
+    # An end seen farther away than the whole known length (the walk ran on into a cartridge lying end to end
+    # with this one) is not trusted.
+    assert extent_along_axis(g, frame, T_TOOL_CAMERA, length=0.005) is None
+
+
+def test_extent_stops_at_something_nearer_than_the_ridge() -> None:
+    # The robot's own finger seen over the cartridge hides it: that side is unknown, not an end.
+    K_small = Intrinsics.from_fovy(np.deg2rad(42.5), 320, 240)
+    T_camera_base = invert(T_BASE_TOOL_DOWN @ T_TOOL_CAMERA)
+    axis = T_camera_base[:3, :3] @ np.array([0.0, 1.0, 0.0])
+    plane = (T_camera_base[:3, 3], T_camera_base[:3, 2])
+    centre = T_camera_base @ np.array([0.1, -0.3 + 0.02, 0.016, 1.0])
+    depth = raycast_cylinders(K_small, [(centre[:3], axis, 0.016, 0.06)], plane)
+    frame = RGBDFrame(np.zeros((240, 320, 3), np.uint8), depth, K_small, T_BASE_TOOL_DOWN)
+    u, v = K_small.project((T_camera_base @ np.array([0.1, -0.3, 0.032, 1.0]))[:3])
+    g = grasp_to_base(ImageGrasp(u, v, 0.0, 20.0, 0.9), depth, K_small, T_BASE_TOOL_DOWN, T_TOOL_CAMERA)
+    finger_at = T_camera_base @ np.array([0.1, -0.3 + 0.06, 0.032, 1.0])
+    fu, fv = np.rint(K_small.project(finger_at[:3])).astype(int)
+    occluded = depth.copy()
+    occluded[fv - 12 : fv + 12, fu - 12 : fu + 12] = 0.15  # 15 cm from the camera
+    hidden = RGBDFrame(frame.rgb, occluded, K_small, T_BASE_TOOL_DOWN)
+    assert extent_along_axis(g, hidden, T_TOOL_CAMERA) is None
+    back, forward = extent_along_axis(g, hidden, T_TOOL_CAMERA, length=0.12)
+    assert back == pytest.approx(0.04, abs=0.004)
+    assert forward == pytest.approx(0.08, abs=0.004)

@@ -269,3 +269,6 @@ def test_a_predicted_opening_becomes_a_cartridge_diameter_snapped_to_a_known_kin
     assert cfg.diameter_for(0.0205) == 0.009  # 8.5 mm after the margin: the 9 mm kind
     assert cfg.diameter_for(0.0188) == 0.007
     assert abs(cfg.diameter_for(0.040) - 0.028) < 1e-9  # far from every kind: kept as estimated
+    # The top's height above the platform is the diameter of a lying cylinder; it wins over the network's opening.
+    assert cfg.diameter_for(0.0188, height=0.0093) == 0.009
+    assert abs(cfg.diameter_for(0.0188, height=0.020) - 0.020) < 1e-9

@@ -157,3 +157,25 @@ def test_same_seed_same_trajectory() -> None:
 
     a, b = run(7), run(7)
     assert a.shape == b.shape and np.array_equal(a, b)
+
+
+def test_a_held_cylinder_is_checked_against_the_arm_and_the_model_is_left_as_it_was() -> None:
+    cell, robot, _ = _cell_robot()
+    q = robot.joint_positions()
+    model = cell.model
+    probe = model.geom("held_probe").id
+    before = (model.geom_size[probe].copy(), model.geom_contype[probe], model.body_contype[model.geom_bodyid[probe]])
+    T_tool = robot.forward_kinematics(q)
+    # Along the TCP's y axis through the TCP, as a cartridge is held: clear of the arm.
+    T_tcp = cell.arm.T_tool_tcp
+    held = make_transform(T_tcp[:3, :3] @ np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]]), T_tcp[:3, 3])
+    assert robot.collision_free(q, held_cylinder=(0.016, 0.10, held))
+    # The same cylinder placed through the upper arm (ur3_link2) is a strike.
+    link2 = cell.data.xpos[model.body("ur3_link2").id]
+    through = np.linalg.inv(T_tool) @ make_transform(np.eye(3), link2)
+    assert not robot.collision_free(q, held_cylinder=(0.02, 0.10, through))
+    after = (model.geom_size[probe], model.geom_contype[probe], model.body_contype[model.geom_bodyid[probe]])
+    np.testing.assert_array_equal(before[0], after[0])
+    assert before[1:] == after[1:] == (0, 0)
+    with pytest.raises(InputError, match="positive radius"):
+        robot.collision_free(q, held_cylinder=(0.0, 0.10, held))

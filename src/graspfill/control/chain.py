@@ -144,19 +144,26 @@ def extent_along_axis(
     max_reach: float = 0.40,
     step: float = 0.002,
     tolerance: float | None = None,
+    length: float | None = None,
+    length_tolerance: float = 0.03,
 ) -> tuple[float, float] | None:
     """Where the object under a grasp ends, each way along its axis (the direction across the jaws).
 
     Points are stepped along the top ridge of a lying cylinder (the grasp point's height) and projected into the
     depth image; the object goes on while the measured depth matches the ridge's expected depth within
-    `tolerance` (default: a third of the opening, at least 4 mm). Two misses in a row end it. Returns None when
-    the line leaves the image before an end is found.
+    `tolerance` (default: a third of the opening, at least 4 mm). Two misses in a row end it. Where the line
+    leaves the image, or passes under something nearer the camera than the ridge (nothing lying on the platform
+    is higher than a cartridge's top: it is the robot's own fingers), that side is unknown.
+
+    With the object's `length` known (the controller knows the cartridge kinds it loads), one end seen is enough:
+    the other is `length` away. Ends that disagree with `length` by more than `length_tolerance` (the walk ran on
+    into a cartridge lying end to end with this one) give None, as does no end seen at all.
     """
     T_camera_base = invert(compose(frame.T_base_tool, T_tool_camera))
     tol = tolerance if tolerance is not None else max(0.004, grasp.opening / 3.0)
     ts = np.arange(step, max_reach, step)
     h, w = frame.depth.shape
-    ends = []
+    ends: list[float | None] = []
     for sign in (-1.0, 1.0):
         points = grasp.position + sign * ts[:, None] * grasp.axis_direction
         cam = transform_points(T_camera_base, points)
@@ -167,13 +174,27 @@ def extent_along_axis(
         measured = np.zeros(len(ts))
         measured[inside] = frame.depth[uv[inside, 1], uv[inside, 0]]
         on = (measured > 0) & (np.abs(measured - cam[:, 2]) < tol)
-        off = inside & ~on
+        hidden = ~inside | ((measured > 0) & (measured < cam[:, 2] - tol))
+        off = ~on & ~hidden
         misses = np.flatnonzero(off[:-1] & off[1:])
-        first_outside = np.flatnonzero(~inside)
-        if misses.size == 0 or (first_outside.size and first_outside[0] < misses[0]):
+        first_hidden = np.flatnonzero(hidden)
+        if misses.size == 0 or (first_hidden.size and first_hidden[0] < misses[0]):
+            ends.append(None)
+        else:
+            ends.append(float(ts[misses[0]] - step))
+    back, forward = ends
+    if back is not None and forward is not None:
+        if length is not None and abs(back + forward - length) > length_tolerance:
             return None
-        ends.append(float(ts[misses[0]] - step))
-    return ends[0], ends[1]
+        return back, forward
+    if length is None or (back is None and forward is None):
+        return None
+    seen = back if back is not None else forward
+    assert seen is not None
+    if seen > length + length_tolerance:
+        return None
+    other = max(0.0, length - seen)
+    return (seen, other) if back is not None else (other, seen)
 
 
 def grasps_to_base(

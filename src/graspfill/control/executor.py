@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from graspfill.config import CellSpec, Scenario
-from graspfill.control.chain import BaseGrasp, BaseHole, grasps_to_base, hole_to_base
+from graspfill.control.chain import BaseGrasp, BaseHole, extent_along_axis, grasps_to_base, hole_to_base
 from graspfill.control.inhand import InHandMeasurement, measure_in_hand
 from graspfill.control.plan import (
     CycleParams,
@@ -39,6 +39,7 @@ from graspfill.control.plan import (
     fingers_have_room,
     fits,
     front_side,
+    held_cylinder,
     limit_rotation_rate,
     match_grasps_to_holes,
     plan_cycle,
@@ -87,6 +88,9 @@ class ControllerConfig:
     """Closing below this means the fingers met each other: nothing was grasped."""
     slip_tolerance: float = 0.003
     """The width may change at most this much during the lift."""
+    held_margin: float = 0.006
+    """A held cartridge is checked against the arm as a cylinder this much larger all round than believed (the
+    in-hand estimate's error and the motion between checked samples)."""
     close_force: float | None = None
     cartridge_sizes: tuple[tuple[float, float], ...] = ()
     """(diameter, length) of the cartridge kinds in the cell, metres; the length is looked up by diameter."""
@@ -129,9 +133,16 @@ class ControllerConfig:
             params = replace(params, charge_depth=depth_mm / 1000.0)
         return cls(cartridge_sizes=sizes, params=params, **overrides)
 
-    def diameter_for(self, opening: float) -> float:
-        """The cartridge diameter a predicted grasp opening stands for, snapped to a known kind when close."""
-        diameter = max(opening - self.grasp_opening_margin, 1e-3)
+    def diameter_for(self, opening: float, height: float | None = None) -> float:
+        """The cartridge diameter a predicted grasp opening stands for, snapped to a known kind when close.
+
+        With `height` (how far the grasped surface stands above the platform: a lying cylinder's top is one
+        diameter up) that measurement is used instead of the network's opening, which is the less precise of
+        the two (its error is several millimetres; the depth camera's at 0.3 m is about one)."""
+        if height is not None and height > 1e-3:
+            diameter = float(height)
+        else:
+            diameter = max(opening - self.grasp_opening_margin, 1e-3)
         if self.cartridge_sizes:
             nearest = min((s[0] for s in self.cartridge_sizes), key=lambda d: abs(d - diameter))
             if abs(nearest - diameter) <= self.snap_tolerance:
@@ -263,8 +274,8 @@ def _format_step(step: Step) -> str:
 
 
 class _ProtectiveStop(Exception):
-    def __init__(self, step: str) -> None:
-        super().__init__(f"protective stop during step '{step}'")
+    def __init__(self, step: str, why: str | None = None) -> None:
+        super().__init__(f"protective stop during step '{step}'" + (f" ({why})" if why else ""))
         self.step = step
 
 
@@ -356,6 +367,11 @@ class TaskController:
         self._compute += time.perf_counter() - t0
         return out
 
+    def _stop_reason(self) -> str | None:
+        """What the robot says stopped it, where it says (the simulated arm and ur_rtde's safety status do)."""
+        reason = getattr(self.robot, "protective_stop_reason", None)
+        return str(reason) if reason else None
+
     def _execute(self, steps: Sequence[Step], check_reached: Sequence[str] = ()) -> float | None:
         """Run checked steps; returns the last width a gripper action reached."""
         width = None
@@ -389,7 +405,7 @@ class TaskController:
             else:
                 width = self.gripper.close(self.config.close_force, speed=step.speed or None)
             if self.robot.is_protective_stopped():
-                raise _ProtectiveStop(step.name)
+                raise _ProtectiveStop(step.name, self._stop_reason())
             if step.action == "move" and step.name in check_reached:
                 miss = float(np.linalg.norm(self.robot.tool_pose()[:3, 3] - step.target[:3, 3]))
                 if miss > self.config.reach_tolerance:
@@ -448,7 +464,7 @@ class TaskController:
                         return
                     raise
                 if self.robot.is_protective_stopped():
-                    raise _ProtectiveStop(move.name)
+                    raise _ProtectiveStop(move.name, self._stop_reason())
             else:
                 return
         raise UnreachableError(f"step '{step.name}': no straight path there, nor round the base")
@@ -511,13 +527,31 @@ class TaskController:
             detections = self.grasp_detector.detect_grasps(frame)
             if self.hooks.on_detections:
                 self.hooks.on_detections("grasps", frame, list(detections))
-            placed, _ = grasps_to_base(list(detections), frame, self.T_tool_camera)
-            # From here on a grasp's `opening` is the estimated cartridge diameter (the network's opening
-            # includes the labels' margin).
-            placed = [replace(b, opening=self.config.diameter_for(b.opening)) for b in placed]
+            placed, _ = grasps_to_base(list(detections), frame, self.T_tool_camera, with_extent=False)
+            # Nothing on the platform stands higher than the thickest cartridge: a grasp above that is on the
+            # robot's own fingers, which the wrist camera sees at the edge of its view.
+            thickest = max((s[0] for s in self.config.cartridge_sizes), default=0.05)
+            highest = float(self.cell.platform_center[2]) + 1.5 * thickest + 0.02
+            placed = [b for b in placed if float(b.position[2]) <= highest]
+            # From here on a grasp's `opening` is the estimated cartridge diameter (from the height of its top
+            # above the platform; the network's opening includes the labels' margin and is less precise), and
+            # the cartridge's extent along its axis is measured knowing its length (one end in view is enough).
+            top = float(self.cell.platform_center[2])
+            placed = [
+                replace(b, opening=self.config.diameter_for(b.opening, float(b.position[2]) - top)) for b in placed
+            ]
+            placed = [
+                replace(b, extent=extent_along_axis(b, frame, self.T_tool_camera, length=self._length_seen(b)))
+                for b in placed
+            ]
             return suppress_duplicate_grasps(placed, axis_reach=max(s[1] for s in self._sizes()) / 2 + 0.02)
 
         return self._timed(work)
+
+    def _length_seen(self, grasp: BaseGrasp) -> float | None:
+        """The length of the cartridge kind this grasp's diameter belongs to, when the cell's kinds are known."""
+        kinds = dict(self.config.cartridge_sizes)
+        return kinds.get(grasp.opening)  # openings are snapped to a kind's diameter when close (diameter_for)
 
     def _sizes(self) -> tuple[tuple[float, float], ...]:
         return self.config.cartridge_sizes or ((0.0, self.config.default_length),)
@@ -1096,7 +1130,7 @@ class TaskController:
                 out.append(replace(step, joint_move=True, joint_target=q_next))
                 q, T_prev = q_next, step.target
                 continue
-            q_next = self._follow_line(T_prev, step.target, q)
+            q_next = self._follow_line(T_prev, step.target, q, held=held)
             if q_next is None and step.transit and depth > 0:
                 width_here = self._planned_width
                 for q_branch in self._branches(step.target, q):
@@ -1115,6 +1149,8 @@ class TaskController:
                 )
             if not self._clear(q_next):
                 raise SafetyViolation(f"step '{step.name}': the arm would strike the cell at the target")
+            if held is not None and not self._clear(q_next, held):
+                raise SafetyViolation(f"step '{step.name}': the held cartridge would strike the arm")
             if not self._within_limits(q_next):
                 raise SafetyViolation(f"step '{step.name}': a joint ends too near its limit")
             out.append(step)
@@ -1132,20 +1168,29 @@ class TaskController:
         return travel
 
     def _follow_line(
-        self, T_a: Matrix4, T_b: Matrix4, q: NDArray[np.float64], resolution: float = 0.005, max_jump: float = 0.3
+        self,
+        T_a: Matrix4,
+        T_b: Matrix4,
+        q: NDArray[np.float64],
+        resolution: float = 0.005,
+        max_jump: float = 0.3,
+        held: InHand | None = None,
     ) -> NDArray[np.float64] | None:
         """The arm configuration at the end of a straight move followed from `q`, or None when IK fails or jumps
-        more than `max_jump` rad between samples `resolution` apart (a branch change)."""
+        more than `max_jump` rad between samples `resolution` apart (a branch change), or (with `held`) the held
+        cartridge would strike the arm at a sample on the way (every fourth one, 2 cm apart)."""
         from graspfill.control.safety import interpolate_poses
 
         length = float(np.linalg.norm(np.asarray(T_b)[:3, 3] - np.asarray(T_a)[:3, 3]))
         angle = rotation_angle_between(np.asarray(T_a)[:3, :3], np.asarray(T_b)[:3, :3])
         n = max(2, int(np.ceil(length / resolution)), int(np.ceil(angle / np.deg2rad(2.0))))
-        for T in interpolate_poses(np.asarray(T_a, dtype=float), np.asarray(T_b, dtype=float), n)[1:]:
+        for k, T in enumerate(interpolate_poses(np.asarray(T_a, dtype=float), np.asarray(T_b, dtype=float), n)[1:]):
             q_next = self.robot.inverse_kinematics(T, q)  # type: ignore[attr-defined]
             if q_next is None or float(np.abs(np.asarray(q_next) - q).max()) > max_jump:
                 return None
             q = np.asarray(q_next, dtype=float)
+            if held is not None and k % 4 == 3 and not self._clear(q, held):
+                return None
         return q
 
     def _branches(self, T: Matrix4, q: NDArray[np.float64]) -> list[NDArray[np.float64]]:
@@ -1163,15 +1208,22 @@ class TaskController:
         lo, hi = np.asarray(limits, dtype=float)[:, 0], np.asarray(limits, dtype=float)[:, 1]
         return bool(np.all(q > lo + margin) and np.all(q < hi - margin))
 
-    def _clear(self, q: NDArray[np.float64]) -> bool:
+    def _clear(self, q: NDArray[np.float64], held: InHand | None = None) -> bool:
         """The arm at `q`, the fingers as wide as planned there, clear of the static cell, where the robot can tell
-        (the simulated one can)."""
+        (the simulated one can); with `held`, the cartridge as the controller believes it sits in the hand clear
+        of the arm too (a robot whose check takes no `held_cylinder` checks the arm alone)."""
         check = getattr(self.robot, "collision_free", None)
         if check is None:
             return True
-        if self._planned_width is None:
-            return bool(check(q))
-        return bool(check(q, gripper_width=self._planned_width))
+        kw: dict[str, Any] = {}
+        if self._planned_width is not None:
+            kw["gripper_width"] = self._planned_width
+        if held is not None:
+            try:
+                return bool(check(q, **kw, held_cylinder=held_cylinder(held, self.config.held_margin)))
+            except TypeError:
+                pass
+        return bool(check(q, **kw))
 
     def _joint_move_ok(
         self, step: Step, q_from: NDArray[np.float64], q_to: NDArray[np.float64], held: InHand | None
@@ -1184,7 +1236,7 @@ class TaskController:
             check_poses(step, joint_path_poses(self.robot, q_from, q_to, n), self.cell, self.geometry, self.face, held)
         except SafetyViolation:
             return False
-        return all(self._clear(q_from + (q_to - q_from) * u) for u in np.linspace(0.0, 1.0, 12))
+        return all(self._clear(q_from + (q_to - q_from) * u, held) for u in np.linspace(0.0, 1.0, 12))
 
     def _redetect(self, hole: BaseHole) -> BaseHole:
         """Look at the face again and take the detection nearest the old estimate, if close enough."""

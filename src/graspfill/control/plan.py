@@ -385,6 +385,16 @@ def nominal_in_hand(
     )
 
 
+def held_cylinder(in_hand: InHand, margin: float = 0.0) -> tuple[float, float, Matrix4]:
+    """The held cartridge as a cylinder in the flange frame for a robot's collision check: (radius, half length,
+    T_tool_cylinder with z along the cartridge axis), grown by `margin` all round."""
+    T = np.asarray(in_hand.T_tool_cartridge, dtype=float)
+    y_to_z = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])  # columns: x, -z, y of the cartridge
+    centre = T[:3, 3] + T[:3, 1] * (in_hand.front_length - in_hand.rear_length) / 2.0
+    half = (in_hand.front_length + in_hand.rear_length) / 2.0
+    return in_hand.diameter / 2.0 + margin, half + margin, make_transform(T[:3, :3] @ y_to_z, centre)
+
+
 def cartridge_frame_on_hole(hole: BaseHole, s: float) -> Matrix4:
     """The held cartridge's frame with its axis on the hole axis, origin `s` along the axis from the filling
     point (negative: in front of the face), z as close to straight down as the axis allows."""

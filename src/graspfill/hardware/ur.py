@@ -158,6 +158,13 @@ class URRobot:
     def is_protective_stopped(self) -> bool:
         return bool(self._rcv("isProtectiveStopped"))
 
+    @property
+    def protective_stop_reason(self) -> str | None:
+        """The controller's safety mode while stopped (ur_rtde's getSafetyMode: 3 protective, 7 emergency...)."""
+        if not self.is_protective_stopped():
+            return None
+        return f"UR safety mode {self._rcv('getSafetyMode')}"
+
     def reset_protective_stop(self) -> None:
         """Refused on purpose: a real protective stop has a cause a person must see before the arm moves again."""
         raise HardwareError(

@@ -348,6 +348,26 @@ def _add_actuators(spec: mujoco.MjSpec) -> tuple[list[str], list[str]]:
     return pos_names, vel_names
 
 
+HELD_PROBE = "held_probe"
+"""A mocap cylinder that never collides in the physics (contype 0) and is invisible: `SimRobot.collision_free`
+sizes and places it where the controller believes a held cartridge is, and asks what it would strike."""
+
+
+def _add_held_probe(spec: mujoco.MjSpec) -> None:
+    # At the base (inside the base link), not far away: a distant body would grow the model's extent, and the
+    # renderer's near and far planes scale with it.
+    body = spec.worldbody.add_body(name=HELD_PROBE, mocap=True, pos=[0.0, 0.0, 0.05])
+    body.add_geom(
+        name=HELD_PROBE,
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=[0.01, 0.01, 0.0],
+        contype=0,
+        conaffinity=0,
+        group=5,
+        rgba=[0.0, 0.0, 0.0, 0.0],
+    )
+
+
 def add_arm(spec: mujoco.MjSpec, *, scenario: Scenario, rng: np.random.Generator) -> ArmInfo:
     """Add the UR3 (base at the world origin), the gripper and the wrist camera to `spec`.
 
@@ -361,6 +381,7 @@ def add_arm(spec: mujoco.MjSpec, *, scenario: Scenario, rng: np.random.Generator
     true = nominal @ _perturbation(rng)
     _add_camera(tool0, true, scenario)
     pos_names, vel_names = _add_actuators(spec)
+    _add_held_probe(spec)
     bodies = ("ur3_base", *(f"ur3_link{i + 1}" for i in range(6)), "ur3_tool0", "gripper_left_finger",
               "gripper_right_finger", "wrist_camera_body")  # fmt: skip
     return ArmInfo(

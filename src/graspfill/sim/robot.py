@@ -14,6 +14,8 @@ whole profile is slowed uniformly until it does not. Only then does physics run.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import mujoco
@@ -27,6 +29,7 @@ from graspfill.sim.arm import (
     GRIPPER_FORCE_RANGE,
     GRIPPER_SPEED_RANGE,
     GRIPPER_STROKE,
+    HELD_PROBE,
     UR3_A,
     UR3_ALPHA,
     UR3_D,
@@ -106,6 +109,40 @@ def _interp_rotation(R0: NDArray[np.float64], R1: NDArray[np.float64], s: float)
     R = np.zeros(9)
     mujoco.mju_quat2Mat(R, dq)
     return R0 @ R.reshape(3, 3)
+
+
+def _quat_of(R: NDArray[np.float64]) -> NDArray[np.float64]:
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(R, dtype=float).reshape(9))
+    return quat
+
+
+@contextmanager
+def _probe_sized(model: mujoco.MjModel, probe: int, cylinder: tuple[float, float, Matrix4] | None) -> Iterator[None]:
+    """Give the probe geom the held cylinder's size and let it collide, for one collision query only: the model
+    is the physics' too, where the probe must stay inert. The body's contype/conaffinity (the broad phase's
+    filter) must be switched with the geom's."""
+    if probe < 0 or cylinder is None:
+        yield
+        return
+    body = int(model.geom_bodyid[probe])
+    saved = (model.geom_size[probe].copy(), float(model.geom_rbound[probe]), model.geom_aabb[probe].copy())
+    r, h = float(cylinder[0]), float(cylinder[1])
+    model.geom_size[probe] = [r, h, 0.0]
+    model.geom_rbound[probe] = float(np.hypot(r, h))
+    model.geom_aabb[probe] = [0.0, 0.0, 0.0, r, r, h]  # centre, then half extents in the geom frame
+    for flags in (model.geom_contype, model.geom_conaffinity):
+        flags[probe] = 1
+    for flags in (model.body_contype, model.body_conaffinity):
+        flags[body] = 1
+    try:
+        yield
+    finally:
+        model.geom_size[probe], model.geom_rbound[probe], model.geom_aabb[probe] = saved
+        for flags in (model.geom_contype, model.geom_conaffinity):
+            flags[probe] = 0
+        for flags in (model.body_contype, model.body_conaffinity):
+            flags[body] = 0
 
 
 class SimStepper:
@@ -482,46 +519,69 @@ class SimRobot:
         *,
         gripper_width: float | None = None,
         held: tuple[str, Matrix4] | None = None,
+        held_cylinder: tuple[float, float, Matrix4] | None = None,
     ) -> bool:
         """Whether the arm at `q` stays clear of the static world (face, platform, floor); no motion.
 
-        `gripper_width` checks the fingers at that opening instead of the present one. `held` = (body name,
-        T_tool_body) also places a held object rigidly in the hand and checks it against the arm (other than the
-        fingers holding it) and the static world. Other loose objects are ignored: touching them is what a grasp
-        does."""
+        `gripper_width` checks the fingers at that opening instead of the present one. `held_cylinder` =
+        (radius, half length, T_tool_cylinder with z along its axis) is what a controller believes it holds: that
+        cylinder must stay clear of the arm other than the fingers holding it (what a transfer can strike). `held`
+        = (body name, T_tool_body) places a simulated body rigidly in the hand instead and checks it against the
+        arm and the static world: ground truth, for tests. Other loose objects are ignored: touching them is what a
+        grasp does."""
         st = self.stepper
-        d = self._ik.data
+        m, d = st.model, self._ik.data
         d.qpos[:] = st.data.qpos
         d.qpos[st.qadr] = q
         if gripper_width is not None:
             d.qpos[st.finger_qadr] = (GRIPPER_STROKE - float(np.clip(gripper_width, 0.0, GRIPPER_STROKE))) / 2.0
+        T_tool = self._ik.fk(q)
         held_body = -1
         if held is not None:
-            body = self.stepper.model.body(held[0])
-            jnt = self.stepper.model.body_jntadr[body.id]
-            if jnt < 0 or self.stepper.model.jnt_type[jnt] != mujoco.mjtJoint.mjJNT_FREE:
+            body = m.body(held[0])
+            jnt = m.body_jntadr[body.id]
+            if jnt < 0 or m.jnt_type[jnt] != mujoco.mjtJoint.mjJNT_FREE:
                 raise InputError(f"held body {held[0]!r} has no free joint")
-            T = self._ik.fk(q) @ held[1]
-            adr = self.stepper.model.jnt_qposadr[jnt]
-            quat = np.zeros(4)
-            mujoco.mju_mat2Quat(quat, np.ascontiguousarray(T[:3, :3]).reshape(9))
+            T = T_tool @ held[1]
+            adr = m.jnt_qposadr[jnt]
             d.qpos[adr : adr + 3] = T[:3, 3]
-            d.qpos[adr + 3 : adr + 7] = quat
+            d.qpos[adr + 3 : adr + 7] = _quat_of(T[:3, :3])
             held_body = body.id
-        mujoco.mj_kinematics(st.model, d)
-        mujoco.mj_collision(st.model, d)
+        probe = -1
+        if held_cylinder is not None:
+            radius, half_length, T_tool_cyl = held_cylinder
+            if not (radius > 0 and half_length > 0):
+                raise InputError(f"held cylinder needs a positive radius and half length, got {radius}, {half_length}")
+            probe = self._probe_geom
+            T = T_tool @ np.asarray(T_tool_cyl, dtype=float)
+            mocap = m.body_mocapid[m.geom_bodyid[probe]]
+            d.mocap_pos[mocap] = T[:3, 3]
+            d.mocap_quat[mocap] = _quat_of(T[:3, :3])
+        mujoco.mj_kinematics(m, d)
+        with _probe_sized(m, probe, held_cylinder):
+            mujoco.mj_collision(m, d)
         if d.ncon == 0:
             return True
         g = d.contact.geom[: d.ncon]
         robot, static = st.robot_geom, st.static_geom
         hit = (robot[g[:, 0]] & static[g[:, 1]]) | (robot[g[:, 1]] & static[g[:, 0]])
+        arm = robot & ~st.finger_geom
         if held_body >= 0:
-            is_held = st.model.geom_bodyid[g] == held_body
-            arm = robot & ~st.finger_geom
+            is_held = m.geom_bodyid[g] == held_body
             hit |= (is_held[:, 0] & (arm[g[:, 1]] | static[g[:, 1]])) | (
                 is_held[:, 1] & (arm[g[:, 0]] | static[g[:, 0]])
             )
+        if probe >= 0:
+            hit &= (g[:, 0] != probe) & (g[:, 1] != probe)  # the probe is no part of the static world
+            hit |= ((g[:, 0] == probe) & arm[g[:, 1]]) | ((g[:, 1] == probe) & arm[g[:, 0]])
         return not bool(hit.any())
+
+    @property
+    def _probe_geom(self) -> int:
+        gid = mujoco.mj_name2id(self.stepper.model, mujoco.mjtObj.mjOBJ_GEOM, HELD_PROBE)
+        if gid < 0:
+            raise InputError("this cell has no held-object probe (built by an older graspfill.sim.arm)")
+        return int(gid)
 
     def joint_path_clear(
         self, q_from: NDArray[np.float64], q_to: NDArray[np.float64], *, samples: int = 20, **kw: object
