@@ -14,6 +14,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+from rich.markup import escape
 from rich.table import Table
 
 from graspfill._runtime import configure
@@ -60,51 +61,49 @@ def render_run_summary(record: dict[str, Any]) -> Table:
             f" · face {conditions.get('face_color', '?')}, tilt {_num(conditions.get('tilt_deg'), 1)}°,"
             f" {_num(conditions.get('lux'), 0)} lux"
         )
+    # Narrow enough for an 80-column terminal: retries and compute time are totalled in the caption, the
+    # reasons go under the table, one line each (run.json has everything per cartridge).
     table = Table(title=title)
     for name, justify in (
         ("#", "right"),
-        ("colour", "left"),
-        ("Ø mm", "right"),
+        ("cartridge", "left"),
         ("hole", "left"),
-        ("grasp", "center"),
-        ("offset mm", "right"),
+        ("grasp mm", "left"),
         ("fill", "center"),
-        ("depth err mm", "right"),
-        ("centre err mm", "right"),
-        ("retries", "right"),
+        ("depth mm", "right"),
+        ("centre mm", "right"),
         ("cycle s", "right"),
-        ("compute s", "right"),
-        ("reason", "left"),
     ):
         table.add_column(name, justify=justify)  # type: ignore[arg-type]
     cartridges = [c for c in record.get("cartridges") or [] if isinstance(c, dict)]
+    reasons = []
     for row, c in enumerate(cartridges):
         grasped = bool(c.get("grasp_ok"))
         filled = grasped and bool(c.get("fill_ok"))
+        index = str(c.get("index", row))
         table.add_row(
-            str(c.get("index", row)),
-            str(c.get("color", "–")),
-            _num(c.get("diameter_mm"), 0),
+            index,
+            f"{c.get('color', '–')} {_num(c.get('diameter_mm'), 0)}",
             str(c.get("hole") or "–"),
-            "[green]ok[/]" if grasped else "[red]fail[/]",
-            _num(c.get("grasp_offset_mm"), 1),
+            ("[green]ok[/]" if grasped else "[red]fail[/]") + f" {_num(c.get('grasp_offset_mm'), 1)}",
             "[green]ok[/]" if filled else "[red]fail[/]",
             _num(c.get("depth_error_mm"), 1),
             _num(c.get("centre_error_mm"), 1),
-            str(c.get("retries", "–")),
             _num(c.get("cycle_s"), 1),
-            _num(c.get("compute_s"), 2),
-            str(c.get("reason") or ""),
         )
+        if c.get("reason"):
+            reasons.append(f"#{index}: {escape(str(c['reason']))}")
     n = len(cartridges)
     grasps = sum(bool(c.get("grasp_ok")) for c in cartridges)
     fills = sum(bool(c.get("grasp_ok")) and bool(c.get("fill_ok")) for c in cartridges)
-    caption = f"grasped {grasps}/{n}, filled {fills}/{n}"
+    retries = sum(int(c.get("retries") or 0) for c in cartridges)
+    compute = sum(float(c.get("compute_s") or 0.0) for c in cartridges)
+    caption = f"grasped {grasps}/{n}, filled {fills}/{n}, retries {retries}, compute {_num(compute, 1)} s"
     if record.get("wall_s") is not None:
         caption += f", wall {_num(record.get('wall_s'), 1)} s"
     if record.get("error"):
-        caption += f" — error: {record['error']}"
-    table.caption = caption
+        caption += f" — error: {escape(str(record['error']))}"
+    table.caption = "\n".join([caption, *reasons])
     return table
 
 

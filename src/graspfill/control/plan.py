@@ -619,8 +619,28 @@ def push_tcp_frame(hole: BaseHole, s_tips: float, geometry: GripperGeometry, rol
 def insertion_depths(in_hand: InHand, geometry: GripperGeometry, params: CycleParams) -> tuple[float, float]:
     """Where the held cartridge's origin (level with the TCP) and its rear face end along the hole axis after the
     insertion, which stops with the hand `face_clearance` in front of the face."""
-    s_insert = -(geometry.reach(front_side(in_hand, geometry)) + params.face_clearance)
+    s_insert = -(hand_reach_along_cartridge(in_hand, geometry) + params.face_clearance)
     return s_insert, s_insert - in_hand.rear_length
+
+
+def hand_reach_along_cartridge(in_hand: InHand, geometry: GripperGeometry) -> float:
+    """How far the hand reaches ahead of the held cartridge's origin towards its front end: the hand as a box
+    in the TCP frame (its reach either way along TCP y, the open fingers' width along x, from the flange to
+    the fingertips along z) seen in the cartridge's frame. Held square this is the reach on the front side; a
+    cartridge tilted in the grip brings the far corner of the hand (the coupling at the flange, 15 cm up)
+    forward by that distance times the tilt's sine, which at 3 deg is 8 mm: more than the face clearance."""
+    T_cartridge_tcp = invert(np.asarray(in_hand.T_tool_cartridge, dtype=float)) @ np.asarray(geometry.T_tool_tcp)
+    half_x = geometry.max_opening / 2.0 + geometry.finger_thickness
+    flange = -float(np.asarray(geometry.T_tool_tcp, dtype=float)[2, 3])
+    corners = np.array(
+        [
+            [x, y, z, 1.0]
+            for x in (-half_x, half_x)
+            for y in (-geometry.reach(-1.0), geometry.reach(1.0))
+            for z in (flange, geometry.fingertip_below_tcp)
+        ]
+    )
+    return float(max((T_cartridge_tcp @ corners.T)[1]))
 
 
 def insertion_steps(

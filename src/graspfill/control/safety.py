@@ -11,6 +11,7 @@ A violation raises `SafetyViolation` naming the step and the reason; nothing has
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
 
@@ -27,7 +28,22 @@ from graspfill.interfaces import Robot
 _EPS = 1e-9
 BASE_RADIUS = 0.12
 """A held cartridge's ends stay this far from the robot's base axis (they would strike the shoulder and upper
-arm, which no other check sees: the arm's own links are the robot's business, a long part in the hand is ours)."""
+arm, which no other check sees: the arm's own links are the robot's business, a long part in the hand is ours).
+Used for a robot that cannot check a held part against its links itself (see `held_base_radius`)."""
+
+
+def held_base_radius(robot: object) -> float:
+    """BASE_RADIUS, or 0 for a robot whose `collision_free` takes `held_cylinder` (the simulated UR3): the
+    controller then checks the held cartridge against the arm's real links (`TaskController._clear`), which
+    is exact where this radius is a conservative stand-in that refuses holes near the base."""
+    check = getattr(robot, "collision_free", None)
+    if check is None:
+        return BASE_RADIUS
+    try:
+        parameters = inspect.signature(check).parameters
+    except (TypeError, ValueError):
+        return BASE_RADIUS
+    return 0.0 if "held_cylinder" in parameters else BASE_RADIUS
 
 
 def _fmt(p: NDArray[np.float64]) -> str:
@@ -159,7 +175,7 @@ def check_move(
             )
     n = max(1, int(np.ceil(length / resolution)), int(np.ceil(angle / np.deg2rad(2.0))))
     poses = interpolate_poses(np.asarray(T_from, dtype=float), T_to, n)
-    check_poses(step, poses, cell, geometry, face, held)
+    check_poses(step, poses, cell, geometry, face, held, held_base_radius(robot))
     if robot is not None:
         # At least `reach_samples` points inside the move, and one every 2 cm (IK is cheap next to a collision).
         n_reach = max(reach_samples, int(np.ceil(length / 0.02)), int(np.ceil(angle / np.deg2rad(10.0))))
@@ -321,7 +337,7 @@ def joint_path_clear(
     q0, q1 = np.asarray(q0, dtype=float), np.asarray(q1, dtype=float)
     n = max(10, int(np.ceil(float(np.abs(q1 - q0).max()) / 0.05)))
     try:
-        check_poses(step, joint_path_poses(robot, q0, q1, n), cell, geometry, face, held)
+        check_poses(step, joint_path_poses(robot, q0, q1, n), cell, geometry, face, held, held_base_radius(robot))
     except SafetyViolation:
         return False
     return True
