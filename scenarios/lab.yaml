@@ -18,3 +18,4 @@ camera: {depth_noise: d435i}
 # face-viewing flange pose on the base axis, which has no IK solution).
 cell:
   face_center: [0.35, 0.15, 0.03]
+  cartridge_gap_mm: 25       # the tray leaves a finger's room beside each cartridge (see config.CellSpec)

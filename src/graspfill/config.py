@@ -225,6 +225,10 @@ class CellSpec(StrictModel):
     """Where the calibration board lies (face up) in the base frame."""
     view_distance: Annotated[float, Field(gt=0.1, le=1.0)] = 0.30
     """Camera distance from the platform / the face at the viewing points (the paper: about 0.3 m)."""
+    cartridge_gap_mm: Annotated[float, Field(ge=0, le=200)] = 10.0
+    """How far apart the loader lays the cartridges on the platform (the simulated cell draws layouts with at
+    least this gap). A two-finger gripper picking from above needs about 17 mm of platform beside a cartridge
+    for each finger (half the open width plus the finger, less the radius), so a charging tray should leave it."""
 
 
 class Scenario(StrictModel):

@@ -157,3 +157,55 @@ def test_extent_stops_at_something_nearer_than_the_ridge() -> None:
     back, forward = extent_along_axis(g, hidden, T_TOOL_CAMERA, length=0.12)
     assert back == pytest.approx(0.04, abs=0.004)
     assert forward == pytest.approx(0.08, abs=0.004)
+
+
+def _oblique_platform_scene(neighbour_gap: float | None = None) -> tuple[RGBDFrame, np.ndarray]:
+    """A Ø32 mm cartridge along base y at x = 0.1 on the platform (z = 0), seen by a camera 0.3 m up and 0.12 m
+    to its side, looking down and inwards (as the wrist camera sees a pick); optionally a parallel neighbour
+    `neighbour_gap` away on the far side. Returns the frame and T_base_camera."""
+    from graspfill.frames import look_at
+
+    K_cam = Intrinsics.from_fovy(np.deg2rad(42.5), 640, 480)
+    T_base_camera = look_at(np.array([0.22, -0.3, 0.3]), np.array([0.1, -0.3, 0.0]), up=(0.0, 1.0, 0.0))
+    T_camera_base = invert(T_base_camera)
+    axis = T_camera_base[:3, :3] @ np.array([0.0, 1.0, 0.0])
+    cylinders = [((T_camera_base @ np.array([0.1, -0.3, 0.016, 1.0]))[:3], axis, 0.016, 0.1)]
+    if neighbour_gap is not None:
+        x = 0.1 - 0.032 - neighbour_gap
+        cylinders.append(((T_camera_base @ np.array([x, -0.3, 0.016, 1.0]))[:3], axis, 0.016, 0.1))
+    plane = (T_camera_base[:3, 3], T_camera_base[:3, 2])
+    depth = raycast_cylinders(K_cam, cylinders, plane)
+    T_base_tool = T_base_camera @ invert(T_TOOL_CAMERA)
+    return RGBDFrame(np.zeros((480, 640, 3), np.uint8), depth, K_cam, T_base_tool), T_base_camera
+
+
+def test_a_grasp_is_moved_onto_the_axis_of_the_cylinder_under_it() -> None:
+    from dataclasses import replace
+
+    from graspfill.control.chain import BaseGrasp, refine_on_cylinder
+
+    frame, _ = _oblique_platform_scene()
+    # The network's rectangle: 7 mm off the axis and turned 6 deg.
+    grasp = BaseGrasp(np.array([0.1 + 0.007, -0.3, 0.031]), np.deg2rad(6.0), 0.032, 0.9, 0.3)
+    refined = refine_on_cylinder(grasp, frame, T_TOOL_CAMERA, 0.032, 0.0)
+    assert refined.position[0] == pytest.approx(0.1, abs=0.001)
+    assert refined.position[2] == pytest.approx(0.032, abs=1e-9)
+    assert abs(np.rad2deg(refined.yaw)) < 1.0
+    # Nothing cylinder-like there (bare platform): left as it was.
+    bare = replace(grasp, position=np.array([0.1, -0.2 + 0.15, 0.0]))
+    assert refine_on_cylinder(bare, frame, T_TOOL_CAMERA, 0.032, 0.0) is bare
+
+
+def test_finger_room_sees_past_the_cartridge_flank_but_not_a_neighbour() -> None:
+    from graspfill.control.plan import GripperGeometry, fingers_have_room
+
+    geometry = GripperGeometry(finger_thickness=0.012, pad_half_length=0.011)
+    # Opening along base x (TCP x), cartridge axis along base y (TCP y), approach down.
+    T_pick_tcp = make_transform(np.column_stack([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]]), (0.1, -0.3, 0.016))
+    clear, _ = _oblique_platform_scene()
+    # Seen from the side, the ray to the platform beside the far flank meets the cartridge first: no obstacle.
+    assert fingers_have_room(T_pick_tcp, 0.032, 0.042, clear, T_TOOL_CAMERA, geometry)
+    crowded, _ = _oblique_platform_scene(neighbour_gap=0.012)  # a neighbour where the far finger goes down
+    assert not fingers_have_room(T_pick_tcp, 0.032, 0.042, crowded, T_TOOL_CAMERA, geometry)
+    roomy, _ = _oblique_platform_scene(neighbour_gap=0.030)
+    assert fingers_have_room(T_pick_tcp, 0.032, 0.042, roomy, T_TOOL_CAMERA, geometry)

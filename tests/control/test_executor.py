@@ -200,7 +200,16 @@ class ArmWithKinematics(FakeRobot):
         return pose_to_transform(q)
 
     def inverse_kinematics(self, T, q_seed=None):
-        return transform_to_pose(T) if self.is_reachable(T) else None
+        if not self.is_reachable(T):
+            return None
+        q = transform_to_pose(T)
+        if q_seed is not None:  # of the rotation vector's two forms near a half turn, the one nearest the seed
+            angle = float(np.linalg.norm(q[3:]))
+            if angle > 1e-9:
+                other = np.concatenate([q[:3], q[3:] * (angle - 2 * np.pi) / angle])
+                if np.abs(other - q_seed).max() < np.abs(q - q_seed).max():
+                    q = other
+        return q
 
     def move_joints(self, q, speed, acceleration) -> None:
         self.joint_moves += 1

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.optimize import least_squares
 
 from graspfill.errors import InputError, LocalizationError
 from graspfill.frames import Intrinsics, Matrix4, compose, invert, transform_points, transform_vectors
@@ -195,6 +196,67 @@ def extent_along_axis(
         return None
     other = max(0.0, length - seen)
     return (seen, other) if back is not None else (other, seen)
+
+
+def refine_on_cylinder(
+    grasp: BaseGrasp,
+    frame: RGBDFrame,
+    T_tool_camera: Matrix4,
+    diameter: float,
+    platform_z: float,
+    along: float = 0.04,
+    max_yaw_change_deg: float = 15.0,
+    min_points: int = 60,
+    max_median_mm: float = 1.0,
+) -> BaseGrasp:
+    """The grasp moved onto the axis of the cartridge under it: a cylinder of the known `diameter` lying on the
+    platform (axis `diameter / 2` above `platform_z`) is fitted to the depth points within `along` of the grasp
+    along its axis and a radius and a few millimetres across it (`scipy.optimize.least_squares`, robust loss),
+    for its lateral offset and yaw. The network's rectangle centre is often 5-8 mm off the axis; closing the
+    fingers centres the cartridge anyway, but an open finger planned from the wrong centre lands on its flank.
+
+    Returns the grasp unchanged when too few points are seen or they fit no such cylinder."""
+    r = diameter / 2.0
+    T_base_camera = compose(frame.T_base_tool, T_tool_camera)
+    centre_cam = transform_points(invert(T_base_camera), grasp.position[None, :])[0]
+    if centre_cam[2] <= 0:
+        return grasp
+    u, v = frame.intrinsics.project(centre_cam)
+    half_px = int(np.ceil(frame.intrinsics.fx * (along + r) / centre_cam[2]))
+    h, w = frame.depth.shape
+    u0, u1 = max(int(u) - half_px, 0), min(int(u) + half_px, w - 1)
+    v0, v1 = max(int(v) - half_px, 0), min(int(v) + half_px, h - 1)
+    if u1 <= u0 or v1 <= v0:
+        return grasp
+    vv, uu = np.mgrid[v0 : v1 + 1 : 2, u0 : u1 + 1 : 2]
+    depth = frame.depth[vv, uu]
+    valid = np.isfinite(depth) & (depth > 0)
+    if int(valid.sum()) < min_points:
+        return grasp
+    pts = transform_points(
+        T_base_camera, frame.intrinsics.deproject(np.column_stack([uu[valid], vv[valid]]), depth[valid])
+    )
+    a, n = grasp.axis_direction, grasp.opening_direction
+    rel = pts - np.array([grasp.position[0], grasp.position[1], platform_z + r])
+    t, c, z = rel @ a, rel @ n, rel[:, 2]
+    keep = (np.abs(t) <= along) & (np.abs(c) <= r + 0.006) & (z > -0.6 * r) & (z < r + 0.005)
+    if int(keep.sum()) < min_points:
+        return grasp
+    t, c, z = t[keep], c[keep], z[keep]
+
+    def residuals(x: NDArray[np.float64]) -> NDArray[np.float64]:
+        offset, yaw = x
+        lateral = c * np.cos(yaw) + t * np.sin(yaw) - offset  # along the turned opening direction
+        return np.hypot(lateral, z) - r
+
+    limit = np.deg2rad(max_yaw_change_deg)
+    fit = least_squares(residuals, [0.0, 0.0], bounds=([-r, -limit], [r, limit]), loss="soft_l1", f_scale=0.001)
+    if float(np.median(np.abs(residuals(fit.x)))) * 1000.0 > max_median_mm:
+        return grasp
+    offset, dyaw = (float(v) for v in fit.x)
+    position = grasp.position + offset * (np.cos(dyaw) * n + np.sin(dyaw) * a)
+    position[2] = platform_z + 2.0 * r  # the top of the fitted cylinder
+    return replace(grasp, position=position, yaw=wrap_half_turn(grasp.yaw + dyaw))
 
 
 def grasps_to_base(

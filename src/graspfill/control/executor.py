@@ -25,7 +25,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from graspfill.config import CellSpec, Scenario
-from graspfill.control.chain import BaseGrasp, BaseHole, extent_along_axis, grasps_to_base, hole_to_base
+from graspfill.control.chain import (
+    BaseGrasp,
+    BaseHole,
+    extent_along_axis,
+    grasps_to_base,
+    hole_to_base,
+    refine_on_cylinder,
+)
 from graspfill.control.inhand import InHandMeasurement, measure_in_hand
 from graspfill.control.plan import (
     CycleParams,
@@ -39,6 +46,7 @@ from graspfill.control.plan import (
     fingers_have_room,
     fits,
     front_side,
+    grasp_shift,
     held_cylinder,
     limit_rotation_rate,
     match_grasps_to_holes,
@@ -116,6 +124,9 @@ class ControllerConfig:
     max_in_hand_offset: float = 0.015
     reach_tolerance: float = 0.004
     """A move that ends farther than this from its target was blocked (e.g. a cartridge against the hole rim)."""
+    pick_slides: tuple[float, ...] = (-0.02, 0.02, -0.04)
+    """Where the fingers have no room at the planned pick, these shifts (metres, + towards the rear end) of the
+    pick along the cartridge are tried, in order."""
     hole_match_distance: float = 0.03
     """A re-detected hole within this distance of the old estimate replaces it."""
     max_cycles: int | None = None
@@ -547,6 +558,7 @@ class TaskController:
             placed = [
                 replace(b, opening=self.config.diameter_for(b.opening, float(b.position[2]) - top)) for b in placed
             ]
+            placed = [refine_on_cylinder(b, frame, self.T_tool_camera, b.opening, top) for b in placed]
             placed = [
                 replace(b, extent=extent_along_axis(b, frame, self.T_tool_camera, length=self._length_seen(b)))
                 for b in placed
@@ -773,33 +785,38 @@ class TaskController:
         refusal = None
         for match in matches:
             length = self.config.length_for(match.grasp.opening)
-            try:
-                planned, hand = plan_pick(
-                    match.grasp,
-                    length,
-                    self.geometry,
-                    self.params,
-                    self.cell.limits,
-                    self.P2[:3, :3],
-                    front_toward=match.hole.point,
-                )
-            except InfeasiblePlan as exc:
-                refusal = refusal or str(exc)
-                continue
-            frame = self._platform_frame
-            pick = next(s for s in planned if s.name == "pick")
-            width = next(s.width for s in planned if s.name == "open_for_pick") or match.grasp.opening
-            T_pick_tcp = tcp_from_tool(pick.target, self.geometry)
-            if frame is not None and not fingers_have_room(
-                T_pick_tcp, match.grasp.opening, width, frame, self.T_tool_camera, self.geometry
-            ):
-                continue
-            try:
-                checked = self._checked(planned)
-                checked, _ = self._followed(checked, self.robot.tool_pose(), self._joints(), None)
-                return match, checked, hand
-            except SafetyViolation as exc:
-                refusal = refusal or str(exc)
+            base = grasp_shift(length, self.geometry, self.params)
+            # The planned place along the cartridge first, then nearer its middle and further back: a neighbour
+            # lying at an angle may leave the fingers room a few centimetres along.
+            for shift in [base, *(base + d for d in self.config.pick_slides if base + d >= 0.0)]:
+                try:
+                    planned, hand = plan_pick(
+                        match.grasp,
+                        length,
+                        self.geometry,
+                        replace(self.params, grasp_shift=shift),
+                        self.cell.limits,
+                        self.P2[:3, :3],
+                        front_toward=match.hole.point,
+                    )
+                except InfeasiblePlan as exc:
+                    refusal = refusal or str(exc)
+                    break
+                frame = self._platform_frame
+                pick = next(s for s in planned if s.name == "pick")
+                width = next(s.width for s in planned if s.name == "open_for_pick") or match.grasp.opening
+                T_pick_tcp = tcp_from_tool(pick.target, self.geometry)
+                if frame is not None and not fingers_have_room(
+                    T_pick_tcp, match.grasp.opening, width, frame, self.T_tool_camera, self.geometry
+                ):
+                    continue
+                try:
+                    checked = self._checked(planned)
+                    checked, _ = self._followed(checked, self.robot.tool_pose(), self._joints(), None)
+                    return match, checked, hand
+                except SafetyViolation as exc:
+                    refusal = refusal or str(exc)
+                    break
         return refusal
 
     def _check_width(self, width: float | None, expected: float) -> str | None:

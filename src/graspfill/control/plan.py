@@ -26,7 +26,15 @@ from numpy.typing import NDArray
 from graspfill.config import CellSpec, MotionLimits
 from graspfill.control.chain import BaseGrasp, BaseHole
 from graspfill.errors import GraspfillError
-from graspfill.frames import Matrix4, invert, look_at, make_transform, rotation_angle_between, transform_to_pose
+from graspfill.frames import (
+    Matrix4,
+    invert,
+    look_at,
+    make_transform,
+    rotation_angle_between,
+    transform_points,
+    transform_to_pose,
+)
 from graspfill.interfaces import RGBDFrame
 
 DOWN = np.array([0.0, 0.0, -1.0])
@@ -524,35 +532,58 @@ def fingers_have_room(
     frame: RGBDFrame,
     T_tool_camera: Matrix4,
     geometry: GripperGeometry,
+    min_seen: int = 20,
+    max_hits: int = 3,
 ) -> bool:
-    """Whether both open fingers can go down beside the cartridge at a planned pick: in the depth image (seen
-    from above at P2), nothing where a finger lands stands higher than a third of the cartridge's height above
-    the platform. A neighbouring cartridge there would be struck by the fingertip, not grasped."""
-    T_camera_base = invert(np.asarray(frame.T_base_tool) @ T_tool_camera)
-    T_base_camera = invert(T_camera_base)
+    """Whether both open fingers can go down beside the cartridge at a planned pick: no point of the depth image
+    (seen from above at P2) lies where a finger will be, i.e. in the box beside the cartridge that the finger
+    sweeps (from `width / 2` to `width / 2 + finger_thickness` across the axis, the pad's length along it) higher
+    than a third of the cartridge's height above the platform. A neighbouring cartridge there would be struck
+    by the fingertip, not grasped.
+
+    Points, not the landing spots' pixels: the wrist camera looks at a pick obliquely, and the ray to the
+    platform beside a cartridge often meets the cartridge's own flank first, which is no obstacle. More than
+    `max_hits` points in a finger's box (depth noise makes single ones) refuse it; fewer than `min_seen` valid
+    points where its box projects (off the image, no depth) refuse it too: do not go down blind."""
+    T_pick_tcp = np.asarray(T_pick_tcp, dtype=float)
+    T_base_camera = np.asarray(frame.T_base_tool) @ np.asarray(T_tool_camera)
+    T_camera_base = invert(T_base_camera)
+    T_tcp_camera = invert(T_pick_tcp) @ T_base_camera
     axis_z = float(T_pick_tcp[2, 3])
     platform_z = axis_z - opening / 2.0  # a lying cylinder's axis is a radius above the platform
-    across = T_pick_tcp[:3, 0]
-    along = T_pick_tcp[:3, 1]
+    low = platform_z + opening / 3.0
+    high = axis_z + opening  # the fingers come down from above: anything up to this height is in their way
     h, w = frame.depth.shape
     for side in (-1.0, 1.0):
-        seen = 0
-        for c in np.linspace(width / 2, width / 2 + geometry.finger_thickness, 3):
-            for a in np.linspace(-geometry.pad_half_length, geometry.pad_half_length, 3):
-                p = T_pick_tcp[:3, 3] + side * c * across + a * along
-                cam = T_camera_base[:3, :3] @ p + T_camera_base[:3, 3]
-                if cam[2] <= 0:
-                    continue
-                u, v = np.rint(frame.intrinsics.project(cam)).astype(int)
-                d = float(frame.depth[v, u]) if (0 <= u < w and 0 <= v < h) else 0.0
-                if d <= 0:
-                    continue  # off the image or no depth: unknown
-                seen += 1
-                surface = T_base_camera[:3, :3] @ frame.intrinsics.deproject((u, v), d) + T_base_camera[:3, 3]
-                if surface[2] > platform_z + opening / 3.0:
-                    return False
-        if seen < 3:
-            return False  # too little of where this finger lands is seen: do not go down blind
+        x0, x1 = sorted((side * width / 2.0, side * (width / 2.0 + geometry.finger_thickness)))
+        y0, y1 = -geometry.pad_half_length, geometry.pad_half_length
+        corners_tcp = np.array([[x, y, 0.0, 1.0] for x in (x0, x1) for y in (y0, y1)])
+        corners = (T_pick_tcp @ corners_tcp.T).T[:, :3]
+        up = np.array([0.0, 0.0, 1.0])
+        corners = np.vstack([corners + (low - axis_z) * up, corners + (high - axis_z) * up])
+        cam = transform_points(T_camera_base, corners)
+        if np.any(cam[:, 2] <= 0):
+            return False
+        uv = frame.intrinsics.project(cam)
+        u0, v0 = np.floor(uv.min(axis=0)).astype(int)
+        u1, v1 = np.ceil(uv.max(axis=0)).astype(int)
+        u0, v0, u1, v1 = max(u0, 0), max(v0, 0), min(u1, w - 1), min(v1, h - 1)
+        if u1 < u0 or v1 < v0:
+            return False  # the finger's place is off the image
+        vv, uu = np.mgrid[v0 : v1 + 1, u0 : u1 + 1]
+        depth = frame.depth[v0 : v1 + 1, u0 : u1 + 1]
+        valid = np.isfinite(depth) & (depth > 0)
+        if int(valid.sum()) < min_seen:
+            return False
+        pts_cam = frame.intrinsics.deproject(np.column_stack([uu[valid], vv[valid]]), depth[valid])
+        pts = transform_points(T_tcp_camera, pts_cam)
+        height = transform_points(T_base_camera, pts_cam)[:, 2]
+        inside = (
+            (pts[:, 0] >= x0) & (pts[:, 0] <= x1) & (pts[:, 1] >= y0) & (pts[:, 1] <= y1)
+            & (height > low) & (height < high)
+        )  # fmt: skip
+        if int(inside.sum()) > max_hits:
+            return False
     return True
 
 

@@ -386,8 +386,8 @@ def _place_cartridges(
     keep_out: list[tuple[float, float, float, float]],
     allow_fewer: bool = False,
 ) -> list[tuple[CartridgeSpec, int, float, float, float]]:
-    """(kind spec, kind index, x, y, yaw) per cartridge: non-overlapping footprints (10 mm apart) on the
-    platform, centres in the placement area, none on a keep-out rectangle (x0, y0, x1, y1). With
+    """(kind spec, kind index, x, y, yaw) per cartridge: non-overlapping footprints (`cell.cartridge_gap_mm`
+    apart) on the platform, centres in the placement area, none on a keep-out rectangle (x0, y0, x1, y1). With
     `allow_fewer`, the best attempt is returned when not all of them fit (the board takes platform space)."""
     from shapely.geometry import Polygon, box
 
@@ -399,6 +399,7 @@ def _place_cartridges(
         py + PLATFORM_HALF[1] - 0.01,
     )
     blocked = [box(*k).buffer(0.01) for k in keep_out]
+    gap = scenario.cell.cartridge_gap_mm / 1000.0
     kinds = [(spec, k) for k, spec in enumerate(scenario.cartridges) for _ in range(spec.count)]
     best: list[tuple[CartridgeSpec, int, float, float, float]] = []
     for _attempt in range(50):
@@ -419,7 +420,7 @@ def _place_cartridges(
                     continue
                 if any(shape.intersects(b) for b in blocked):
                     continue
-                if any(shape.distance(other) < 0.01 for other in shapes):
+                if any(shape.distance(other) < gap for other in shapes):
                     continue
                 placed.append((spec, k, x, y, yaw))
                 shapes.append(shape)
