@@ -1166,7 +1166,7 @@ class TaskController:
                 out.append(replace(step, joint_move=True, joint_target=q_next))
                 q, T_prev = q_next, step.target
                 continue
-            q_next = self._follow_line(T_prev, step.target, q, held=held)
+            q_next = self._follow_line(T_prev, step.target, q, held=held, held_vs_cell=not step.held_may_touch)
             problem = self._problem_at(step, q_next, held)
             if step.transit and depth > 0:
                 # A transit may arrive on any arm configuration: the straight move's own first, then the other
@@ -1210,8 +1210,8 @@ class TaskController:
             )
         if not self._clear(q):
             return f"step '{step.name}': the arm would strike the cell at the target"
-        if held is not None and not self._clear(q, held):
-            return f"step '{step.name}': the held cartridge would strike the arm"
+        if held is not None and not self._clear(q, held, not step.held_may_touch):
+            return f"step '{step.name}': the held cartridge would strike the arm or the cell"
         if not self._within_limits(q):
             return f"step '{step.name}': a joint ends too near its limit"
         return None
@@ -1234,6 +1234,7 @@ class TaskController:
         resolution: float = 0.005,
         max_jump: float = 0.3,
         held: InHand | None = None,
+        held_vs_cell: bool = True,
     ) -> NDArray[np.float64] | None:
         """The arm configuration at the end of a straight move followed from `q`, or None when IK fails or jumps
         more than `max_jump` rad between samples `resolution` apart (a branch change), or (with `held`) the held
@@ -1248,7 +1249,7 @@ class TaskController:
             if q_next is None or float(np.abs(np.asarray(q_next) - q).max()) > max_jump:
                 return None
             q = np.asarray(q_next, dtype=float)
-            if held is not None and k % 4 == 3 and not self._clear(q, held):
+            if held is not None and k % 4 == 3 and not self._clear(q, held, held_vs_cell):
                 return None
         return q
 
@@ -1267,10 +1268,11 @@ class TaskController:
         lo, hi = np.asarray(limits, dtype=float)[:, 0], np.asarray(limits, dtype=float)[:, 1]
         return bool(np.all(q > lo + margin) and np.all(q < hi - margin))
 
-    def _clear(self, q: NDArray[np.float64], held: InHand | None = None) -> bool:
+    def _clear(self, q: NDArray[np.float64], held: InHand | None = None, held_vs_cell: bool = True) -> bool:
         """The arm at `q`, the fingers as wide as planned there, clear of the static cell, where the robot can tell
         (the simulated one can); with `held`, the cartridge as the controller believes it sits in the hand clear
-        of the arm too (a robot whose check takes no `held_cylinder` checks the arm alone)."""
+        of the arm and (unless `held_vs_cell` is False) of the cell too. A robot whose check takes no
+        `held_cylinder` checks the arm alone."""
         check = getattr(self.robot, "collision_free", None)
         if check is None:
             return True
@@ -1278,8 +1280,9 @@ class TaskController:
         if self._planned_width is not None:
             kw["gripper_width"] = self._planned_width
         if held is not None:
+            cylinder = held_cylinder(held, self.config.held_margin)
             try:
-                return bool(check(q, **kw, held_cylinder=held_cylinder(held, self.config.held_margin)))
+                return bool(check(q, **kw, held_cylinder=cylinder, held_vs_cell=held_vs_cell))
             except TypeError:
                 pass
         return bool(check(q, **kw))

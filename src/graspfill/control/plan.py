@@ -200,6 +200,9 @@ class Step:
     """The fingers enter the hole mouth on purpose (keep-out zones do not apply to the TCP on this step)."""
     transit: bool = False
     """A move between work areas whose exact path does not matter: it may go round the base (see safety.route)."""
+    held_may_touch: bool = False
+    """A held cartridge meets the static cell on purpose (going into the hole, set down on the platform): it is
+    not checked against the face and the platform on this step, only against the arm."""
     joint_move: bool = False
     """Run as a joint move (the straight line is not followable; safety.route checked the joint path)."""
     joint_target: NDArray[np.float64] | None = None
@@ -459,7 +462,13 @@ def choose_insertion_end(
 
 
 def _move(
-    name: str, T: Matrix4, speed: float, limits: MotionLimits, enters_hole: bool = False, transit: bool = False
+    name: str,
+    T: Matrix4,
+    speed: float,
+    limits: MotionLimits,
+    enters_hole: bool = False,
+    transit: bool = False,
+    held_may_touch: bool = False,
 ) -> Step:
     return Step(
         name=name,
@@ -469,6 +478,7 @@ def _move(
         acceleration=float(limits.max_tcp_acceleration),
         enters_hole=enters_hole,
         transit=transit,
+        held_may_touch=held_may_touch,
     )
 
 
@@ -516,8 +526,8 @@ def plan_pick(
     steps = [
         _move("above_pick", tool_from_tcp(T_above, geometry), fast, limits, transit=True),
         Step(name="open_for_pick", action="open", width=width),
-        _move("near_pick", tool_from_tcp(T_near, geometry), fast, limits),
-        _move("pick", tool_from_tcp(T_pick, geometry), slow, limits),
+        _move("near_pick", tool_from_tcp(T_near, geometry), fast, limits, held_may_touch=True),
+        _move("pick", tool_from_tcp(T_pick, geometry), slow, limits, held_may_touch=True),
         Step(name="close_on_cartridge", action="close"),
         _move("lift", tool_from_tcp(T_above, geometry), fast * 0.6, limits),
     ]
@@ -701,9 +711,16 @@ def insertion_steps(
     return [
         _move("in_front_of_hole", fill_tool_pose(hole, in_hand, s_front, roll), fast, limits, transit=True),
         _move("near_hole", fill_tool_pose(hole, in_hand, s_near, roll), fast * 0.6, limits),
-        _move("insert", fill_tool_pose(hole, in_hand, s_insert, roll), slow, limits),
+        _move("insert", fill_tool_pose(hole, in_hand, s_insert, roll), slow, limits, held_may_touch=True),
         Step(name="release", action="open", width=release_width, speed=params.release_speed),
-        _move("back_off", fill_tool_pose(hole, in_hand, s_insert - params.back_off, roll), slow * 2, limits),
+        # Let go in the hole: the cartridge stays there (the plan checks the sequence as if it were still held).
+        _move(
+            "back_off",
+            fill_tool_pose(hole, in_hand, s_insert - params.back_off, roll),
+            slow * 2,
+            limits,
+            held_may_touch=True,
+        ),
     ]
 
 

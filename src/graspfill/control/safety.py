@@ -83,6 +83,10 @@ def interpolate_poses(T_a: Matrix4, T_b: Matrix4, n: int) -> list[Matrix4]:
     return [make_transform(R, (1 - t) * T_a[:3, 3] + t * T_b[:3, 3]) for t, R in zip(ts, rotations, strict=True)]
 
 
+def held_radius(held: InHand) -> float:
+    return held.diameter / 2.0
+
+
 def check_poses(
     step: Step,
     poses: Sequence[Matrix4],
@@ -105,6 +109,12 @@ def check_poses(
                     raise SafetyViolation(
                         f"step '{name}': the held cartridge's {label} end at {_fmt(p)} comes within "
                         f"{base_radius * 1000:.0f} mm of the robot's base axis"
+                    )
+                # Only the insertion takes the cartridge into the face; anywhere else its ends stay in front.
+                if face is not None and not step.held_may_touch and face.depth(p) > -face.margin - held_radius(held):
+                    raise SafetyViolation(
+                        f"step '{name}': the held cartridge's {label} end at {_fmt(p)} comes within "
+                        f"{face.margin * 1000:.0f} mm of the face"
                     )
         T_tcp = T @ T_tool_tcp
         flange, tcp = T[:3, 3], T_tcp[:3, 3]

@@ -520,12 +520,14 @@ class SimRobot:
         gripper_width: float | None = None,
         held: tuple[str, Matrix4] | None = None,
         held_cylinder: tuple[float, float, Matrix4] | None = None,
+        held_vs_cell: bool = True,
     ) -> bool:
         """Whether the arm at `q` stays clear of the static world (face, platform, floor); no motion.
 
         `gripper_width` checks the fingers at that opening instead of the present one. `held_cylinder` =
         (radius, half length, T_tool_cylinder with z along its axis) is what a controller believes it holds: that
-        cylinder must stay clear of the arm other than the fingers holding it (what a transfer can strike). `held`
+        cylinder must stay clear of the arm other than the fingers holding it (what a transfer can strike) and,
+        unless `held_vs_cell` is False (going into a hole, setting it down), of the static cell. `held`
         = (body name, T_tool_body) places a simulated body rigidly in the hand instead and checks it against the
         arm and the static world: ground truth, for tests. Other loose objects are ignored: touching them is what a
         grasp does."""
@@ -573,7 +575,8 @@ class SimRobot:
             )
         if probe >= 0:
             hit &= (g[:, 0] != probe) & (g[:, 1] != probe)  # the probe is no part of the static world
-            hit |= ((g[:, 0] == probe) & arm[g[:, 1]]) | ((g[:, 1] == probe) & arm[g[:, 0]])
+            against = arm | static if held_vs_cell else arm
+            hit |= ((g[:, 0] == probe) & against[g[:, 1]]) | ((g[:, 1] == probe) & against[g[:, 0]])
         return not bool(hit.any())
 
     @property
