@@ -215,6 +215,9 @@ class CellSpec(StrictModel):
     """Where things are in the robot base frame, and the safety envelope."""
 
     platform_center: tuple[float, float, float] = (0.0, -0.30, 0.0)
+    """Centre of the platform's top surface, where the cartridges lie."""
+    platform_half: tuple[float, float] = (0.30, 0.20)
+    """Half the platform top's size along base x and y, metres."""
     face_center: tuple[float, float, float] = (0.42, 0.0, 0.20)
     """Centre of the hole grid on the face surface; the face normal points back at the robot (-x) before tilt."""
     workspace: Box = Box(min=(-0.55, -0.55, -0.05), max=(0.60, 0.55, 0.75))

@@ -54,6 +54,7 @@ from graspfill.control.plan import (
     plan_pick,
     platform_view_pose,
     push_steps,
+    seen_cartridges,
     suppress_duplicate_grasps,
     tcp_from_tool,
     transfer_and_fill_steps,
@@ -69,7 +70,7 @@ from graspfill.control.safety import (
     route,
 )
 from graspfill.errors import GraspfillError, InputError, LocalizationError, SafetyViolation, UnreachableError
-from graspfill.frames import Matrix4, rotation_angle_between
+from graspfill.frames import Matrix4, make_transform, rotation_angle_between
 from graspfill.interfaces import (
     Camera,
     GraspDetector,
@@ -335,6 +336,9 @@ class TaskController:
         self.P2 = platform_view_pose(cell, self.T_tool_camera)
         self._compute = 0.0
         self._last_clearance: Matrix4 | None = None
+        self._obstacles: list[tuple[float, float, Matrix4]] = []
+        self._last_grasps: list[BaseGrasp] = []
+        """The other cartridges seen on the platform (for the arm's collision check at the pick)."""
         self._p3: Matrix4 | None = None
         self._roll_hint: float | None = None
         self._planned_width: float | None = None
@@ -440,17 +444,23 @@ class TaskController:
             return False
         q0 = np.asarray(self.robot.joint_positions(), dtype=float)
         q1 = ik(step.target, q0)
-        if q1 is None:
-            return False
-        q1 = np.asarray(q1, dtype=float)
-        # Straight in joint space, else the base first with the arm's shape frozen (out of the face view the
-        # straight joint path swings the wrist into the face).
-        q_turn = q0.copy()
-        q_turn[0] = q1[0]
-        for path in ([q1], [q_turn, q1]):
-            if all(self._joint_move_ok(step, a, b, self._held) for a, b in zip([q0, *path[:-1]], path, strict=True)):
+        # The nearest arm configuration first, then the robot's other IK branches (where it lists them).
+        targets = [np.asarray(q1, dtype=float)] if q1 is not None else []
+        targets += [b for b in self._branches(step.target, q0) if not targets or np.abs(b - targets[0]).max() > 1e-3]
+        path: list[NDArray[np.float64]] | None = None
+        for q1 in targets:
+            # Straight in joint space, else the base first with the arm's shape frozen (out of the face view the
+            # straight joint path swings the wrist into the face).
+            q_turn = q0.copy()
+            q_turn[0] = q1[0]
+            for candidate in ([q1], [q_turn, q1]):
+                starts = [q0, *candidate[:-1]]
+                if all(self._joint_move_ok(step, a, b, self._held) for a, b in zip(starts, candidate, strict=True)):
+                    path = candidate
+                    break
+            if path is not None:
                 break
-        else:
+        if path is None:
             return False
         limits = self.cell.limits
         speed = min(limits.max_joint_speed, self.params.max_rotation_rate)
@@ -563,9 +573,20 @@ class TaskController:
                 replace(b, extent=extent_along_axis(b, frame, self.T_tool_camera, length=self._length_seen(b)))
                 for b in placed
             ]
-            return suppress_duplicate_grasps(placed, axis_reach=max(s[1] for s in self._sizes()) / 2 + 0.02)
+            kept = suppress_duplicate_grasps(placed, axis_reach=max(s[1] for s in self._sizes()) / 2 + 0.02)
+            self._last_grasps = kept
+            return kept
 
         return self._timed(work)
+
+    def _platform_slab(self) -> tuple[NDArray[np.float64], Matrix4]:
+        """The space over the platform up to its loads' top (plus 3 cm), with 2 cm round it: the upper arm and
+        forearm keep out of it, since cartridges the camera has not seen may lie anywhere there."""
+        thickest = max((s[0] for s in self.config.cartridge_sizes), default=0.05)
+        hz = (thickest + 0.03) / 2.0
+        hx, hy = self.cell.platform_half
+        centre = np.asarray(self.cell.platform_center, dtype=float) + np.array([0.0, 0.0, hz])
+        return np.array([hx + 0.02, hy + 0.02, hz]), make_transform(None, centre)
 
     def _length_seen(self, grasp: BaseGrasp) -> float | None:
         """The length of the cartridge kind this grasp's diameter belongs to, when the cell's kinds are known."""
@@ -783,7 +804,10 @@ class TaskController:
         the safety check: (match, checked steps, planned in-hand pose); else the first refusal's reason, or None
         when no cartridge has room for the fingers."""
         refusal = None
+        seen = self._last_grasps
         for match in matches:
+            top = float(self.cell.platform_center[2])
+            self._obstacles = seen_cartridges(seen, match.grasp, self.config.length_for, top)
             length = self.config.length_for(match.grasp.opening)
             base = grasp_shift(length, self.geometry, self.params)
             # The planned place along the cartridge first, then nearer its middle and further back: a neighbour
@@ -1280,12 +1304,14 @@ class TaskController:
         if self._planned_width is not None:
             kw["gripper_width"] = self._planned_width
         if held is not None:
-            cylinder = held_cylinder(held, self.config.held_margin)
-            try:
-                return bool(check(q, **kw, held_cylinder=cylinder, held_vs_cell=held_vs_cell))
-            except TypeError:
-                pass
-        return bool(check(q, **kw))
+            kw.update(held_cylinder=held_cylinder(held, self.config.held_margin), held_vs_cell=held_vs_cell)
+        if self._obstacles:
+            kw["obstacles"] = self._obstacles
+        kw["upper_arm_keep_out"] = self._platform_slab()
+        try:
+            return bool(check(q, **kw))
+        except TypeError:  # a robot that checks the arm against the cell only
+            return bool(check(q, **{k: v for k, v in kw.items() if k == "gripper_width"}))
 
     def _joint_move_ok(
         self, step: Step, q_from: NDArray[np.float64], q_to: NDArray[np.float64], held: InHand | None

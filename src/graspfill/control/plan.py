@@ -16,7 +16,7 @@ hole axis) -> insert -> release -> back off -> close -> push to depth -> retract
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
@@ -533,6 +533,39 @@ def plan_pick(
     ]
     hand = nominal_in_hand(grasp.opening, length, geometry, flip=geometry.short_side < 0, shift=shift)
     return steps, hand
+
+
+def seen_cartridges(
+    grasps: Sequence[BaseGrasp],
+    target: BaseGrasp,
+    length_for: Callable[[float], float],
+    platform_z: float,
+    limit: int = 8,
+) -> list[tuple[float, float, Matrix4]]:
+    """The other cartridges seen on the platform as cylinders (radius, half length, T_base_cylinder with z along
+    the axis) for a robot's collision check, nearest the target first: from each grasp's diameter, its measured
+    extent along the axis (else its kind's length about the grasp) and the platform height. A grasp on the
+    target cartridge itself (its centre within a radius of the target's axis line) is left out."""
+    out = []
+    for g in grasps:
+        offset = np.asarray(g.position, dtype=float) - np.asarray(target.position, dtype=float)
+        along = float(np.dot(offset[:2], target.axis_direction[:2]))
+        across = abs(float(np.dot(offset[:2], target.opening_direction[:2])))
+        if g is target or (across < target.opening / 2.0 and abs(along) < length_for(target.opening) / 2.0):
+            continue
+        r = g.opening / 2.0
+        if g.extent is not None:
+            back, forward = g.extent
+            centre = np.asarray(g.position, dtype=float) + g.axis_direction * (forward - back) / 2.0
+            half = (back + forward) / 2.0
+        else:
+            centre, half = np.asarray(g.position, dtype=float).copy(), length_for(g.opening) / 2.0
+        centre[2] = platform_z + r
+        z = g.axis_direction
+        x = np.array([0.0, 0.0, 1.0])
+        out.append((r, half, make_transform(np.column_stack([x, np.cross(z, x), z]), centre)))
+    out.sort(key=lambda c: float(np.linalg.norm(c[2][:2, 3] - np.asarray(target.position)[:2])))
+    return out[:limit]
 
 
 def fingers_have_room(

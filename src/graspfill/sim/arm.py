@@ -350,22 +350,39 @@ def _add_actuators(spec: mujoco.MjSpec) -> tuple[list[str], list[str]]:
 
 HELD_PROBE = "held_probe"
 """A mocap cylinder that never collides in the physics (contype 0) and is invisible: `SimRobot.collision_free`
-sizes and places it where the controller believes a held cartridge is, and asks what it would strike."""
+sizes and places it where the controller believes a held cartridge is, and asks what it would strike. The
+obstacle probes do the same for cartridges the controller has seen lying on the platform."""
+
+
+OBSTACLE_PROBES = 8
+"""How many seen obstacles (cylinders a controller found in its images) one collision query can hold."""
+
+
+UPPER_ARM_BODIES = ("ur3_link1", "ur3_link2", "ur3_link3")
+"""Shoulder, upper arm and forearm: the links that must stay high over the platform (the wrist and the hand
+go down to pick)."""
+SLAB_PROBE = "slab_probe"
+"""A box probe for a space the arm's upper links must keep out of (over the platform, below its loads' top)."""
+
+
+def obstacle_probe(k: int) -> str:
+    return f"obstacle_probe_{k}"
 
 
 def _add_held_probe(spec: mujoco.MjSpec) -> None:
     # At the base (inside the base link), not far away: a distant body would grow the model's extent, and the
     # renderer's near and far planes scale with it.
-    body = spec.worldbody.add_body(name=HELD_PROBE, mocap=True, pos=[0.0, 0.0, 0.05])
-    body.add_geom(
-        name=HELD_PROBE,
-        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-        size=[0.01, 0.01, 0.0],
-        contype=0,
-        conaffinity=0,
-        group=5,
-        rgba=[0.0, 0.0, 0.0, 0.0],
-    )
+    for name in (HELD_PROBE, SLAB_PROBE, *(obstacle_probe(k) for k in range(OBSTACLE_PROBES))):
+        body = spec.worldbody.add_body(name=name, mocap=True, pos=[0.0, 0.0, 0.05])
+        body.add_geom(
+            name=name,
+            type=mujoco.mjtGeom.mjGEOM_BOX if name == SLAB_PROBE else mujoco.mjtGeom.mjGEOM_CYLINDER,
+            size=[0.01, 0.01, 0.01],
+            contype=0,
+            conaffinity=0,
+            group=5,
+            rgba=[0.0, 0.0, 0.0, 0.0],
+        )
 
 
 def add_arm(spec: mujoco.MjSpec, *, scenario: Scenario, rng: np.random.Generator) -> ArmInfo:

@@ -14,7 +14,7 @@ whole profile is slowed uniformly until it does not. Only then does physics run.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -30,10 +30,14 @@ from graspfill.sim.arm import (
     GRIPPER_SPEED_RANGE,
     GRIPPER_STROKE,
     HELD_PROBE,
+    OBSTACLE_PROBES,
+    SLAB_PROBE,
+    UPPER_ARM_BODIES,
     UR3_A,
     UR3_ALPHA,
     UR3_D,
     ArmInfo,
+    obstacle_probe,
 )
 
 CONTROL_DT = 0.01
@@ -118,31 +122,28 @@ def _quat_of(R: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 @contextmanager
-def _probe_sized(model: mujoco.MjModel, probe: int, cylinder: tuple[float, float, Matrix4] | None) -> Iterator[None]:
-    """Give the probe geom the held cylinder's size and let it collide, for one collision query only: the model
-    is the physics' too, where the probe must stay inert. The body's contype/conaffinity (the broad phase's
-    filter) must be switched with the geom's."""
-    if probe < 0 or cylinder is None:
-        yield
-        return
-    body = int(model.geom_bodyid[probe])
-    saved = (model.geom_size[probe].copy(), float(model.geom_rbound[probe]), model.geom_aabb[probe].copy())
-    r, h = float(cylinder[0]), float(cylinder[1])
-    model.geom_size[probe] = [r, h, 0.0]
-    model.geom_rbound[probe] = float(np.hypot(r, h))
-    model.geom_aabb[probe] = [0.0, 0.0, 0.0, r, r, h]  # centre, then half extents in the geom frame
-    for flags in (model.geom_contype, model.geom_conaffinity):
-        flags[probe] = 1
-    for flags in (model.body_contype, model.body_conaffinity):
-        flags[body] = 1
+def _probes_sized(model: mujoco.MjModel, probes: list[tuple[int, NDArray[np.float64]]]) -> Iterator[None]:
+    """Give probe geoms (id, half extents x, y, z: a cylinder's are its radius twice and half length) their
+    sizes and let them collide, for one collision query only: the model is the physics' too, where the probes
+    must stay inert. The body's contype and conaffinity (the broad phase's filter) are switched with the geom's."""
+    saved = []
+    for gid, half in probes:
+        body = int(model.geom_bodyid[gid])
+        size, aabb = model.geom_size[gid].copy(), model.geom_aabb[gid].copy()
+        saved.append((gid, body, size, float(model.geom_rbound[gid]), aabb))
+        is_box = model.geom_type[gid] == mujoco.mjtGeom.mjGEOM_BOX
+        model.geom_size[gid] = half if is_box else [half[0], half[2], 0.0]
+        model.geom_rbound[gid] = float(np.linalg.norm(half))
+        model.geom_aabb[gid] = [0.0, 0.0, 0.0, *half]  # centre, then half extents in the geom frame
+        model.geom_contype[gid] = model.geom_conaffinity[gid] = 1
+        model.body_contype[body] = model.body_conaffinity[body] = 1
     try:
         yield
     finally:
-        model.geom_size[probe], model.geom_rbound[probe], model.geom_aabb[probe] = saved
-        for flags in (model.geom_contype, model.geom_conaffinity):
-            flags[probe] = 0
-        for flags in (model.body_contype, model.body_conaffinity):
-            flags[body] = 0
+        for gid, body, size, rbound, aabb in saved:
+            model.geom_size[gid], model.geom_rbound[gid], model.geom_aabb[gid] = size, rbound, aabb
+            model.geom_contype[gid] = model.geom_conaffinity[gid] = 0
+            model.body_contype[body] = model.body_conaffinity[body] = 0
 
 
 class SimStepper:
@@ -521,6 +522,8 @@ class SimRobot:
         held: tuple[str, Matrix4] | None = None,
         held_cylinder: tuple[float, float, Matrix4] | None = None,
         held_vs_cell: bool = True,
+        obstacles: Sequence[tuple[float, float, Matrix4]] = (),
+        upper_arm_keep_out: tuple[NDArray[np.float64], Matrix4] | None = None,
     ) -> bool:
         """Whether the arm at `q` stays clear of the static world (face, platform, floor); no motion.
 
@@ -529,8 +532,12 @@ class SimRobot:
         cylinder must stay clear of the arm other than the fingers holding it (what a transfer can strike) and,
         unless `held_vs_cell` is False (going into a hole, setting it down), of the static cell. `held`
         = (body name, T_tool_body) places a simulated body rigidly in the hand instead and checks it against the
-        arm and the static world: ground truth, for tests. Other loose objects are ignored: touching them is what a
-        grasp does."""
+        arm and the static world: ground truth, for tests. `obstacles` = (radius, half length, T_base_cylinder)
+        each are things the controller has seen (cartridges lying on the platform): the arm other than the fingers
+        must stay clear of them. Loose objects themselves are ignored: the controller cannot know them but by
+        seeing them, and touching them with the fingers is what a grasp does. `upper_arm_keep_out` = (half
+        extents, T_base_box) is a box the upper arm and forearm must stay out of (over the platform, up to its
+        loads' top: where cartridges out of the camera's view may lie)."""
         st = self.stepper
         m, d = st.model, self._ik.data
         d.qpos[:] = st.data.qpos
@@ -549,41 +556,56 @@ class SimRobot:
             d.qpos[adr : adr + 3] = T[:3, 3]
             d.qpos[adr + 3 : adr + 7] = _quat_of(T[:3, :3])
             held_body = body.id
-        probe = -1
+        # Probes: (geom id, half extents, base-frame pose, what they must not touch).
+        arm = robot_arm = st.robot_geom & ~st.finger_geom
+        upper = np.isin(m.geom_bodyid, [m.body(n).id for n in UPPER_ARM_BODIES])
+        probes: list[tuple[int, NDArray[np.float64], Matrix4, NDArray[np.bool_]]] = []
+
+        def cylinder(r: float, h: float) -> NDArray[np.float64]:
+            if not (r > 0 and h > 0):
+                raise InputError(f"a probe cylinder needs a positive radius and half length, not {r}, {h}")
+            return np.array([r, r, h])
+
         if held_cylinder is not None:
-            radius, half_length, T_tool_cyl = held_cylinder
-            if not (radius > 0 and half_length > 0):
-                raise InputError(f"held cylinder needs a positive radius and half length, got {radius}, {half_length}")
-            probe = self._probe_geom
-            T = T_tool @ np.asarray(T_tool_cyl, dtype=float)
-            mocap = m.body_mocapid[m.geom_bodyid[probe]]
+            r, h, T_tool_cyl = held_cylinder
+            against = robot_arm | st.static_geom if held_vs_cell else robot_arm
+            probes.append((self._probe_id(HELD_PROBE), cylinder(r, h), T_tool @ np.asarray(T_tool_cyl, float), against))
+        seen = list(obstacles or ())
+        if len(seen) > OBSTACLE_PROBES:
+            raise InputError(f"at most {OBSTACLE_PROBES} obstacles per collision query, got {len(seen)}")
+        for k, (r, h, T_base_cyl) in enumerate(seen):
+            probes.append((self._probe_id(obstacle_probe(k)), cylinder(r, h), np.asarray(T_base_cyl, float), arm))
+        if upper_arm_keep_out is not None:
+            half, T_base_box = upper_arm_keep_out
+            probes.append((self._probe_id(SLAB_PROBE), np.asarray(half, float), np.asarray(T_base_box, float), upper))
+        for gid, _half, T, _against in probes:
+            mocap = m.body_mocapid[m.geom_bodyid[gid]]
             d.mocap_pos[mocap] = T[:3, 3]
             d.mocap_quat[mocap] = _quat_of(T[:3, :3])
         mujoco.mj_kinematics(m, d)
-        with _probe_sized(m, probe, held_cylinder):
+        with _probes_sized(m, [(gid, half) for gid, half, _T, _against in probes]):
             mujoco.mj_collision(m, d)
         if d.ncon == 0:
             return True
         g = d.contact.geom[: d.ncon]
         robot, static = st.robot_geom, st.static_geom
         hit = (robot[g[:, 0]] & static[g[:, 1]]) | (robot[g[:, 1]] & static[g[:, 0]])
-        arm = robot & ~st.finger_geom
         if held_body >= 0:
             is_held = m.geom_bodyid[g] == held_body
             hit |= (is_held[:, 0] & (arm[g[:, 1]] | static[g[:, 1]])) | (
                 is_held[:, 1] & (arm[g[:, 0]] | static[g[:, 0]])
             )
-        if probe >= 0:
-            hit &= (g[:, 0] != probe) & (g[:, 1] != probe)  # the probe is no part of the static world
-            against = arm | static if held_vs_cell else arm
-            hit |= ((g[:, 0] == probe) & against[g[:, 1]]) | ((g[:, 1] == probe) & against[g[:, 0]])
+        if probes:
+            ids = np.array([gid for gid, *_rest in probes])
+            hit &= ~np.isin(g, ids).any(axis=1)  # probes are no part of the static world
+            for gid, _half, _T, against in probes:
+                hit |= ((g[:, 0] == gid) & against[g[:, 1]]) | ((g[:, 1] == gid) & against[g[:, 0]])
         return not bool(hit.any())
 
-    @property
-    def _probe_geom(self) -> int:
-        gid = mujoco.mj_name2id(self.stepper.model, mujoco.mjtObj.mjOBJ_GEOM, HELD_PROBE)
+    def _probe_id(self, name: str) -> int:
+        gid = mujoco.mj_name2id(self.stepper.model, mujoco.mjtObj.mjOBJ_GEOM, name)
         if gid < 0:
-            raise InputError("this cell has no held-object probe (built by an older graspfill.sim.arm)")
+            raise InputError(f"this cell has no probe {name!r} (built by an older graspfill.sim.arm)")
         return int(gid)
 
     def joint_path_clear(

@@ -34,7 +34,7 @@ from graspfill.sim.truth import CartridgeTruth, CellTruth, HoleTruth
 VIEWPOINT_CAMERA = "viewpoint"
 """A world camera that `graspfill.sim.camera` moves to any requested pose before rendering."""
 
-PLATFORM_HALF = (0.30, 0.20)
+PLATFORM_HALF = (0.30, 0.20)  # CellSpec.platform_half's default (the grasp data generator uses it)
 """Half size (x, y) of the platform table top, metres."""
 PLACEMENT_HALF = (0.14, 0.11)
 """Half size (x, y) of the area cartridge centres are drawn from; keeps them within the UR3's reach."""
@@ -392,12 +392,8 @@ def _place_cartridges(
     from shapely.geometry import Polygon, box
 
     px, py = scenario.cell.platform_center[:2]
-    platform = box(
-        px - PLATFORM_HALF[0] + 0.01,
-        py - PLATFORM_HALF[1] + 0.01,
-        px + PLATFORM_HALF[0] - 0.01,
-        py + PLATFORM_HALF[1] - 0.01,
-    )
+    hx, hy = scenario.cell.platform_half
+    platform = box(px - hx + 0.01, py - hy + 0.01, px + hx - 0.01, py + hy - 0.01)
     blocked = [box(*k).buffer(0.01) for k in keep_out]
     gap = scenario.cell.cartridge_gap_mm / 1000.0
     kinds = [(spec, k) for k, spec in enumerate(scenario.cartridges) for _ in range(spec.count)]
@@ -515,7 +511,8 @@ def build_cell(scenario: Scenario, seed: int, *, with_arm: bool = True, calibrat
     px, py = cell.platform_center[:2]
     table_h = (top - floor_z) / 2.0
     platform = world.add_body(name="platform", pos=[px, py, top - table_h])
-    _static_box(platform, "platform_top", [0, 0, 0], [PLATFORM_HALF[0], PLATFORM_HALF[1], table_h], "platform")
+    half = cell.platform_half
+    _static_box(platform, "platform_top", [0, 0, 0], [half[0], half[1], table_h], "platform")
 
     # Face and holes.
     T_world_face = _face_frame(scenario, tilt)
