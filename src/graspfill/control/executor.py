@@ -604,9 +604,10 @@ class TaskController:
             self.face = FacePlane.from_holes([h.point for h in holes], [h.axis for h in holes])
         return holes
 
-    def detect_grasps(self) -> list[BaseGrasp]:
-        """Move to P2, look at the platform, return one grasp per cartridge, best first."""
-        self._route_to("platform_view_P2", self.P2)
+    def detect_grasps(self, view: Matrix4 | None = None) -> list[BaseGrasp]:
+        """Move to P2 (or another platform `view`), look at the platform, return one grasp per cartridge, best
+        first."""
+        self._route_to("platform_view_P2", self.P2 if view is None else view)
         self._platform_frame = self.camera.capture()
         return self.grasps_from_frame(self._platform_frame)
 
@@ -754,22 +755,9 @@ class TaskController:
         failures: list[str] = []
         for attempt in range(cfg.max_grasp_attempts):
             outcome.grasp_retries = attempt
-            grasps = self.detect_grasps()
-            if not grasps:
-                outcome.reason = "no grasp detected on the platform"
-                return
-            matches = self._timed(
-                lambda g=grasps: match_grasps_to_holes(g, holes, self.params, self.geometry, sorted(unavailable))
-            )
-            if not matches:
-                outcome.reason = "no detected cartridge fits a free hole"
-                return
-            choice = self._choose_pick(matches)
+            choice, why = self._find_pick(holes, unavailable)
             if choice is None:
-                outcome.reason = "no detected cartridge leaves room for the fingers beside it"
-                return
-            if isinstance(choice, str):
-                outcome.reason = f"pick refused before moving: {choice}"
+                outcome.reason = why
                 return
             match, pick, planned_hand = choice
             outcome.hole_index, outcome.expected_diameter = match.hole_index, match.grasp.opening
@@ -798,6 +786,50 @@ class TaskController:
             failures.append(problem)
             self._put_back(pick)
         outcome.reason = f"grasp failed {cfg.max_grasp_attempts} times: " + "; ".join(failures)
+
+    def platform_views(self) -> list[Matrix4]:
+        """P2, then views over the platform's four quarters (the 0.3 m view covers part of the platform only)."""
+        hx, hy = (float(v) / 2.0 for v in self.cell.platform_half)
+        views = [self.P2]
+        for dx, dy in ((-hx, -hy), (hx, -hy), (-hx, hy), (hx, hy)):
+            V = self.P2.copy()
+            V[:2, 3] += (dx, dy)
+            views.append(V)
+        return views
+
+    def _find_pick(
+        self, holes: list[BaseHole], unavailable: set[int]
+    ) -> tuple[tuple[Match, list[Step], InHand] | None, str]:
+        """Look at the platform from P2 and, while nothing there can be picked, from the other platform views:
+        the first pick that fits a free hole, leaves the fingers room and passes the checks, or why none did
+        (the reason from P2 when no view did better)."""
+        reasons: list[str] = []
+        for k, view in enumerate(self.platform_views()):
+            try:
+                grasps = self.detect_grasps(view)
+            except SafetyViolation as exc:  # a view the arm cannot reach safely from here: the next one
+                reasons.append(f"view {k} refused: {exc}")
+                continue
+            if not grasps:
+                reasons.append("no grasp detected on the platform")
+                continue
+            matches = self._timed(
+                lambda g=grasps: match_grasps_to_holes(g, holes, self.params, self.geometry, sorted(unavailable))
+            )
+            if not matches:
+                reasons.append("no detected cartridge fits a free hole")
+                continue
+            choice = self._choose_pick(matches)
+            if choice is None:
+                reasons.append("no detected cartridge leaves room for the fingers beside it")
+            elif isinstance(choice, str):
+                reasons.append(f"pick refused before moving: {choice}")
+            else:
+                return choice, ""
+        n = len(reasons)
+        return None, (reasons[0] if reasons else "no platform view") + (
+            f" (and in {n - 1} other views)" if n > 1 else ""
+        )
 
     def _choose_pick(self, matches: Sequence[Match]) -> tuple[Match, list[Step], InHand] | str | None:
         """The best match whose planned pick leaves the fingers room (seen in the last platform frame) and passes

@@ -1,0 +1,54 @@
+"""The paper's Fig. 10 for the shipped grasp models: validation rectangle-metric accuracy and training and
+validation loss per epoch, read from each model's card (the training log `graspfill grasp train` wrote).
+
+    .venv/bin/python scripts/plot_training_curves.py models/explosive-simam-grcnn models/explosive-grcnn \
+        models/explosive-cbam-grcnn --out docs/results/grasp_training_curves.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from graspfill._runtime import configure
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("models", nargs="+", type=Path, help="model folders with card.json")
+    parser.add_argument("--out", type=Path, required=True, help="PNG to write")
+    args = parser.parse_args(argv)
+    configure()  # MPLCONFIGDIR and the Agg backend before matplotlib loads
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(11, 3.6))
+    acc, loss = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
+    for folder in args.models:
+        card_path = folder / "card.json"
+        if not card_path.is_file():
+            raise SystemExit(f"{card_path} is missing: ship the model first (scripts/ship_models.py)")
+        card = json.loads(card_path.read_text(encoding="utf-8"))
+        log = (card.get("training") or {}).get("log") or []
+        if not log:
+            raise SystemExit(f"{card_path} has no training log")
+        name = str(card.get("arch", folder.name))
+        epochs = [row["epoch"] for row in log]
+        (line,) = acc.plot(epochs, [row["iou_accuracy"] for row in log], marker="o", label=name)
+        loss.plot(epochs, [row["val_loss"] for row in log], marker="o", color=line.get_color(), label=f"{name} val")
+        loss.plot(epochs, [row["train_loss"] for row in log], ls="--", color=line.get_color(), label=f"{name} train")
+    acc.set(xlabel="epoch", ylabel="validation rectangle-metric accuracy", ylim=(0, 1))
+    loss.set(xlabel="epoch", ylabel="loss", yscale="log")
+    acc.legend(fontsize=8)
+    loss.legend(fontsize=7, ncol=2)
+    acc.grid(alpha=0.3)
+    loss.grid(alpha=0.3)
+    fig.suptitle("Grasp networks on the synthetic explosive set (same data, budget and seed)")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.out, dpi=100, bbox_inches="tight")
+    print(args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
