@@ -125,9 +125,10 @@ class ControllerConfig:
     max_in_hand_offset: float = 0.015
     reach_tolerance: float = 0.004
     """A move that ends farther than this from its target was blocked (e.g. a cartridge against the hole rim)."""
-    pick_slides: tuple[float, ...] = (-0.02, 0.02, -0.04)
+    pick_slides: tuple[float, ...] = (0.02, -0.02, 0.04)
     """Where the fingers have no room at the planned pick, these shifts (metres, + towards the rear end) of the
-    pick along the cartridge are tried, in order."""
+    pick along the cartridge are tried, in order. Not more than 2 cm towards the middle: a field cartridge
+    held 4 cm nearer its middle went in 87 mm before the release and tipped out of line when let go."""
     hole_match_distance: float = 0.03
     """A re-detected hole within this distance of the old estimate replaces it."""
     max_cycles: int | None = None
@@ -826,10 +827,10 @@ class TaskController:
                 reasons.append(f"pick refused before moving: {choice}")
             else:
                 return choice, ""
-        n = len(reasons)
-        return None, (reasons[0] if reasons else "no platform view") + (
-            f" (and in {n - 1} other views)" if n > 1 else ""
-        )
+        if not reasons:
+            return None, "no platform view"
+        more = f" (nor in {len(reasons) - 1} other views)" if len(reasons) > 1 else ""
+        return None, reasons[0] + more
 
     def _choose_pick(self, matches: Sequence[Match]) -> tuple[Match, list[Step], InHand] | str | None:
         """The best match whose planned pick leaves the fingers room (seen in the last platform frame) and passes

@@ -561,6 +561,7 @@ def seen_cartridges(
         else:
             centre, half = np.asarray(g.position, dtype=float).copy(), length_for(g.opening) / 2.0
         centre[2] = platform_z + r
+        r, half = max(r, 0.002), max(half, 0.01)  # a sliver of a detection still marks something there
         z = g.axis_direction
         x = np.array([0.0, 0.0, 1.0])
         out.append((r, half, make_transform(np.column_stack([x, np.cross(z, x), z]), centre)))
