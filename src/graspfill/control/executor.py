@@ -1054,7 +1054,11 @@ class TaskController:
             try:
                 self._execute(steps[:release], check_reached=("insert",))
             except _Blocked as exc:
-                back = self._move_step("back_out", steps[0].target, self.cell.limits.approach_speed * 2)
+                # Out along the axis from a blocked insertion: the cartridge starts in the hole mouth.
+                back = replace(
+                    self._move_step("back_out", steps[0].target, self.cell.limits.approach_speed * 2),
+                    held_may_touch=True,
+                )
                 self._go([back, self._move_step("clearance_P3", self._clearance())])
                 self._last_clearance = None
                 if attempt + 1 >= cfg.max_insert_attempts:
