@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -244,3 +245,33 @@ def test_geometry_from_an_arm_description_puts_the_camera_side_long() -> None:
     assert ControllerConfig.for_scenario(scenario, geometry=arm).geometry.hand_ahead == pytest.approx(0.09)
     with pytest.raises(InputError, match="pass the arm"):
         ControllerConfig.for_scenario(scenario, geometry=fingers)
+
+
+def test_the_hand_reach_grows_with_the_cartridge_tilt_in_the_grip() -> None:
+    from graspfill.control.plan import hand_reach_along_cartridge
+
+    square = nominal_in_hand(0.032, 0.2, GEOMETRY)
+    assert hand_reach_along_cartridge(square, GEOMETRY) == pytest.approx(GEOMETRY.reach(1.0))
+    # Its front end pitched 3 deg towards the flange: the flange corner 0.16 m up comes forward by 0.16 sin 3 deg.
+    tilted = replace(square, T_tool_cartridge=square.T_tool_cartridge @ make_transform(rot_x_deg(-3.0)))
+    grown = hand_reach_along_cartridge(tilted, GEOMETRY)
+    assert grown == pytest.approx(GEOMETRY.reach(1.0) * np.cos(np.deg2rad(3)) + 0.16 * np.sin(np.deg2rad(3)), abs=1e-4)
+
+
+def rot_x_deg(deg: float) -> np.ndarray:
+    c, s = np.cos(np.deg2rad(deg)), np.sin(np.deg2rad(deg))
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def test_other_cartridges_seen_become_obstacles_and_the_target_does_not() -> None:
+    from graspfill.control.plan import seen_cartridges
+
+    target = BaseGrasp(np.array([0.0, -0.3, 0.032]), 0.0, 0.032, 0.9, 0.3, extent=(0.05, 0.15))
+    same = BaseGrasp(np.array([0.0, -0.24, 0.032]), 0.0, 0.032, 0.8, 0.3)  # further along the same cartridge
+    other = BaseGrasp(np.array([0.1, -0.3, 0.032]), 0.0, 0.032, 0.7, 0.3, extent=(0.1, 0.1))
+    cylinders = seen_cartridges([target, same, other], target, lambda d: 0.2, 0.0)
+    assert len(cylinders) == 1
+    radius, half, T = cylinders[0]
+    assert radius == pytest.approx(0.016) and half == pytest.approx(0.1)
+    np.testing.assert_allclose(T[:3, 3], [0.1, -0.3, 0.016], atol=1e-12)
+    np.testing.assert_allclose(T[:3, 2], other.axis_direction, atol=1e-12)  # cylinder z along the cartridge

@@ -179,3 +179,18 @@ def test_a_held_cylinder_is_checked_against_the_arm_and_the_model_is_left_as_it_
     assert before[1:] == after[1:] == (0, 0)
     with pytest.raises(InputError, match="positive radius"):
         robot.collision_free(q, held_cylinder=(0.0, 0.10, held))
+
+
+def test_seen_obstacles_and_the_platform_box_are_checked_against_the_arm() -> None:
+    cell, robot, _ = _cell_robot()
+    q = robot.joint_positions()
+    link3 = cell.data.xpos[cell.model.body("ur3_link3").id]
+    on_link3 = make_transform(np.eye(3), link3)
+    assert robot.collision_free(q, obstacles=[(0.016, 0.1, make_transform(np.eye(3), (0.0, -0.3, 0.016)))])
+    assert not robot.collision_free(q, obstacles=[(0.02, 0.1, on_link3)])
+    assert not robot.collision_free(q, upper_arm_keep_out=(np.array([0.05, 0.05, 0.05]), on_link3))
+    assert robot.collision_free(
+        q, upper_arm_keep_out=(np.array([0.05, 0.05, 0.02]), make_transform(None, (0, -0.3, 0.02)))
+    )
+    with pytest.raises(InputError, match="at most"):
+        robot.collision_free(q, obstacles=[(0.01, 0.01, on_link3)] * 9)
