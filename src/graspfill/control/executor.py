@@ -372,6 +372,7 @@ class TaskController:
         start: Matrix4 | None = None,
         held: InHand | str | None = "now",
         allow_joint_moves: bool | None = None,
+        q_start: NDArray[np.float64] | None = None,
     ) -> list[Step]:
         """Slow rotation-heavy moves and safety-check the steps from the current pose (or `start`, with `held` in
         the hand), before any motion."""
@@ -386,6 +387,7 @@ class TaskController:
             face=self.face,
             held=self._held if isinstance(held, str) else held,
             allow_joint_moves=(not self._holding) if allow_joint_moves is None else allow_joint_moves,
+            q_start=q_start,
         )
         self._compute += time.perf_counter() - t0
         return out
@@ -1132,7 +1134,7 @@ class TaskController:
                         lambda r=push_roll, p=params, c=chosen: push_steps(hole, c, self.geometry, p, limits, roll=r)
                     )
                     try:
-                        checked = self._checked(push, start=T_end, held=None, allow_joint_moves=True)
+                        checked = self._checked(push, start=T_end, held=None, allow_joint_moves=True, q_start=q_end)
                         checked, _ = self._followed(checked, T_end, q_end, None)
                     except SafetyViolation as exc:
                         error = error or exc

@@ -273,9 +273,11 @@ def route(
     face: FacePlane | None = None,
     held: InHand | None = None,
     allow_joint_moves: bool = True,
+    q_start: NDArray[np.float64] | None = None,
 ) -> list[Step]:
     """Like `check_steps`, but a `transit` move that fails is tried as a joint move (when allowed and the robot
-    has kinematics: `joint_path_clear`), then through a detour (`detour_candidates`),
+    has kinematics: `joint_path_clear`, from `q_start` when the arm's configuration at `T_start` is known and
+    the move is the first), then through a detour (`detour_candidates`),
     inserted as a step named `<name>_via`. Moves that would turn faster than `max_rotation_rate` are slowed
     first. Returns the steps to run; raises SafetyViolation when no way passes."""
 
@@ -284,6 +286,7 @@ def route(
 
     out: list[Step] = []
     T_prev = np.asarray(T_start, dtype=float)
+    q_prev = q_start
     for step in steps:
         if step.action != "move":
             check_steps([step], T_prev, cell, geometry, robot, resolution, reach_samples, face, held)
@@ -299,10 +302,10 @@ def route(
             if (
                 allow_joint_moves
                 and robot is not None
-                and joint_path_clear(robot, T_prev, step, cell, geometry, face, held)
+                and joint_path_clear(robot, T_prev, step, cell, geometry, face, held, q_from=q_prev)
             ):
                 out.append(replace(step, joint_move=True))
-                T_prev = step.target
+                T_prev, q_prev = step.target, None
                 continue
             for vias in detour_candidates(T_prev, step.target):
                 names = [f"{step.name}_via{i + 1}" for i in range(len(vias))]
@@ -316,7 +319,7 @@ def route(
                 break
             else:
                 raise SafetyViolation(f"{first}; no detour round the base passes either") from None
-        T_prev = step.target
+        T_prev, q_prev = step.target, None
     return out
 
 
@@ -334,13 +337,15 @@ def joint_path_clear(
     geometry: GripperGeometry,
     face: FacePlane | None,
     held: InHand | None = None,
+    q_from: NDArray[np.float64] | None = None,
 ) -> bool:
-    """Whether a joint move from `T_from` to the step's target passes the pose checks, for a robot that offers
-    `inverse_kinematics(T, q_seed)` and `forward_kinematics(q)` (False when it does not)."""
+    """Whether a joint move from `T_from` (the arm in configuration `q_from` there, when known) to the step's
+    target passes the pose checks, for a robot that offers `inverse_kinematics(T, q_seed)` and
+    `forward_kinematics(q)` (False when it does not)."""
     ik = joint_solver(robot)
     if ik is None or not hasattr(robot, "joint_positions"):
         return False
-    q0 = ik(T_from, robot.joint_positions())  # type: ignore[attr-defined]
+    q0 = q_from if q_from is not None else ik(T_from, robot.joint_positions())  # type: ignore[attr-defined]
     q1 = None if q0 is None else ik(step.target, q0)
     if q0 is None or q1 is None:
         return False
