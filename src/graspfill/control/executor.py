@@ -386,7 +386,7 @@ class TaskController:
             self.params.max_rotation_rate,
             face=self.face,
             held=self._held if isinstance(held, str) else held,
-            allow_joint_moves=(not self._holding) if allow_joint_moves is None else allow_joint_moves,
+            allow_joint_moves=True if allow_joint_moves is None else allow_joint_moves,
             q_start=q_start,
         )
         self._compute += time.perf_counter() - t0
@@ -408,7 +408,7 @@ class TaskController:
                 speed = min(limits.max_joint_speed, self.params.max_rotation_rate)
                 self.robot.move_joints(step.joint_target, speed, limits.max_joint_acceleration)
             elif step.action == "move" and step.joint_move:
-                if self._holding or not self._joint_transit(step):
+                if not self._joint_transit(step):
                     self._detour(step, depth=2)
             elif step.action == "move":
                 try:
@@ -423,7 +423,7 @@ class TaskController:
                     if i < 0:
                         raise
                     step = steps[i]
-                    if self._holding or not self._joint_transit(step):
+                    if not self._joint_transit(step):
                         self._detour(step, depth=2)
             elif step.action == "open":
                 width = self.gripper.open(step.width, speed=step.speed or None)
@@ -482,7 +482,13 @@ class TaskController:
             try:
                 planned = limit_rotation_rate([*moves, step], start, self.params.max_rotation_rate)
                 check_steps(planned, start, self.cell, self.geometry, self.robot, face=self.face, held=self._held)
+                # Followable on one branch, the arm and a held cartridge clear of the cell, where the robot tells.
+                followed, _ = self._followed(
+                    [replace(m, transit=False) for m in planned], start, self._joints(), self._held
+                )
             except SafetyViolation:
+                continue
+            if any(m.joint_move for m in followed):
                 continue
             for k, move in enumerate(planned):
                 try:
@@ -563,7 +569,10 @@ class TaskController:
             # robot's own fingers, which the wrist camera sees at the edge of its view.
             thickest = max((s[0] for s in self.config.cartridge_sizes), default=0.05)
             highest = float(self.cell.platform_center[2]) + 1.5 * thickest + 0.02
-            placed = [b for b in placed if float(b.position[2]) <= highest]
+            # ...and a grasp whose surface is lower than half the thinnest cartridge is on the bare platform.
+            thinnest = min((s[0] for s in self.config.cartridge_sizes), default=0.0)
+            lowest = float(self.cell.platform_center[2]) + 0.5 * thinnest
+            placed = [b for b in placed if lowest <= float(b.position[2]) <= highest]
             # From here on a grasp's `opening` is the estimated cartridge diameter (from the height of its top
             # above the platform; the network's opening includes the labels' margin and is less precise), and
             # the cartridge's extent along its axis is measured knowing its length (one end in view is enough).
@@ -1364,13 +1373,19 @@ class TaskController:
             check_poses(step, poses, self.cell, self.geometry, self.face, held, held_base_radius(self.robot))
         except SafetyViolation:
             return False
-        # Holding, a sample every 0.03 rad of the largest joint travel (the cartridge's far end moves most).
-        samples = 12 if held is None else max(12, int(np.ceil(float(np.abs(q_to - q_from).max()) / 0.03)) + 1)
+        # A sample every 0.05 rad of the largest joint travel (the wrist swings 2-3 cm between samples), every
+        # 0.03 rad holding a cartridge (its far end moves most).
+        step_rad = 0.05 if held is None else 0.03
+        samples = max(12, int(np.ceil(float(np.abs(q_to - q_from).max()) / step_rad)) + 1)
         return all(self._clear(q_from + (q_to - q_from) * u, held) for u in np.linspace(0.0, 1.0, samples))
 
     def _redetect(self, hole: BaseHole) -> BaseHole:
-        """Look at the face again and take the detection nearest the old estimate, if close enough."""
-        self._route_to("face_view_P1", self.P1)
+        """Look at the face again and take the detection nearest the old estimate, if close enough (the old
+        estimate when P1 cannot be reached safely from here)."""
+        try:
+            self._route_to("face_view_P1", self.P1)
+        except SafetyViolation:
+            return hole
         fresh = self.holes_from_frame(self.camera.capture())
         if not fresh:
             return hole
