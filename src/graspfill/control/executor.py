@@ -1070,7 +1070,12 @@ class TaskController:
                     self._move_step("back_out", steps[0].target, self.cell.limits.approach_speed * 2),
                     held_may_touch=True,
                 )
-                self._go([back, self._move_step("clearance_P3", self._clearance())])
+                self._go([back])
+                # A blocked insertion can push the cartridge along the grip (by 10 cm, seen in the cell): measure
+                # it here, out of the hole, before anything is carried past the arm with a wrong belief.
+                in_hand, outcome.in_hand = self._measure(in_hand)
+                self._held = in_hand
+                self._go([self._move_step("clearance_P3", self._clearance())])
                 self._last_clearance = None
                 if attempt + 1 >= cfg.max_insert_attempts:
                     outcome.reason = f"insertion failed {cfg.max_insert_attempts} times: {exc}"
