@@ -281,3 +281,16 @@ def test_a_predicted_opening_becomes_a_cartridge_diameter_snapped_to_a_known_kin
     # The top's height above the platform is the diameter of a lying cylinder; it wins over the network's opening.
     assert cfg.diameter_for(0.0188, height=0.0093) == 0.009
     assert abs(cfg.diameter_for(0.0188, height=0.020) - 0.020) < 1e-9
+
+
+def test_the_platform_is_surveyed_from_p2_and_over_its_four_quarters() -> None:
+    controller, _, _ = build(make_world(1))
+    views = controller.platform_views()
+    assert len(views) == 5
+    np.testing.assert_allclose(views[0], controller.P2)
+    hx, hy = (v / 2.0 for v in CELL.platform_half)
+    offsets = sorted(tuple(np.round(V[:2, 3] - controller.P2[:2, 3], 6)) for V in views[1:])
+    assert offsets == sorted([(-hx, -hy), (hx, -hy), (-hx, hy), (hx, hy)])
+    for V in views[1:]:
+        np.testing.assert_allclose(V[:3, :3], controller.P2[:3, :3])  # same height and orientation
+        assert V[2, 3] == pytest.approx(controller.P2[2, 3])
