@@ -98,6 +98,12 @@ class ControllerConfig:
     """Closing below this means the fingers met each other: nothing was grasped."""
     slip_tolerance: float = 0.003
     """The width may change at most this much during the lift."""
+    reaim_tolerance: float = 0.002
+    """A cartridge front end seen this far from where it was believed to be, at the hole's standoff, re-plans the
+    fill from there."""
+    held_joint_speed_scale: float = 0.5
+    held_joint_accel_scale: float = 0.2
+    """Joint moves with a cartridge in the hand run at these fractions of the joint speed and acceleration caps."""
     held_margin: float = 0.006
     """A held cartridge is checked against the arm as a cylinder this much larger all round than believed (the
     in-hand estimate's error and the motion between checked samples)."""
@@ -404,9 +410,7 @@ class TaskController:
         while i < len(steps):
             step = steps[i]
             if step.action == "move" and step.joint_target is not None:
-                limits = self.cell.limits
-                speed = min(limits.max_joint_speed, self.params.max_rotation_rate)
-                self.robot.move_joints(step.joint_target, speed, limits.max_joint_acceleration)
+                self.robot.move_joints(step.joint_target, *self._joint_rates())
             elif step.action == "move" and step.joint_move:
                 if not self._joint_transit(step):
                     self._detour(step, depth=2)
@@ -438,6 +442,17 @@ class TaskController:
             i += 1
         return width
 
+    def _joint_rates(self) -> tuple[float, float]:
+        """Joint speed and acceleration of a joint move: gentler with a cartridge in the hand. At full joint
+        acceleration a 200 g field cartridge held 4 cm off its middle turned 7.5 deg in the grip on the way to
+        the hole (the pads' friction cannot hold its inertia) and missed the hole mouth."""
+        limits = self.cell.limits
+        speed = min(limits.max_joint_speed, self.params.max_rotation_rate)
+        accel = limits.max_joint_acceleration
+        if self._holding:
+            speed, accel = speed * self.config.held_joint_speed_scale, accel * self.config.held_joint_accel_scale
+        return speed, accel
+
     def _joint_transit(self, step: Step) -> bool:
         """Go to a transit's target with a joint move when the robot offers inverse and forward kinematics (the
         simulated UR3 does; ur_rtde has getInverseKinematics). The joint path's flange poses are checked like a
@@ -465,11 +480,9 @@ class TaskController:
                 break
         if path is None:
             return False
-        limits = self.cell.limits
-        speed = min(limits.max_joint_speed, self.params.max_rotation_rate)
         try:
             for q in path:
-                self.robot.move_joints(q, speed, limits.max_joint_acceleration)
+                self.robot.move_joints(q, *self._joint_rates())
         except UnreachableError:
             return False
         return True
@@ -1060,9 +1073,10 @@ class TaskController:
                 match = Match(match.grasp, hole, match.grasp_index, index)
                 outcome.hole_index, outcome.hole = index, hole.to_dict()
             self._last_clearance = self._p3
-            release = next(i for i, s in enumerate(steps) if s.name == "release")
-            after_release = next(i for i, s in enumerate(steps) if s.name == "back_off")
             try:
+                steps, in_hand = self._approach_and_reaim(outcome, hole, in_hand, T_lift, steps)
+                release = next(i for i, s in enumerate(steps) if s.name == "release")
+                after_release = next(i for i, s in enumerate(steps) if s.name == "back_off")
                 self._execute(steps[:release], check_reached=("insert",))
             except _Blocked as exc:
                 # Out along the axis from a blocked insertion: the cartridge starts in the hole mouth.
@@ -1093,6 +1107,37 @@ class TaskController:
             event_match = Match(match.grasp, hole, match.grasp_index, match.hole_index)
             outcome.scores.update(self._hook(self.hooks.after_push, outcome, event_match, None))
             return
+
+    def _approach_and_reaim(
+        self, outcome: CartridgeOutcome, hole: BaseHole, in_hand: InHand, T_lift: Matrix4, steps: list[Step]
+    ) -> tuple[list[Step], InHand]:
+        """Go to the hole's standoff (the fill's first step), look at the cartridge in the hand again there and,
+        when a trusted reading puts its front end more than `reaim_tolerance` from where it was believed to be
+        (the transfer can turn it in the grip: 4-8 deg seen in the cell), plan the fill again from here with
+        it. Returns the steps still to run and the in-hand pose they assume; raises _Blocked when the re-aimed
+        fill cannot be planned (the caller backs out and retries)."""
+        self._execute(steps[:1])
+        rest = steps[1:]
+        if not self.config.measure_in_hand:
+            return rest, in_hand
+        measured, info = self._measure(in_hand)
+        if not info.get("measured") or self._distrust(info):
+            return rest, in_hand
+
+        def front(h: InHand) -> NDArray[np.float64]:
+            T = np.asarray(h.T_tool_cartridge, dtype=float)
+            return T[:3, 3] + T[:3, 1] * h.front_length
+
+        moved = float(np.linalg.norm(front(measured) - front(in_hand)))
+        outcome.in_hand = {**(outcome.in_hand or {}), "front_moved_in_transfer_mm": round(moved * 1000.0, 2)}
+        if moved <= self.config.reaim_tolerance:
+            return rest, in_hand
+        outcome.in_hand = {**info, "reaimed_at": "standoff", "front_moved_in_transfer_mm": round(moved * 1000.0, 2)}
+        self._held = measured
+        try:
+            return self._plan_fill(hole, measured, T_lift), measured
+        except (SafetyViolation, InfeasiblePlan) as exc:
+            raise _Blocked(f"re-aiming at the standoff: {exc}") from None
 
     def _other_hole(
         self,
