@@ -802,7 +802,15 @@ class TaskController:
             if problem is None:
                 assert width is not None
                 planned_hand = replace(planned_hand, diameter=width)
-                in_hand, problem = self._to_clearance_and_measure(outcome, match.hole, planned_hand, pick[-1].target)
+                try:
+                    in_hand, problem = self._to_clearance_and_measure(
+                        outcome, match.hole, planned_hand, pick[-1].target
+                    )
+                except InfeasiblePlan as exc:  # no transfer to this hole can be planned for this grasp
+                    outcome.grasp_ok = True
+                    outcome.reason = f"fill refused before moving: {exc}"
+                    self._put_back(pick)
+                    return
             if problem is None:
                 outcome.grasp_ok = True
                 others = [(i, h) for i, h in enumerate(holes) if i not in unavailable and i != match.hole_index]
