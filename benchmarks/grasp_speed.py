@@ -61,9 +61,11 @@ def onnx_session(model: torch.nn.Module, x: torch.Tensor) -> Callable[[np.ndarra
     return lambda array: session.run(None, {"x": array})[0]
 
 
-def bench(arch: str, size: int, repeats: int, use_onnx: bool, use_compile: bool) -> dict[str, object]:
+def bench(
+    arch: str, size: int, repeats: int, use_onnx: bool, use_compile: bool, channels: int = 32
+) -> dict[str, object]:
     torch.manual_seed(0)
-    model = build_model(arch, input_size=size).eval()
+    model = build_model(arch, channels=channels, input_size=size).eval()
     x = torch.randn(1, 4, size, size)
     with torch.no_grad():
         reference = model(x).numpy()
@@ -74,7 +76,7 @@ def bench(arch: str, size: int, repeats: int, use_onnx: bool, use_compile: bool)
 
     paths: dict[str, float] = {}
     diffs: dict[str, float] = {}
-    fast = build_model(arch, input_size=size).eval()
+    fast = build_model(arch, channels=channels, input_size=size).eval()
     fast.load_state_dict(model.state_dict())
     fast = fast.to(memory_format=torch.channels_last)
     fused = fuse_for_inference(model).to(memory_format=torch.channels_last)
@@ -135,6 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sizes", type=int, nargs="+", default=[224, 300], help="input sides in pixels")
     parser.add_argument("--archs", nargs="+", default=list(PRESETS), choices=list(PRESETS), help="presets to time")
     parser.add_argument("--repeats", type=int, default=20, help="timed runs per path (median reported)")
+    parser.add_argument("--channels", type=int, default=32, help="base width (32: the paper's; shipped models: 16)")
     parser.add_argument("--no-onnx", action="store_true", help="skip the ONNX Runtime candidate")
     parser.add_argument("--compile", action="store_true", help="also try torch.compile (slow to compile)")
     parser.add_argument("--out", type=Path, help="also write the JSON here")
@@ -143,11 +146,14 @@ def main(argv: list[str] | None = None) -> int:
     warnings.filterwarnings("ignore", category=DeprecationWarning, module="torch.onnx")  # legacy exporter notice
     warnings.filterwarnings("ignore", message=".*legacy TorchScript-based ONNX export.*")
     results = [
-        bench(arch, size, args.repeats, not args.no_onnx, args.compile) for arch in args.archs for size in args.sizes
+        bench(arch, size, args.repeats, not args.no_onnx, args.compile, args.channels)
+        for arch in args.archs
+        for size in args.sizes
     ]
     report = {
         "torch": torch.__version__,
         "threads": torch.get_num_threads(),
+        "channels": args.channels,
         "machine": platform.processor() or platform.machine(),
         "tolerance": TOLERANCE,
         "target": {"arch": "simam-grcnn", "input_size": 224, "max_ms": 50.0},

@@ -83,7 +83,7 @@ def render_run_summary(record: dict[str, Any]) -> Table:
         index = str(c.get("index", row))
         table.add_row(
             index,
-            f"{c.get('color', '–')} {_num(c.get('diameter_mm'), 0)}",
+            f"{c.get('color') or '–'} {_num(c.get('diameter_mm'), 0)}".strip(" –") or "–",
             str(c.get("hole") or "–"),
             ("[green]ok[/]" if grasped else "[red]fail[/]") + f" {_num(c.get('grasp_offset_mm'), 1)}",
             "[green]ok[/]" if filled else "[red]fail[/]",
