@@ -398,7 +398,11 @@ def _place_cartridges(
     gap = scenario.cell.cartridge_gap_mm / 1000.0
     kinds = [(spec, k) for k, spec in enumerate(scenario.cartridges) for _ in range(spec.count)]
     best: list[tuple[CartridgeSpec, int, float, float, float]] = []
-    for _attempt in range(50):
+    # Without `allow_fewer` every cartridge must be there (the grasp data generator re-places them anyway): a
+    # layout that cannot keep the configured gap falls back to narrower ones, down to 10 mm.
+    gaps = [gap] if allow_fewer else [gap, *(g for g in (0.02, 0.015, 0.01) if g < gap)]
+    attempts = [g for g in gaps for _ in range(50)]
+    for gap in attempts:
         placed: list[tuple[CartridgeSpec, int, float, float, float]] = []
         shapes: list[Polygon] = []
         for spec, k in kinds:
