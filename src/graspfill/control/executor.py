@@ -843,6 +843,9 @@ class TaskController:
             except SafetyViolation as exc:  # a view the arm cannot reach safely from here: the next one
                 reasons.append(f"view {k} refused: {exc}")
                 continue
+            except InputError as exc:  # a blinded frame (no valid depth): look from the next view
+                reasons.append(f"no usable frame at view {k}: {exc}")
+                continue
             if not grasps:
                 reasons.append("no grasp detected on the platform")
                 continue
@@ -1442,9 +1445,9 @@ class TaskController:
         estimate when P1 cannot be reached safely from here)."""
         try:
             self._route_to("face_view_P1", self.P1)
-        except SafetyViolation:
+            fresh = self.holes_from_frame(self.camera.capture())
+        except (SafetyViolation, InputError):
             return hole
-        fresh = self.holes_from_frame(self.camera.capture())
         if not fresh:
             return hole
         nearest = min(fresh, key=lambda h: float(np.linalg.norm(h.point - hole.point)))
