@@ -18,9 +18,6 @@ camera: {depth_noise: d435i}  # none | d435i
 # the face viewing point (0.3 m in front), the insertion approach and the push are all within the UR3's reach
 # and away from its base-axis singularity for tilts up to 30 deg (config.py's default face_center puts the
 # face-viewing flange pose on the base axis, which has no IK solution).
-# The hole grid's centre is 0.245 m to the left (not 0.15): the push to depth puts the flange about 0.3 m back
-# along a hole's axis, and for holes within ~0.13 m of the base's x-axis that is inside the UR3's unreachable core
-# around its base axis (the left column at y = 0.04 was refused in every field campaign cell, docs/results.md).
 cell:
-  face_center: [0.35, 0.245, 0.03]
+  face_center: [0.35, 0.15, 0.03]
   cartridge_gap_mm: 25       # the tray leaves a finger's room beside each cartridge (see config.CellSpec)

@@ -61,14 +61,28 @@ class FacePlane:
     point: NDArray[np.float64]
     normal: NDArray[np.float64]
     margin: float = 0.005
+    half_width: float | None = None
+    """How far across the plane from `point` the face is known to extend (None: everywhere, a tunnel wall)."""
 
     @classmethod
     def from_holes(
         cls, points: Sequence[NDArray[np.float64]], axes: Sequence[NDArray[np.float64]], margin: float = 0.005
     ) -> FacePlane:
-        """The face through the detected filling points, square to their mean insertion axis."""
+        """The face through the detected filling points, square to their mean insertion axis, known to extend
+        0.25 m beyond the outermost hole."""
         n = np.mean(np.asarray(axes, dtype=float), axis=0)
-        return cls(point=np.mean(np.asarray(points, dtype=float), axis=0), normal=n / np.linalg.norm(n), margin=margin)
+        n = n / np.linalg.norm(n)
+        centre = np.mean(np.asarray(points, dtype=float), axis=0)
+        offsets = np.asarray(points, dtype=float) - centre
+        spread = float(np.max(np.linalg.norm(offsets - np.outer(offsets @ n, n), axis=1)))
+        return cls(point=centre, normal=n, margin=margin, half_width=spread + 0.25)
+
+    def covers(self, p: NDArray[np.float64]) -> bool:
+        """Whether `p` lies in front of (or behind) the known part of the face."""
+        if self.half_width is None:
+            return True
+        d = np.asarray(p, dtype=float) - self.point
+        return float(np.linalg.norm(d - np.dot(d, self.normal) * self.normal)) <= self.half_width
 
     def depth(self, p: NDArray[np.float64]) -> float:
         """Signed distance of a point beyond the face surface (negative: in front of it)."""
@@ -111,7 +125,13 @@ def check_poses(
                         f"{base_radius * 1000:.0f} mm of the robot's base axis"
                     )
                 # Only the insertion takes the cartridge into the face; anywhere else its ends stay in front.
-                if face is not None and not step.held_may_touch and face.depth(p) > -face.margin - held_radius(held):
+                # (Within the known face: the plane extended past it would claim open space over the platform.)
+                if (
+                    face is not None
+                    and not step.held_may_touch
+                    and face.covers(p)
+                    and face.depth(p) > -face.margin - held_radius(held)
+                ):
                     raise SafetyViolation(
                         f"step '{name}': the held cartridge's {label} end at {_fmt(p)} comes within "
                         f"{face.margin * 1000:.0f} mm of the face"
