@@ -17,9 +17,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from graspfill._runtime import configure
+from graspfill._runtime import configure, portable_path
 
 configure()
+ROOT = Path(__file__).resolve().parents[1]
 
 from graspfill.holes.detector import YoloHoleDetector  # noqa: E402
 from graspfill.holes.evaluate import evaluate  # noqa: E402
@@ -32,7 +33,10 @@ def _training(model_dir: Path) -> dict[str, Any]:
     info = json.loads(info_path.read_text(encoding="utf-8"))
     training = info.get("training") or {}
     keys = ("epochs", "epochs_done", "batch", "seed", "train_seconds_this_call", "threads", "data")
-    return {"arch": info.get("arch"), **{k: training[k] for k in keys if k in training}}
+    out = {"arch": info.get("arch"), **{k: training[k] for k in keys if k in training}}
+    if "data" in out:
+        out["data"] = portable_path(out["data"], ROOT)
+    return out
 
 
 def measure(model_dir: Path, data: Path, split: str) -> dict[str, Any]:
@@ -46,7 +50,7 @@ def measure(model_dir: Path, data: Path, split: str) -> dict[str, Any]:
         for name, row in (report.get("by_tilt") or {}).items()
     }
     return {
-        "model": str(model_dir),
+        "model": portable_path(model_dir, ROOT),
         **_training(model_dir),
         "parameters": report["parameters"],
         "map50": report["map50"],
@@ -66,7 +70,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--split", default="all", help="split to evaluate (default: all of a held-out set)")
     args = parser.parse_args(argv)
     rows = [measure(m, args.data, args.split) for m in args.models]
-    print(json.dumps({"data": str(args.data), "split": args.split, "models": rows}, indent=2))
+    report = {"data": portable_path(args.data, ROOT), "split": args.split, "models": rows}
+    print(json.dumps(report, indent=2))
     return 0
 
 

@@ -18,9 +18,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-from graspfill._runtime import configure, cpu_threads
+from graspfill._runtime import configure, cpu_threads, portable_path
 
 configure()
+ROOT = Path(__file__).resolve().parents[1]
 
 from graspfill.config import load_scenario  # noqa: E402
 from graspfill.interfaces import RGBDFrame  # noqa: E402
@@ -97,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     report = {
         "scenario": str(args.scenario),
         "threads": cpu_threads(),
-        "models": senses.description,
+        "models": {k: portable_path(v, ROOT) for k, v in senses.description.items()},
         "per_seed": rows,
         "median_holes_s": statistics.median(r["holes_s"] for r in rows),
         "median_grasps_s": statistics.median(r["grasps_s"] for r in rows),

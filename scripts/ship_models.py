@@ -19,20 +19,15 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from graspfill._runtime import portable_path
+
 ROOT = Path(__file__).resolve().parents[1]
 GRASPFILL = [sys.executable, "-m", "graspfill.cli.main"]
 
 
 def portable(path: str | Path) -> str:
     """A path as the recipe writes it: relative to the repo, with data/ for the data folder (often a link)."""
-    p = Path(path)
-    for base, name in (((ROOT / "data").resolve(), "data"), (ROOT.resolve(), "")):
-        try:
-            rel = p.resolve().relative_to(base)
-        except ValueError:
-            continue
-        return str(Path(name) / rel) if name else str(rel)
-    return str(p)
+    return portable_path(path, ROOT)
 
 
 def write_card(folder: Path, card: dict[str, Any]) -> None:

@@ -20,6 +20,20 @@ _FONT_CANDIDATES = (
 )
 
 
+def portable_path(path: str | Path, root: str | Path) -> str:
+    """`path` as results files should record it: relative to the repository `root`, with `data/` for the data
+    folder (often a link to another disk); unchanged when it lies outside both."""
+    root = Path(root)
+    p = Path(path)
+    for base, name in (((root / "data").resolve(), "data"), (root.resolve(), "")):
+        try:
+            rel = p.resolve().relative_to(base)
+        except ValueError:
+            continue
+        return str(Path(name) / rel) if name else str(rel)
+    return str(p)
+
+
 def cache_dir() -> Path:
     """Where graspfill keeps tool settings and caches: `$GRASPFILL_CACHE_DIR`, else a per-user temp folder."""
     root = os.environ.get("GRASPFILL_CACHE_DIR")

@@ -107,13 +107,20 @@ def calibrate_in_cell(
     return result, info
 
 
-def _controller(
-    devices: Devices, senses: Any, calibration: CalibrationResult, scenario: Scenario, hooks: Any = None
+def build_controller(
+    devices: Devices,
+    senses: Any,
+    calibration: CalibrationResult,
+    scenario: Scenario,
+    hooks: Any = None,
+    geometry: Any = None,
 ) -> Any:
-    """The task controller on a simulated cell's devices, with the calibrated (never the true) camera mount."""
+    """The task controller on a cell's devices with the calibrated (never the true) camera mount; `geometry` is
+    the gripper's (default: the simulated cell's arm description)."""
     from graspfill.control.executor import ControllerConfig, TaskController
     from graspfill.synth.grasps import GRASP_MARGIN  # the shipped grasp models learned openings with this margin
 
+    geometry = devices.sim_cell.arm if geometry is None else geometry
     return TaskController(
         devices.robot,
         devices.gripper,
@@ -123,7 +130,7 @@ def _controller(
         senses.localiser,
         calibration.matrix(),
         scenario.cell,
-        ControllerConfig.for_scenario(scenario, geometry=devices.sim_cell.arm, grasp_opening_margin=GRASP_MARGIN),
+        ControllerConfig.for_scenario(scenario, geometry=geometry, grasp_opening_margin=GRASP_MARGIN),
         hooks,
         T_home=devices.T_home,
     )
@@ -212,7 +219,7 @@ def run_job(
                 n = len(list((out / "detections").glob(f"{kind}_*.png"))) if (out / "detections").is_dir() else 0
                 _draw_detections(kind, frame, detections, out / "detections" / f"{kind}_{n:02d}.png")
 
-        controller = _controller(
+        controller = build_controller(
             devices,
             senses,
             calibration,
@@ -338,7 +345,7 @@ def dry_run_job(
     devices = simulated_devices(scenario, seed, calibration_board=True)
     try:
         robot = devices.robot
-        controller = _controller(devices, senses, calibration, scenario)
+        controller = build_controller(devices, senses, calibration, scenario)
         q0, t0 = robot.joint_positions(), robot.elapsed()
         frames = []
         for T in (controller.P1, controller.P2):

@@ -99,9 +99,8 @@ def _run_hardware(
 ) -> None:
     """The same controller on a real cell. Without --execute it plans, checks and prints, and moves nothing."""
     from graspfill.config import CalibrationResult, load_model, load_scenario
-    from graspfill.control.executor import ControllerConfig, TaskController
     from graspfill.control.plan import GripperGeometry
-    from graspfill.synth.grasps import GRASP_MARGIN
+    from graspfill.runner import build_controller
     from graspfill.wiring import DEFAULT_GRASP_MODEL, DEFAULT_HOLE_MODEL, hardware_devices, perception
 
     # A 2F-85 on the UR flange through its coupling: fingers open along tool y, pads ~163 mm out along tool z.
@@ -122,18 +121,7 @@ def _run_hardware(
         grasp_model or DEFAULT_GRASP_MODEL, hole_model or DEFAULT_HOLE_MODEL, remote=remote, token=token
     )
     try:
-        controller = TaskController(
-            devices.robot,
-            devices.gripper,
-            devices.camera,
-            senses.grasp_detector,
-            senses.hole_detector,
-            senses.localiser,
-            calibration.matrix(),
-            spec.cell,
-            ControllerConfig.for_scenario(spec, geometry=ROBOTIQ_2F85_ON_UR, grasp_opening_margin=GRASP_MARGIN),
-            T_home=devices.T_home,
-        )
+        controller = build_controller(devices, senses, calibration, spec, geometry=ROBOTIQ_2F85_ON_UR)
         if not execute:
             plan = controller.dry_run()
             console.print(plan.format(), highlight=False)

@@ -198,6 +198,22 @@ def extent_along_axis(
     return (seen, other) if back is not None else (other, seen)
 
 
+def window_points(
+    frame: RGBDFrame, box: tuple[float, float, float, float], stride: int = 1
+) -> NDArray[np.float64] | None:
+    """Camera-frame points of the valid depth pixels in an image box (u0, v0, u1, v1), clipped to the image,
+    every `stride` pixels; None when the box lies off the image."""
+    h, w = frame.depth.shape
+    u0, v0 = max(int(np.floor(box[0])), 0), max(int(np.floor(box[1])), 0)
+    u1, v1 = min(int(np.ceil(box[2])), w - 1), min(int(np.ceil(box[3])), h - 1)
+    if u1 < u0 or v1 < v0:
+        return None
+    vv, uu = np.mgrid[v0 : v1 + 1 : stride, u0 : u1 + 1 : stride]
+    depth = frame.depth[vv, uu]
+    valid = np.isfinite(depth) & (depth > 0)
+    return frame.intrinsics.deproject(np.column_stack([uu[valid], vv[valid]]), depth[valid])
+
+
 def refine_on_cylinder(
     grasp: BaseGrasp,
     frame: RGBDFrame,
@@ -223,19 +239,10 @@ def refine_on_cylinder(
         return grasp
     u, v = frame.intrinsics.project(centre_cam)
     half_px = int(np.ceil(frame.intrinsics.fx * (along + r) / centre_cam[2]))
-    h, w = frame.depth.shape
-    u0, u1 = max(int(u) - half_px, 0), min(int(u) + half_px, w - 1)
-    v0, v1 = max(int(v) - half_px, 0), min(int(v) + half_px, h - 1)
-    if u1 <= u0 or v1 <= v0:
+    window = window_points(frame, (u - half_px, v - half_px, u + half_px, v + half_px), stride=2)
+    if window is None or len(window) < min_points:
         return grasp
-    vv, uu = np.mgrid[v0 : v1 + 1 : 2, u0 : u1 + 1 : 2]
-    depth = frame.depth[vv, uu]
-    valid = np.isfinite(depth) & (depth > 0)
-    if int(valid.sum()) < min_points:
-        return grasp
-    pts = transform_points(
-        T_base_camera, frame.intrinsics.deproject(np.column_stack([uu[valid], vv[valid]]), depth[valid])
-    )
+    pts = transform_points(T_base_camera, window)
     a, n = grasp.axis_direction, grasp.opening_direction
     rel = pts - np.array([grasp.position[0], grasp.position[1], platform_z + r])
     t, c, z = rel @ a, rel @ n, rel[:, 2]

@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from graspfill.config import CellSpec, MotionLimits
-from graspfill.control.chain import BaseGrasp, BaseHole
+from graspfill.control.chain import BaseGrasp, BaseHole, window_points
 from graspfill.errors import GraspfillError
 from graspfill.frames import (
     Matrix4,
@@ -597,7 +597,6 @@ def fingers_have_room(
     platform_z = axis_z - opening / 2.0  # a lying cylinder's axis is a radius above the platform
     low = platform_z + opening / 3.0
     high = axis_z + opening  # the fingers come down from above: anything up to this height is in their way
-    h, w = frame.depth.shape
     for side in (-1.0, 1.0):
         x0, x1 = sorted((side * width / 2.0, side * (width / 2.0 + geometry.finger_thickness)))
         y0, y1 = -geometry.pad_half_length, geometry.pad_half_length
@@ -609,17 +608,9 @@ def fingers_have_room(
         if np.any(cam[:, 2] <= 0):
             return False
         uv = frame.intrinsics.project(cam)
-        u0, v0 = np.floor(uv.min(axis=0)).astype(int)
-        u1, v1 = np.ceil(uv.max(axis=0)).astype(int)
-        u0, v0, u1, v1 = max(u0, 0), max(v0, 0), min(u1, w - 1), min(v1, h - 1)
-        if u1 < u0 or v1 < v0:
-            return False  # the finger's place is off the image
-        vv, uu = np.mgrid[v0 : v1 + 1, u0 : u1 + 1]
-        depth = frame.depth[v0 : v1 + 1, u0 : u1 + 1]
-        valid = np.isfinite(depth) & (depth > 0)
-        if int(valid.sum()) < min_seen:
-            return False
-        pts_cam = frame.intrinsics.deproject(np.column_stack([uu[valid], vv[valid]]), depth[valid])
+        pts_cam = window_points(frame, (*uv.min(axis=0), *uv.max(axis=0)))
+        if pts_cam is None or len(pts_cam) < min_seen:
+            return False  # the finger's place is off the image or not seen: do not go down blind
         pts = transform_points(T_tcp_camera, pts_cam)
         height = transform_points(T_base_camera, pts_cam)[:, 2]
         inside = (

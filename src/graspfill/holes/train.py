@@ -21,7 +21,7 @@ from typing import Any
 
 import yaml
 
-from graspfill._runtime import configure, cpu_threads
+from graspfill._runtime import configure, cpu_threads, portable_path
 from graspfill.errors import DatasetError, ModelError
 from graspfill.holes.detector import (
     MODEL_FILE,
@@ -213,7 +213,7 @@ def train(config: TrainConfig, emit: Callable[[str], None] | None = None, verbos
         names=class_names(desc),
         parameters=parameters,
         training={
-            "data": str(root),
+            "data": portable_path(root, Path.cwd()),  # as the user named it, not this machine's absolute path
             "epochs": int(trainer.args.epochs),
             "batch": int(trainer.args.batch),
             "seed": int(trainer.args.seed),
