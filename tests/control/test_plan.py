@@ -106,7 +106,8 @@ def test_fingertips_stay_above_the_platform_for_a_thin_cartridge() -> None:
 
 
 PUSH_NAMES = ["open_for_rear", "turn_for_rear", "behind_rear", "take_rear", "close_on_rear", "slide_in",
-              "release_in_hole", "clear_rear", "close_for_push", "push_near", "push", "retract"]  # fmt: skip
+              "release_in_hole", "open_wide", "clear_rear", "close_for_push", "push_near", "push",
+              "retract"]  # fmt: skip
 PUSHING = {"turn_for_rear", "behind_rear", "take_rear", "slide_in", "clear_rear", "push_near", "push", "retract"}
 
 
@@ -150,7 +151,9 @@ def test_fill_steps_put_the_cartridge_axis_on_the_hole_axis(tilt_deg: float) -> 
     assert tips["retract"] == pytest.approx(tips["turn_for_rear"])
     assert by["insert"].speed == CellSpec().limits.approach_speed
     assert by["push"].speed == PARAMS.push_slow_speed < by["push_near"].speed
-    assert by["release_in_hole"].width == GEOMETRY.max_opening and by["close_for_push"].width == 0.0
+    assert by["release_in_hole"].width == pytest.approx(0.032 + PARAMS.release_margin)
+    assert by["release_in_hole"].speed == PARAMS.release_speed and not by["open_wide"].speed
+    assert by["open_wide"].width == GEOMETRY.max_opening and by["close_for_push"].width == 0.0
     assert by["push"].enters_hole and by["slide_in"].enters_hole and not by["insert"].enters_hole
     # Inserting, the gripper points as close to down as the hole allows.
     assert tcp["insert"][2, 2] < -0.9

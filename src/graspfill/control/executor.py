@@ -104,6 +104,12 @@ class ControllerConfig:
     held_joint_speed_scale: float = 0.5
     held_joint_accel_scale: float = 0.2
     """Joint moves with a cartridge in the hand run at these fractions of the joint speed and acceleration caps."""
+    held_tcp_speed: float = 0.25
+    held_tcp_acceleration: float = 1.2
+    """Straight moves with a cartridge in the hand run at most this fast (m/s, m/s^2) whatever the cell's caps (the
+    pads hold a 200 g cartridge by friction alone). The defaults equal MotionLimits' defaults, so they matter only
+    where a cell raises its caps: tried at 0.5 m/s and 2.5 m/s^2 for the empty hand, field seed 1 still stopped
+    on the upper arm against a cartridge on the way to P3, so the shipped scenarios keep 0.25 m/s."""
     held_margin: float = 0.006
     """A held cartridge is checked against the arm as a cylinder this much larger all round than believed (the
     in-hand estimate's error and the motion between checked samples)."""
@@ -416,7 +422,7 @@ class TaskController:
                     self._detour(step, depth=2)
             elif step.action == "move":
                 try:
-                    self.robot.move_linear(step.target, step.speed, step.acceleration)
+                    self.robot.move_linear(step.target, *self._linear_rates(step))
                 except UnreachableError:
                     # The robot refuses, before moving, a path its controller cannot follow (a singularity
                     # between the sampled checks). A transit then finds another way to the end of its chain.
@@ -452,6 +458,12 @@ class TaskController:
         if self._holding:
             speed, accel = speed * self.config.held_joint_speed_scale, accel * self.config.held_joint_accel_scale
         return speed, accel
+
+    def _linear_rates(self, step: Step) -> tuple[float, float]:
+        """Speed and acceleration of a straight move: the step's, capped while a cartridge is in the hand."""
+        if not self._holding:
+            return step.speed, step.acceleration
+        return min(step.speed, self.config.held_tcp_speed), min(step.acceleration, self.config.held_tcp_acceleration)
 
     def _joint_transit(self, step: Step) -> bool:
         """Go to a transit's target with a joint move when the robot offers inverse and forward kinematics (the
@@ -505,7 +517,7 @@ class TaskController:
                 continue
             for k, move in enumerate(planned):
                 try:
-                    self.robot.move_linear(move.target, move.speed, move.acceleration)
+                    self.robot.move_linear(move.target, *self._linear_rates(move))
                 except UnreachableError:
                     if k == 0:
                         break  # nothing moved: try the next way

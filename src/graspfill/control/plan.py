@@ -762,8 +762,8 @@ def push_steps(
     open_for_rear -> turn_for_rear (tips on the axis `turn_gap` behind the rear face) -> behind_rear (`rear_gap`
     behind it) -> take_rear (the pads over
     the rear end) -> close_on_rear -> slide_in (tips `face_clearance` short of the face) -> release_in_hole
-    (fully, slowly: with the fingers above and below it the cartridge rests on the lower one, which would drag it
-    back out) -> clear_rear (pads back off it) -> close_for_push -> push_near -> push (the last
+    (slowly: with the fingers above and below it the cartridge rests on the lower one, which would drag it
+    back out) -> open_wide -> clear_rear (pads back off it) -> close_for_push -> push_near -> push (the last
     `push_slow_distance` slowly, tips at the charge depth) -> retract (to where the hand turned)."""
     _, s_rear = insertion_depths(in_hand, geometry, params)
     fast, slow = limits.max_tcp_speed, limits.approach_speed
@@ -771,6 +771,7 @@ def push_steps(
     s_take = min(s_rear + 2.0 * pad, -params.face_clearance)
     s_slid = -params.face_clearance
     s_clear = s_slid - (2.0 * pad + 0.01)
+    release_width = min(geometry.max_opening, in_hand.diameter + params.release_margin)
 
     def at(name: str, s_tips: float, speed: float, enters_hole: bool = False, transit: bool = False) -> Step:
         T = tool_from_tcp(push_tcp_frame(hole, s_tips, geometry, roll), geometry)
@@ -783,7 +784,8 @@ def push_steps(
         at("take_rear", s_take, slow, enters_hole=True),
         Step(name="close_on_rear", action="close", width=in_hand.diameter),
         at("slide_in", s_slid, slow, enters_hole=True),
-        Step(name="release_in_hole", action="open", width=geometry.max_opening, speed=params.release_speed),
+        Step(name="release_in_hole", action="open", width=release_width, speed=params.release_speed),
+        Step(name="open_wide", action="open", width=geometry.max_opening),  # off it: no need to go slowly
         at("clear_rear", s_clear, slow, enters_hole=True),
         Step(name="close_for_push", action="close", width=0.0),
         at("push_near", params.charge_depth - params.push_slow_distance, params.push_speed, enters_hole=True),

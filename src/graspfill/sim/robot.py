@@ -814,6 +814,9 @@ class SimGripper:
         self.stepper.grip_speed = self._speed(speed)
         self.stepper.model.actuator_forcerange[self.stepper.act_grip] = [-GRIPPER_FORCE_RANGE[1],
                                                                           GRIPPER_FORCE_RANGE[1]]  # fmt: skip
+        # Open from where the fingers are, as a Robotiq does: after a close on a cartridge the command sits at
+        # "fully closed", and ramping back from there would hold the squeeze for most of the opening time.
+        self.stepper.grip_ctrl = min(self.stepper.grip_ctrl, self.stepper.closing())
         self._run(GRIPPER_STROKE - w)
         self._object_detected = False
         return self.width()
