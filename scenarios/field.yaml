@@ -14,10 +14,12 @@ face:
   holes: {diameter_mm: 45, depth_mm: 250, rows: 2, cols: 3, spacing_mm: 110}
 lighting: {lux: [90, 120]}
 camera: {depth_noise: d435i}  # none | d435i
-# Cell layout (robot base frame, metres). The face sits to the robot's left of straight ahead and low, so that
-# the face viewing point (0.3 m in front), the insertion approach and the push are all within the UR3's reach
-# and away from its base-axis singularity for tilts up to 30 deg (config.py's default face_center puts the
-# face-viewing flange pose on the base axis, which has no IK solution).
+# Cell layout (robot base frame, metres): the face 0.30 m ahead of the robot and 0.24 m to its left, low. The
+# push to depth of every hole then keeps the flange out of the UR3's unreachable core round its base axis (the
+# nearest column's axis passes 0.13 m from it) and the far column within reach: benchmarks/cell_reach.py plans
+# every hole's fill in 12 sampled cells, 70 of 72 (at the earlier centre (0.35, 0.15), 8 of 12 in two cells: the
+# column nearest the base was refused). config.py's default face_center puts the face-viewing flange pose on
+# the base axis, which has no IK solution.
 cell:
-  face_center: [0.35, 0.15, 0.03]
+  face_center: [0.30, 0.24, 0.03]
   cartridge_gap_mm: 25       # the tray leaves a finger's room beside each cartridge (see config.CellSpec)

@@ -12,10 +12,9 @@ face:
   holes: {diameter_mm: [12, 14], depth_mm: 100, rows: 2, cols: 3, spacing_mm: 50}
 lighting: {lux: [90, 120]}
 camera: {depth_noise: d435i}
-# Cell layout (robot base frame, metres). The face sits to the robot's left of straight ahead and low, so that
-# the face viewing point (0.3 m in front), the insertion approach and the push are all within the UR3's reach
-# and away from its base-axis singularity for tilts up to 30 deg (config.py's default face_center puts the
-# face-viewing flange pose on the base axis, which has no IK solution).
+# Cell layout: as the field cell's (see field.yaml): benchmarks/cell_reach.py --scenario scenarios/lab.yaml plans
+# every hole's fill in 4 sampled cells, 24 of 24 (at the earlier centre (0.35, 0.15), 16 of 24: the column
+# nearest the base was refused).
 cell:
-  face_center: [0.35, 0.15, 0.03]
+  face_center: [0.30, 0.24, 0.03]
   cartridge_gap_mm: 25       # the tray leaves a finger's room beside each cartridge (see config.CellSpec)

@@ -6,6 +6,7 @@ run's seed (`sample`). This module imports nothing else of the project except th
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 from typing import Annotated, Any, Literal, TypeVar
@@ -220,6 +221,10 @@ class CellSpec(StrictModel):
     """Half the platform top's size along base x and y, metres."""
     face_center: tuple[float, float, float] = (0.42, 0.0, 0.20)
     """Centre of the hole grid on the face surface; the face normal points back at the robot (-x) before tilt."""
+    face_yaw_deg: Annotated[float, Field(ge=-180, le=180)] = 0.0
+    """Direction the holes are drilled (the face's inward normal before tilt), degrees about base z from +x. Turned
+    away from the base (the holes' axes across, not along, the line to the base axis), the push to depth of the
+    holes nearest the robot keeps the flange out of the UR3's unreachable core."""
     workspace: Box = Box(min=(-0.55, -0.55, -0.05), max=(0.60, 0.55, 0.75))
     keep_out: list[Box] = Field(default_factory=list)
     limits: MotionLimits = MotionLimits()
@@ -232,6 +237,12 @@ class CellSpec(StrictModel):
     """How far apart the loader lays the cartridges on the platform (the simulated cell draws layouts with at
     least this gap). A two-finger gripper picking from above needs about 17 mm of platform beside a cartridge
     for each finger (half the open width plus the finger, less the radius), so a charging tray should leave it."""
+
+    @property
+    def face_inward(self) -> tuple[float, float, float]:
+        """Unit vector into the face before tilt (`face_yaw_deg` about base z from +x)."""
+        yaw = math.radians(self.face_yaw_deg)
+        return (math.cos(yaw), math.sin(yaw), 0.0)
 
 
 class Scenario(StrictModel):

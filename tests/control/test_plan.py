@@ -17,6 +17,7 @@ from graspfill.control.plan import (
     InfeasiblePlan,
     Match,
     cartridge_frame_on_hole,
+    clearance_step,
     face_view_pose,
     fill_steps,
     grasp_shift,
@@ -30,7 +31,7 @@ from graspfill.control.plan import (
     tcp_from_tool,
 )
 from graspfill.errors import InputError
-from graspfill.frames import look_at, make_transform, rot_y
+from graspfill.frames import invert, look_at, make_transform, rot_y
 
 GEOMETRY = GripperGeometry(
     T_tool_tcp=make_transform(translation=(0.0, 0.0, 0.16)),
@@ -172,6 +173,21 @@ def test_rolls_about_the_hole_axis_keep_the_cartridge_and_the_tips_on_it() -> No
         np.testing.assert_allclose(a[:3, k], b[:3, k], atol=1e-12)  # same axis, turned about it
         turn = np.degrees(np.arccos(np.clip(a[:3, 0] @ b[:3, 0], -1, 1)))
         assert turn == pytest.approx(90.0 if pushing else np.degrees(0.5))
+
+
+def test_p3_is_no_nearer_the_face_than_the_hole_approach() -> None:
+    h = hole(0.05)  # filling point x = 0.42, drilled along +x
+    in_hand = nominal_in_hand(0.032, 0.12, GEOMETRY)
+    front = fill_steps(h, in_hand, GEOMETRY, PARAMS)[0].target
+    # A lift point beyond the face plane's x (a platform reaching past the standoff): the chord's midpoint would
+    # put P3, and the cartridge pointing from it into the face, deeper than the approach.
+    lift = make_transform(tcp_from_tool(front, GEOMETRY)[:3, :3], (0.60, -0.20, 0.25)) @ invert(GEOMETRY.T_tool_tcp)
+    free = tcp_from_tool(clearance_step(lift, front, GEOMETRY, PARAMS).target, GEOMETRY)[:3, 3]
+    kept = tcp_from_tool(clearance_step(lift, front, GEOMETRY, PARAMS, axis=h.axis).target, GEOMETRY)[:3, 3]
+    x_front = tcp_from_tool(front, GEOMETRY)[0, 3]
+    assert free[0] > x_front + 0.1
+    assert kept[0] == pytest.approx(x_front)
+    np.testing.assert_allclose(kept[1:], free[1:], atol=1e-12)  # moved back along the axis only
 
 
 def test_the_pick_moves_to_the_cartridge_middle_and_back_from_it() -> None:

@@ -63,6 +63,24 @@ def test_scenario_builds_and_renders(name: str) -> None:
     assert spacing == pytest.approx(scenario.face.holes.spacing_mm / 1000.0)
 
 
+def test_a_turned_face_turns_its_holes_and_the_face_view() -> None:
+    from graspfill.control.plan import face_view_pose
+    from graspfill.frames import rot_z
+
+    scenario = SCENARIOS["field"]
+    turned = scenario.model_copy(update={"cell": scenario.cell.model_copy(update={"face_yaw_deg": 30.0})})
+    straight, yawed = (build_cell(s, seed=2, with_arm=False).truth for s in (scenario, turned))
+    R = rot_z(math.radians(30.0))
+    centre = np.asarray(scenario.cell.face_center)
+    for a, b in zip(straight.holes, yawed.holes, strict=True):
+        np.testing.assert_allclose(b.axis, R @ a.axis, atol=1e-12)
+        np.testing.assert_allclose(b.rim_center - centre, R @ (a.rim_center - centre), atol=1e-12)
+    np.testing.assert_allclose(turned.cell.face_inward, R @ [1.0, 0.0, 0.0], atol=1e-12)
+    # P1 looks into the turned face: the camera's optical axis along its inward normal before tilt.
+    P1 = face_view_pose(turned.cell, np.eye(4))
+    np.testing.assert_allclose(P1[:3, 2], turned.cell.face_inward, atol=1e-12)
+
+
 def test_lab_hole_diameters_cycle() -> None:
     cell = build_cell(SCENARIOS["lab"], seed=1, with_arm=False)
     assert [round(h.diameter * 1000) for h in cell.truth.holes] == [12, 14, 12, 14, 12, 14]

@@ -363,7 +363,7 @@ class TaskController:
         self._held: InHand | None = None
         """How the held cartridge sits, once known (the safety check keeps its ends off the robot's base)."""
         # The face as the cell describes it (normal +x before tilt) until the holes have been seen.
-        self.face: FacePlane | None = FacePlane(np.asarray(cell.face_center, dtype=float), np.array([1.0, 0.0, 0.0]))
+        self.face: FacePlane | None = FacePlane(np.asarray(cell.face_center, dtype=float), np.asarray(cell.face_inward))
 
     # ------------------------------------------------------------------ motion primitives
 
@@ -934,7 +934,9 @@ class TaskController:
 
     def _put_back(self, pick: Sequence[Step]) -> None:
         """After a failed grasp or fill: set down whatever is held where it was picked, open, go back up."""
-        by_name = {s.name: s for s in pick}
+        # The pick's moves as planned, not as they were checked from P2: an arm configuration chosen then for a
+        # joint move is no good from here (seen: a joint move from P3 to it swung the wrist into the face).
+        by_name = {s.name: replace(s, joint_move=False, joint_target=None) for s in pick}
         current = self.robot.tool_pose()
         low = by_name["pick"].target
         if float(np.linalg.norm(current[:3, 3] - low[:3, 3])) > 0.01:
@@ -1306,7 +1308,9 @@ class TaskController:
                         out.append(replace(step, joint_move=True, joint_target=q_next))
                         q, T_prev = q_next, step.target
                         continue
-                if step.joint_target is None and not self._joint_move_ok(step, q, q_next, held):
+                if not self._joint_move_ok(step, q, q_next, held):
+                    if step.joint_target is not None:  # planned from elsewhere: not clear from here
+                        raise SafetyViolation(f"step '{step.name}': the joint move there would strike the cell")
                     return [*out, *steps[i:]], q  # the executor finds another way (a detour round the base)
                 out.append(replace(step, joint_move=True, joint_target=q_next))
                 q, T_prev = q_next, step.target

@@ -335,8 +335,8 @@ def view_pose(
 
 
 def face_view_pose(cell: CellSpec, T_tool_camera: Matrix4) -> Matrix4:
-    """P1: the camera `view_distance` in front of the face centre, looking into the face (+x before tilt)."""
-    return view_pose(cell.face_center, (1.0, 0.0, 0.0), cell.view_distance, T_tool_camera)
+    """P1: the camera `view_distance` in front of the face centre, looking into the face (before tilt)."""
+    return view_pose(cell.face_center, cell.face_inward, cell.view_distance, T_tool_camera)
 
 
 def platform_view_pose(cell: CellSpec, T_tool_camera: Matrix4) -> Matrix4:
@@ -641,9 +641,12 @@ def clearance_step(
     params: CycleParams = CycleParams(),
     limits: MotionLimits = MotionLimits(),
     min_radius: float = 0.0,
+    axis: NDArray[np.float64] | None = None,
 ) -> Step:
     """P3: a waypoint above both the lift point and the hole approach, with the insertion orientation, at least
-    `min_radius` from the robot's base axis (so a long cartridge in the hand stays clear of the arm's shoulder)."""
+    `min_radius` from the robot's base axis (so a long cartridge in the hand stays clear of the arm's shoulder)
+    and, given the hole `axis`, no nearer the face along it than the hole approach (a platform reaching as far
+    towards the face as the standoff would otherwise put a held cartridge's front end into the rock)."""
     p_lift = tcp_from_tool(T_lift_tool, geometry)[:3, 3]
     T_front_tcp = tcp_from_tool(T_front_tool, geometry)
     if params.clearance_tcp is not None:
@@ -666,6 +669,9 @@ def clearance_step(
             r = float(np.hypot(p[0], p[1]))
             if 1e-6 < r < min_radius:
                 p[:2] *= min_radius / r
+        if axis is not None:
+            a = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+            p = p - max(0.0, float((p - p_front) @ a)) * a
     T = make_transform(T_front_tcp[:3, :3], p)
     return _move("clearance_P3", tool_from_tcp(T, geometry), limits.max_tcp_speed, limits, transit=True)
 
@@ -856,7 +862,7 @@ def transfer_and_fill_steps(
     chosen = choose_insertion_end(hole, in_hand, np.asarray(T_lift_tool)[:3, :3], geometry)
     fill = fill_steps(hole, chosen, geometry, params, limits, insert_roll, push_roll)
     reach = max(chosen.front_length, chosen.rear_length) + params.base_clearance
-    p3 = clearance_step(T_lift_tool, fill[0].target, geometry, params, limits, min_radius=reach)
+    p3 = clearance_step(T_lift_tool, fill[0].target, geometry, params, limits, min_radius=reach, axis=hole.axis)
     return chosen, [p3, *fill]
 
 

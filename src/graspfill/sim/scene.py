@@ -203,9 +203,11 @@ def _static_box(
 
 
 def _face_frame(scenario: Scenario, tilt_deg: float) -> Matrix4:
-    """T_world_face: z into the face (the insertion direction), x along world y, origin at face_center."""
-    z = rot_y(math.radians(tilt_deg)) @ np.array([1.0, 0.0, 0.0])
-    x = np.array([0.0, 1.0, 0.0])
+    """T_world_face: z into the face (the insertion direction), x level along the face (world y at yaw 0), origin
+    at face_center; the face turned `face_yaw_deg` about world z, then tilted (top away) by `tilt_deg`."""
+    yaw = rot_z(math.radians(scenario.cell.face_yaw_deg))
+    z = yaw @ rot_y(math.radians(tilt_deg)) @ np.array([1.0, 0.0, 0.0])
+    x = yaw @ np.array([0.0, 1.0, 0.0])
     y = np.cross(z, x)
     return make_transform(np.column_stack([x, y, z]), scenario.cell.face_center)
 
