@@ -17,9 +17,9 @@ camera: {depth_noise: d435i}  # none | d435i
 # Cell layout (robot base frame, metres): the face 0.30 m ahead of the robot and 0.24 m to its left, low. The
 # push to depth of every hole then keeps the flange out of the UR3's unreachable core round its base axis (the
 # nearest column's axis passes 0.13 m from it) and the far column within reach: benchmarks/cell_reach.py plans
-# every hole's fill in 12 sampled cells, 70 of 72 (at the earlier centre (0.35, 0.15), 8 of 12 in two cells: the
-# column nearest the base was refused). config.py's default face_center puts the face-viewing flange pose on
-# the base axis, which has no IK solution.
+# the fills of 71 of the 72 holes in the cells of seeds 100-111 (at the earlier centre (0.35, 0.15), 48 of 72:
+# the column nearest the base was refused in every cell). config.py's default face_center puts the
+# face-viewing flange pose on the base axis, which has no IK solution.
 cell:
   face_center: [0.30, 0.24, 0.03]
   cartridge_gap_mm: 25       # the tray leaves a finger's room beside each cartridge (see config.CellSpec)
