@@ -93,7 +93,9 @@ def calibrate_in_cell(
         method=method,
         rng=np.random.default_rng([seed, 0xCA1B]),
         T_tool_camera_nominal=cell.arm.T_tool_camera_nominal,
-        avoid_toward=scenario.cell.face_center,
+        # Lean the views away from the face's plane, not just its centre: the face is a wall, and a view on its
+        # side of the board put the wrist camera into it (face 0.1 m beyond the board, field seed 100).
+        avoid_toward=np.asarray(scenario.cell.board_center) + np.asarray(scenario.cell.face_inward),
     )
     t_mm, r_deg = mount_error(result.matrix(), cell.arm.T_tool_camera_true)
     info = {

@@ -114,7 +114,7 @@ def test_protective_stop_on_pressing_into_the_platform() -> None:
     gripper.close()
     T = robot.tool_pose()
     x, y = cell.scenario.cell.platform_center[:2]
-    above = make_transform(T[:3, :3], [x + 0.25, y + 0.15, 0.25])  # a corner of the mat, clear of cartridges
+    above = make_transform(T[:3, :3], [x - 0.2, y + 0.15, 0.25])  # a corner of the mat clear of cartridges and face
     robot.move_joints(robot.inverse_kinematics(above), 1.0, 3.0)
     into = above.copy()
     into[2, 3] = cell.arm.gripper.tip_z - 0.02  # fingertips 2 cm below the platform top

@@ -41,9 +41,10 @@ UR3_MAX_JOINT_SPEED = np.deg2rad([180.0, 180.0, 180.0, 360.0, 360.0, 360.0])
 UR3_JOINT_RANGE = np.deg2rad([[-360, 360], [-360, 360], [-175, 175], [-360, 360], [-360, 360], [-360, 360]])
 # Link masses (kg) of UR's published dynamics model, links 1..6 (total arm 11 kg with the 2 kg base).
 UR3_LINK_MASS = (2.0, 3.42, 1.26, 0.8, 0.8, 0.35)
-# Tucked in, tool straight down, flange at (0.22, -0.06, 0.25) m: between the platform (-y) and the face (+x),
-# clear of both, so that joint moves from here to either do not sweep the hand through the face.
-UR3_HOME = np.array([3 * np.pi / 4, -2.0, 2.2, -2.2 + 2.0 - np.pi / 2, -np.pi / 2, 0.0])
+# Tucked in, tool straight down, flange at (0.16, -0.15, 0.25) m: between the platform (-y) and the face (+x),
+# clear of both, so that joint moves from here to either do not sweep the hand through the face (0.5 rad further
+# round than before the face moved to x = 0.30 m: the wrist camera touched an upright face from (0.22, -0.06)).
+UR3_HOME = np.array([3 * np.pi / 4 - 0.5, -2.0, 2.2, -2.2 + 2.0 - np.pi / 2, -np.pi / 2, 0.0])
 
 GRIPPER_STROKE = 0.085
 """Robotiq 2F-85: 85 mm between the pads when fully open."""
