@@ -54,6 +54,7 @@ from graspfill.control.plan import (
     plan_pick,
     platform_view_pose,
     push_steps,
+    released_cartridge,
     seen_cartridges,
     suppress_duplicate_grasps,
     tcp_from_tool,
@@ -1133,6 +1134,29 @@ class TaskController:
             outcome.scores.update(self._hook(self.hooks.after_push, outcome, event_match, None))
             return
 
+    def _checked_push(
+        self,
+        push: list[Step],
+        T_end: Matrix4,
+        q_end: NDArray[np.float64] | None,
+        released: tuple[float, float, Matrix4],
+    ) -> list[Step]:
+        """The push steps checked and followed from where the insertion ends. Until the hand takes the rear end
+        the arm must keep off the cartridge it let go of, sticking out of the hole (seen: the forearm on it while
+        the hand turned to its rear end); the fingers may touch it. From there on it moves with the hand."""
+        split = next((i for i, s in enumerate(push) if s.action == "close"), len(push))
+        platform = self._obstacles
+        self._obstacles = [released, *platform][:8]
+        try:
+            first = self._checked(push[:split], start=T_end, held=None, allow_joint_moves=True, q_start=q_end)
+            first, q_taken = self._followed(first, T_end, q_end, None)
+        finally:
+            self._obstacles = platform
+        T_taken = next((s.target for s in reversed(first) if s.action == "move"), T_end)
+        rest = self._checked(push[split:], start=T_taken, held=None, allow_joint_moves=True, q_start=q_taken)
+        rest, _ = self._followed(rest, T_taken, q_taken, None)
+        return [*first, *rest]
+
     def _approach_and_reaim(
         self, outcome: CartridgeOutcome, hole: BaseHole, in_hand: InHand, T_lift: Matrix4, steps: list[Step]
     ) -> tuple[list[Step], InHand]:
@@ -1213,13 +1237,13 @@ class TaskController:
                     continue
                 T_end = insertion[-1].target
                 best: tuple[float, list[Step]] | None = None
+                released = released_cartridge(hole, chosen, self.geometry, params)
                 for push_roll in [float(np.deg2rad(r)) for r in self.params.push_rolls_deg] or [0.0]:
                     push = self._timed(
                         lambda r=push_roll, p=params, c=chosen: push_steps(hole, c, self.geometry, p, limits, roll=r)
                     )
                     try:
-                        checked = self._checked(push, start=T_end, held=None, allow_joint_moves=True, q_start=q_end)
-                        checked, _ = self._followed(checked, T_end, q_end, None)
+                        checked = self._checked_push(push, T_end, q_end, released)
                     except SafetyViolation as exc:
                         error = error or exc
                         continue

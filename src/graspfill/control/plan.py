@@ -535,6 +535,21 @@ def plan_pick(
     return steps, hand
 
 
+def released_cartridge(
+    hole: BaseHole, in_hand: InHand, geometry: GripperGeometry, params: CycleParams, margin: float = 0.004
+) -> tuple[float, float, Matrix4]:
+    """The cartridge let go of in the hole, as a cylinder (radius, half length, T_base_cylinder with z along the
+    hole axis) where the insertion leaves it: for the arm's collision check while it turns to push it. `margin`
+    widens it for the droop onto the bore's lower wall."""
+    _, s_rear = insertion_depths(in_hand, geometry, params)
+    length = in_hand.front_length + in_hand.rear_length
+    axis = np.asarray(hole.axis, dtype=float) / np.linalg.norm(hole.axis)
+    T = cartridge_frame_on_hole(hole, s_rear + length / 2.0)
+    # cartridge_frame_on_hole has y along the hole axis: make z the cylinder's axis.
+    R = np.column_stack([T[:3, 2], np.cross(axis, T[:3, 2]), axis])
+    return in_hand.diameter / 2.0 + margin, length / 2.0, make_transform(R, T[:3, 3])
+
+
 def seen_cartridges(
     grasps: Sequence[BaseGrasp],
     target: BaseGrasp,
