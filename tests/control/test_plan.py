@@ -21,12 +21,14 @@ from graspfill.control.plan import (
     face_view_pose,
     fill_steps,
     grasp_shift,
+    insertion_depths,
     match_grasps_to_holes,
     nominal_in_hand,
     pick_steps,
     plan_cycle,
     plan_pick,
     platform_view_pose,
+    released_cartridge,
     suppress_duplicate_grasps,
     tcp_from_tool,
 )
@@ -188,6 +190,21 @@ def test_p3_is_no_nearer_the_face_than_the_hole_approach() -> None:
     assert free[0] > x_front + 0.1
     assert kept[0] == pytest.approx(x_front)
     np.testing.assert_allclose(kept[1:], free[1:], atol=1e-12)  # moved back along the axis only
+
+
+def test_the_released_cartridge_lies_on_the_hole_axis_from_where_the_insertion_leaves_it() -> None:
+    axis = rot_y(np.deg2rad(20.0)) @ np.array([1.0, 0.0, 0.0])
+    h = hole(0.05, axis=axis)
+    in_hand = nominal_in_hand(0.032, 0.12, GEOMETRY)
+    r, half, T = released_cartridge(h, in_hand, GEOMETRY, PARAMS)
+    np.testing.assert_allclose(T[:3, 2], axis, atol=1e-12)  # the cylinder's axis is the hole's
+    np.testing.assert_allclose(T[:3, :3].T @ T[:3, :3], np.eye(3), atol=1e-12)
+    assert np.linalg.det(T[:3, :3]) == pytest.approx(1.0)
+    rear = float((T[:3, 3] - half * axis - h.point) @ axis)
+    _, s_rear = insertion_depths(in_hand, GEOMETRY, PARAMS)
+    assert rear == pytest.approx(s_rear) and half == pytest.approx(0.06)
+    np.testing.assert_allclose(np.cross(T[:3, 3] - h.point, axis), 0.0, atol=1e-12)
+    assert r == pytest.approx(0.016 + 0.004)
 
 
 def test_the_pick_moves_to_the_cartridge_middle_and_back_from_it() -> None:
