@@ -224,6 +224,18 @@ def test_summary_numbers() -> None:
     assert [r["value"] for r in by["lighting_lux"]] == ["90-120", ">120"]
 
 
+def test_a_cycle_that_found_the_platform_empty_is_not_an_attempt() -> None:
+    records = hand_records()
+    empty = {**_cart("yellow", 32.0, False, False, 8.0, 0.1), "color": None, "diameter_mm": None}
+    empty.update(reason="no grasp detected on the platform", platform_empty=True)
+    records[0]["cartridges"].append(empty)
+    s = summarize(records)
+    assert s["n_attempts"] == 4 and s["grasp_success_rate"] == pytest.approx(0.75)  # as without it
+    assert s["mean_cycle_s"] == pytest.approx(10.5)
+    records[0]["cartridges"][-1]["platform_empty"] = False  # something was left: it counts, as a failed grasp
+    assert summarize(records)["n_attempts"] == 5
+
+
 def test_wilson_and_bins() -> None:
     assert wilson_interval(0, 0) is None
     low, high = wilson_interval(10, 10)

@@ -208,6 +208,8 @@ def run_job(
         def on_outcome(outcome: Any) -> None:
             body = in_hand.get(outcome.index)
             entry: dict[str, Any] = {"cartridge": body}
+            if body is None:  # nothing was lifted: was anything left to lift?
+                entry["platform_empty"] = not judge.cartridges_on_platform(cell)
             if body is not None and outcome.hole is not None and outcome.fill_done:
                 point = np.asarray(outcome.hole["point"], dtype=float)
                 nearest = min(cell.truth.holes, key=lambda h: float(np.linalg.norm(h.rim_center - point)))
@@ -291,7 +293,10 @@ def _record(
                 "compute_s": outcome.compute_s,
             }
         )
-    attempts = len(cartridges)
+        if entry.get("platform_empty"):
+            cartridges[-1]["platform_empty"] = True  # recorded, not counted as an attempt
+    counted = [c for c in cartridges if not c.get("platform_empty")]
+    attempts = len(counted)
     return {
         "graspfill": __version__,
         "scenario": scenario.name,
@@ -303,9 +308,9 @@ def _record(
         "cartridges": cartridges,
         "summary": {
             "attempts": attempts,
-            "grasp_success_rate": sum(c["grasp_ok"] for c in cartridges) / attempts if attempts else None,
-            "fill_success_rate": sum(c["fill_ok"] for c in cartridges) / attempts if attempts else None,
-            "mean_cycle_s": float(np.mean([c["cycle_s"] for c in cartridges])) if attempts else None,
+            "grasp_success_rate": sum(c["grasp_ok"] for c in counted) / attempts if attempts else None,
+            "fill_success_rate": sum(c["fill_ok"] for c in counted) / attempts if attempts else None,
+            "mean_cycle_s": float(np.mean([c["cycle_s"] for c in counted])) if attempts else None,
             "robot_s": report.robot_s,
             "compute_s": report.compute_s,
             "stopped": report.stopped,

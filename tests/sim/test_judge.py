@@ -11,7 +11,7 @@ import pytest
 from graspfill.config import load_scenario
 from graspfill.errors import InputError
 from graspfill.frames import make_transform
-from graspfill.sim.judge import judge_fill, judge_grasp
+from graspfill.sim.judge import cartridges_on_platform, judge_fill, judge_grasp
 from graspfill.sim.robot import make_sim_robot
 from graspfill.sim.scene import build_cell
 
@@ -111,3 +111,11 @@ def test_centre_tolerance_widens_to_the_free_play_of_a_wide_hole() -> None:
     # field: 32 mm cartridge in a 45 mm hole rests 6.5 mm off the axis; the paper's bench 2.5 mm
     assert free_play_tolerance_mm(0.045, 0.032) == pytest.approx(7.0)
     assert max(FILL_CENTRE_TOLERANCE_MM, free_play_tolerance_mm(0.014, 0.009)) == FILL_CENTRE_TOLERANCE_MM
+
+
+def test_cartridges_on_the_platform_are_the_ones_not_moved_off_it() -> None:
+    cell = build_cell(load_scenario(ROOT / "scenarios" / "lab.yaml"), seed=12)
+    bodies = [c.body for c in cell.truth.cartridges]
+    assert cartridges_on_platform(cell) == bodies  # as laid out
+    body, _ = _in_hole(cell, 1, 0.005, 0.0)  # cartridge 0 charged
+    assert cartridges_on_platform(cell) == bodies[1:] and body == bodies[0]

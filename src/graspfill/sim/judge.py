@@ -174,3 +174,18 @@ def judge_fill(
         reason = "at depth, centred"
     ok = reason == "at depth, centred"
     return FillJudgement(ok, c.body, h.name, depth * 1000.0, depth_err_mm, centre_mm, inside, reason)
+
+
+def cartridges_on_platform(cell: Any) -> list[str]:
+    """Bodies of the cartridges still lying on the platform (centre over its top, at most a diameter above it):
+    a cycle that finds none left is not an attempt at a cartridge. The loader may lay fewer cartridges than the
+    scenario asks when the calibration board takes platform space."""
+    spec = cell.scenario.cell
+    cx, cy, top = spec.platform_center
+    hx, hy = spec.platform_half
+    out = []
+    for c in cell.truth.cartridges:
+        x, y, z = cell.truth.T_world_cartridge(c.body)[:3, 3]
+        if abs(x - cx) <= hx and abs(y - cy) <= hy and top <= z <= top + 1.5 * c.diameter:
+            out.append(c.body)
+    return out
