@@ -52,3 +52,13 @@ def test_run_summary_table_has_a_row_per_cartridge() -> None:
     out = console.export_text()
     assert "grasped 1/2, filled 1/2" in out
     assert "no grasp found" in out and "yellow" in out and "130 lux" in out
+
+
+def test_run_summary_shows_an_empty_platform_cycle_without_counting_it() -> None:
+    record = hand_records()[1]
+    record["cartridges"].append({"index": 2, "grasp_ok": False, "fill_ok": False, "cycle_s": 9.0,
+                                 "reason": "no grasp detected on the platform", "platform_empty": True})  # fmt: skip
+    console = Console(record=True, width=200)
+    console.print(render_run_summary(record))
+    out = console.export_text()
+    assert "platform empty" in out and "grasped 1/2, filled 1/2" in out

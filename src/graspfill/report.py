@@ -81,19 +81,21 @@ def render_run_summary(record: dict[str, Any]) -> Table:
         grasped = bool(c.get("grasp_ok"))
         filled = grasped and bool(c.get("fill_ok"))
         index = str(c.get("index", row))
+        empty = bool(c.get("platform_empty"))  # nothing left to pick: recorded, not an attempt
+        name = f"{c.get('color') or '–'} {_num(c.get('diameter_mm'), 0)}".strip(" –") or "–"
         table.add_row(
             index,
-            f"{c.get('color') or '–'} {_num(c.get('diameter_mm'), 0)}".strip(" –") or "–",
+            "platform empty" if empty else name,
             str(c.get("hole") or "–"),
-            ("[green]ok[/]" if grasped else "[red]fail[/]") + f" {_num(c.get('grasp_offset_mm'), 1)}",
-            "[green]ok[/]" if filled else "[red]fail[/]",
+            "–" if empty else ("[green]ok[/]" if grasped else "[red]fail[/]") + f" {_num(c.get('grasp_offset_mm'), 1)}",
+            "–" if empty else "[green]ok[/]" if filled else "[red]fail[/]",
             _num(c.get("depth_error_mm"), 1),
             _num(c.get("centre_error_mm"), 1),
             _num(c.get("cycle_s"), 1),
         )
         if c.get("reason"):
             reasons.append(f"#{index}: {escape(str(c['reason']))}")
-    n = len(cartridges)
+    n = sum(not c.get("platform_empty") for c in cartridges)
     grasps = sum(bool(c.get("grasp_ok")) for c in cartridges)
     fills = sum(bool(c.get("grasp_ok")) and bool(c.get("fill_ok")) for c in cartridges)
     retries = sum(int(c.get("retries") or 0) for c in cartridges)
