@@ -85,6 +85,7 @@ def reach_of_cell(scenario: Any, seed: int) -> dict[str, Any]:
                 # The arm's configuration at each stage is the one a run would arrive in: home, P2, the pick's
                 # moves followed from there, the move to P3 followed from the lift.
                 robot.set_joint_positions(q_home)
+                ctrl._holding, ctrl._held = False, None  # empty-handed at P2, whatever the last try left
                 try:
                     if not _place(robot, ctrl.P2):
                         reasons.append("P2 not reachable")

@@ -342,7 +342,7 @@ class _Progress:
         if "error" in record:
             self.counts["errors"] += 1
         for cartridge in record.get("cartridges") or []:
-            if not _is_attempt(cartridge):
+            if not is_attempt(cartridge):
                 continue
             self.counts["attempts"] += 1
             grasped = bool(cartridge.get("grasp_ok"))
@@ -418,13 +418,13 @@ def _category(value: Any) -> str:
     return f"{number:g}" if number is not None else str(value)
 
 
-def _is_attempt(cartridge: Any) -> bool:
+def is_attempt(cartridge: Any) -> bool:
     """A cycle counts as a cartridge attempt unless the judge found the platform empty (nothing left to pick)."""
     return isinstance(cartridge, dict) and not cartridge.get("platform_empty")
 
 
 def _attempts(records: list[Record]) -> list[tuple[Record, dict[str, Any]]]:
-    return [(r, c) for r in records if "error" not in r for c in (r.get("cartridges") or []) if _is_attempt(c)]
+    return [(r, c) for r in records if "error" not in r for c in (r.get("cartridges") or []) if is_attempt(c)]
 
 
 def _fill_success(cartridge: dict[str, Any]) -> bool:

@@ -25,6 +25,7 @@ from graspfill.campaign import (
     GRASP_OFFSET_LIMIT_MM,
     PAPER_REFERENCE,
     PROJECT_TARGETS,
+    is_attempt,
 )
 
 REPORT_FILE = "report.html"
@@ -81,7 +82,7 @@ def render_run_summary(record: dict[str, Any]) -> Table:
         grasped = bool(c.get("grasp_ok"))
         filled = grasped and bool(c.get("fill_ok"))
         index = str(c.get("index", row))
-        empty = bool(c.get("platform_empty"))  # nothing left to pick: recorded, not an attempt
+        empty = not is_attempt(c)  # nothing was left to pick: recorded, not counted
         name = f"{c.get('color') or '–'} {_num(c.get('diameter_mm'), 0)}".strip(" –") or "–"
         table.add_row(
             index,
@@ -95,7 +96,7 @@ def render_run_summary(record: dict[str, Any]) -> Table:
         )
         if c.get("reason"):
             reasons.append(f"#{index}: {escape(str(c['reason']))}")
-    n = sum(not c.get("platform_empty") for c in cartridges)
+    n = sum(is_attempt(c) for c in cartridges)
     grasps = sum(bool(c.get("grasp_ok")) for c in cartridges)
     fills = sum(bool(c.get("grasp_ok")) and bool(c.get("fill_ok")) for c in cartridges)
     retries = sum(int(c.get("retries") or 0) for c in cartridges)

@@ -21,6 +21,7 @@ from graspfill._runtime import configure
 configure()
 
 from graspfill import __version__  # noqa: E402
+from graspfill.campaign import is_attempt  # noqa: E402
 from graspfill.config import CalibrationResult, Scenario, load_model, load_scenario, save_model  # noqa: E402
 from graspfill.errors import SimulationError  # noqa: E402
 from graspfill.interfaces import RGBDFrame  # noqa: E402
@@ -295,7 +296,7 @@ def _record(
         )
         if entry.get("platform_empty"):
             cartridges[-1]["platform_empty"] = True  # recorded, not counted as an attempt
-    counted = [c for c in cartridges if not c.get("platform_empty")]
+    counted = [c for c in cartridges if is_attempt(c)]
     attempts = len(counted)
     return {
         "graspfill": __version__,

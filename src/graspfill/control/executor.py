@@ -363,7 +363,7 @@ class TaskController:
         self._platform_frame: RGBDFrame | None = None
         self._held: InHand | None = None
         """How the held cartridge sits, once known (the safety check keeps its ends off the robot's base)."""
-        # The face as the cell describes it (normal +x before tilt) until the holes have been seen.
+        # The face as the cell describes it (its inward normal before tilt) until the holes have been seen.
         self.face: FacePlane | None = FacePlane(np.asarray(cell.face_center, dtype=float), np.asarray(cell.face_inward))
 
     # ------------------------------------------------------------------ motion primitives
