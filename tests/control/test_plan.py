@@ -122,7 +122,7 @@ def test_fill_steps_put_the_cartridge_axis_on_the_hole_axis(tilt_deg: float) -> 
     in_hand = nominal_in_hand(0.032, 0.12, GEOMETRY)
     steps = fill_steps(h, in_hand, GEOMETRY, PARAMS)
     names = [s.name for s in steps]
-    assert names == ["in_front_of_hole", "near_hole", "insert", "release", "back_off", *PUSH_NAMES]
+    assert names == ["in_front_of_hole", "near_hole", "insert", "release", "let_go", "back_off", *PUSH_NAMES]
     by = {s.name: s for s in steps}
     tcp = {n: tcp_from_tool(by[n].target, GEOMETRY) for n in by if by[n].action == "move"}
     down = cartridge_frame_on_hole(h, 0.0)[:3, 2]
@@ -255,7 +255,7 @@ def test_plan_cycle_lists_every_waypoint_in_order() -> None:
     names = [s.name for s in plan.steps]
     expected = ["face_view_P1", "platform_view_P2", "above_pick", "open_for_pick", "near_pick", "pick",
                 "close_on_cartridge", "lift", "clearance_P3", "in_front_of_hole", "near_hole", "insert", "release",
-                "back_off", *PUSH_NAMES]  # fmt: skip
+                "let_go", "back_off", *PUSH_NAMES]  # fmt: skip
     assert names == expected
     # P3 is above both the lift point and the hole approach.
     z = {s.name: tcp_from_tool(s.target, GEOMETRY)[2, 3] for s in plan.steps if s.action == "move"}

@@ -17,7 +17,7 @@ Beyond the paper (which runs the waypoints open loop):
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
@@ -413,6 +413,7 @@ class TaskController:
     def _execute(self, steps: Sequence[Step], check_reached: Sequence[str] = ()) -> float | None:
         """Run checked steps; returns the last width a gripper action reached."""
         width = None
+        steps = list(steps)
         i = 0
         while i < len(steps):
             step = steps[i]
@@ -421,6 +422,7 @@ class TaskController:
             elif step.action == "move" and step.joint_move:
                 if not self._joint_transit(step):
                     self._detour(step, depth=2)
+                steps[i + 1 :] = self._followed_from_here(step, steps[i + 1 :])
             elif step.action == "move":
                 try:
                     self.robot.move_linear(step.target, *self._linear_rates(step))
@@ -436,6 +438,7 @@ class TaskController:
                     step = steps[i]
                     if not self._joint_transit(step):
                         self._detour(step, depth=2)
+                    steps[i + 1 :] = self._followed_from_here(step, steps[i + 1 :])
             elif step.action == "open":
                 width = self.gripper.open(step.width, speed=step.speed or None)
             else:
@@ -448,6 +451,17 @@ class TaskController:
                     raise _Blocked(f"step '{step.name}' stopped {miss * 1000:.1f} mm short of its target")
             i += 1
         return width
+
+    def _followed_from_here(self, step: Step, rest: list[Step]) -> list[Step]:
+        """The steps after a way found at run time (a joint move or a detour), checked again from the arm
+        configuration it arrived in: they were planned from another, or not followed at all."""
+        if not any(s.action == "move" for s in rest):
+            return rest
+        try:
+            followed, _ = self._followed(rest, self.robot.tool_pose(), self._joints(), self._held)
+        except SafetyViolation as exc:
+            raise _Blocked(f"after the way round to '{step.name}': {exc}") from None
+        return followed
 
     def _joint_rates(self) -> tuple[float, float]:
         """Joint speed and acceleration of a joint move: gentler with a cartridge in the hand. At full joint
@@ -466,31 +480,37 @@ class TaskController:
             return step.speed, step.acceleration
         return min(step.speed, self.config.held_tcp_speed), min(step.acceleration, self.config.held_tcp_acceleration)
 
-    def _joint_transit(self, step: Step) -> bool:
-        """Go to a transit's target with a joint move when the robot offers inverse and forward kinematics (the
-        simulated UR3 does; ur_rtde has getInverseKinematics). The joint path's flange poses are checked like a
-        straight move's. Returns False when it cannot be used (no IK, no solution, or the path is refused)."""
+    def _joint_paths(
+        self, step: Step, q0: NDArray[np.float64], held: InHand | None
+    ) -> Iterator[list[NDArray[np.float64]]]:
+        """Joint paths (lists of configurations) to a transit's target whose moves pass the pose checks and keep
+        the arm clear, for a robot with inverse and forward kinematics: the nearest configuration first, then the
+        robot's other IK branches; to each straight in joint space or the base first with the arm's shape frozen
+        (out of the face view the straight joint path swings the wrist into the face). Holding a cartridge, the
+        base turn comes first (what the paper's clearance waypoint does: the cartridge sticking out of the hand
+        is not swept past the arm)."""
         ik = joint_solver(self.robot)
         if ik is None:
-            return False
-        q0 = np.asarray(self.robot.joint_positions(), dtype=float)
+            return
         q1 = ik(step.target, q0)
-        # The nearest arm configuration first, then the robot's other IK branches (where it lists them).
-        targets = [np.asarray(q1, dtype=float)] if q1 is not None else []
+        targets = [np.asarray(q1, dtype=float)] if q1 is not None and self._within_limits(np.asarray(q1)) else []
         targets += [b for b in self._branches(step.target, q0) if not targets or np.abs(b - targets[0]).max() > 1e-3]
-        path: list[NDArray[np.float64]] | None = None
         for q1 in targets:
-            # Straight in joint space, else the base first with the arm's shape frozen (out of the face view the
-            # straight joint path swings the wrist into the face).
             q_turn = q0.copy()
             q_turn[0] = q1[0]
-            for candidate in ([q1], [q_turn, q1]):
-                starts = [q0, *candidate[:-1]]
-                if all(self._joint_move_ok(step, a, b, self._held) for a, b in zip(starts, candidate, strict=True)):
-                    path = candidate
-                    break
-            if path is not None:
-                break
+            ways = [[q1], [q_turn, q1]] if abs(q1[0] - q0[0]) > 0.05 else [[q1]]
+            if held is not None:
+                ways.reverse()
+            for way in ways:
+                starts = [q0, *way[:-1]]
+                if all(self._joint_move_ok(step, a, b, held) for a, b in zip(starts, way, strict=True)):
+                    yield way
+
+    def _joint_transit(self, step: Step) -> bool:
+        """Go to a transit's target with the first of `_joint_paths`. Returns False when there is none (no IK, no
+        solution, or every path is refused)."""
+        q0 = np.asarray(self.robot.joint_positions(), dtype=float)
+        path = next(iter(self._joint_paths(step, q0, self._held)), None)
         if path is None:
             return False
         try:
@@ -1311,34 +1331,36 @@ class TaskController:
                     self._planned_width = self.gripper.max_width if step.width is None else step.width
                 out.append(step)
                 continue
-            if step.joint_move or step.joint_target is not None:
-                q_next = step.joint_target
-                if q_next is None:
-                    solve = joint_solver(self.robot)
-                    q_next = None if solve is None else solve(step.target, q)
-                if q_next is None or not self._within_limits(np.asarray(q_next, dtype=float)):
-                    if step.joint_target is None:  # leave it to the executor's own ways there (detours)
-                        return [*out, *steps[i:]], q
+            if step.joint_target is not None:  # planned from elsewhere: it must be clear from here
+                q_next = np.asarray(step.joint_target, dtype=float)
+                if not self._within_limits(q_next):
                     raise SafetyViolation(f"step '{step.name}': no arm configuration clear of the limits reaches it")
-                q_next = np.asarray(q_next, dtype=float)
-                if held is not None and step.joint_target is None and abs(q_next[0] - q[0]) > 0.05:
-                    # Holding: turn the base first with the arm's shape frozen (what the paper's clearance
-                    # waypoint does), so the cartridge sticking out of the hand is not swept past the arm.
-                    q_turn = q.copy()
-                    q_turn[0] = q_next[0]
-                    turn = replace(step, name=f"{step.name}_base", T_base_tool=self.robot.forward_kinematics(q_turn))  # type: ignore[attr-defined]
-                    if self._joint_move_ok(turn, q, q_turn, held) and self._joint_move_ok(step, q_turn, q_next, held):
-                        out.append(replace(turn, joint_move=True, joint_target=q_turn))
-                        out.append(replace(step, joint_move=True, joint_target=q_next))
-                        q, T_prev = q_next, step.target
-                        continue
                 if not self._joint_move_ok(step, q, q_next, held):
-                    if step.joint_target is not None:  # planned from elsewhere: not clear from here
-                        raise SafetyViolation(f"step '{step.name}': the joint move there would strike the cell")
-                    return [*out, *steps[i:]], q  # the executor finds another way (a detour round the base)
-                out.append(replace(step, joint_move=True, joint_target=q_next))
+                    raise SafetyViolation(f"step '{step.name}': the joint move there would strike the cell")
+                out.append(replace(step, joint_move=True))
                 q, T_prev = q_next, step.target
                 continue
+            if step.joint_move:
+                # Fix the joint path now, and only one from whose end everything after it can be followed (seen:
+                # a joint move to the standoff chosen at run time, then an insertion that drove the wrist into
+                # the face, never checked from there).
+                error: SafetyViolation | None = None
+                for way in self._joint_paths(step, q, held):
+                    try:
+                        rest, q_end = self._follow_from(steps[i + 1 :], step.target, way[-1], held, depth)
+                    except SafetyViolation as exc:
+                        error = error or exc
+                        continue
+                    moves = [
+                        replace(step, name=f"{step.name}_base", T_base_tool=self.robot.forward_kinematics(qk),  # type: ignore[attr-defined]
+                                joint_target=qk)
+                        for qk in way[:-1]
+                    ]  # fmt: skip
+                    return [*out, *moves, replace(step, joint_target=way[-1]), *rest], q_end
+                if error is not None:
+                    raise error
+                # No joint path at all: the executor's detour round the base finds a way and checks the rest then.
+                return [*out, *steps[i:]], q
             q_next = self._follow_line(T_prev, step.target, q, held=held, held_vs_cell=not step.held_may_touch)
             problem = self._problem_at(step, q_next, held)
             if step.transit and depth > 0:

@@ -759,6 +759,9 @@ def insertion_steps(
         _move("near_hole", fill_tool_pose(hole, in_hand, s_near, roll), fast * 0.6, limits),
         _move("insert", fill_tool_pose(hole, in_hand, s_insert, roll), slow, limits, held_may_touch=True),
         Step(name="release", action="open", width=release_width, speed=params.release_speed),
+        # Then wide: a released cartridge droops onto the lower finger, which dragged it back out of the hole
+        # in the back-off (seen in 3 of 101 field cycles). The hand's reach counts the fingers fully open.
+        Step(name="let_go", action="open", width=geometry.max_opening),
         # Let go in the hole: the cartridge stays there (the plan checks the sequence as if it were still held).
         _move(
             "back_off",
