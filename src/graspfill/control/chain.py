@@ -147,6 +147,7 @@ def extent_along_axis(
     tolerance: float | None = None,
     length: float | None = None,
     length_tolerance: float = 0.03,
+    one_end_enough: bool = True,
 ) -> tuple[float, float] | None:
     """Where the object under a grasp ends, each way along its axis (the direction across the jaws).
 
@@ -158,7 +159,9 @@ def extent_along_axis(
 
     With the object's `length` known (the controller knows the cartridge kinds it loads), one end seen is enough:
     the other is `length` away. Ends that disagree with `length` by more than `length_tolerance` (the walk ran on
-    into a cartridge lying end to end with this one) give None, as does no end seen at all.
+    into a cartridge lying end to end with this one) give None, as does no end seen at all. With `one_end_enough`
+    False, both ends must be seen: a walk that ran on into a neighbour past the one end it saw cannot be told from
+    the real end.
     """
     T_camera_base = invert(compose(frame.T_base_tool, T_tool_camera))
     tol = tolerance if tolerance is not None else max(0.004, grasp.opening / 3.0)
@@ -188,7 +191,7 @@ def extent_along_axis(
         if length is not None and abs(back + forward - length) > length_tolerance:
             return None
         return back, forward
-    if length is None or (back is None and forward is None):
+    if length is None or (back is None and forward is None) or not one_end_enough:
         return None
     seen = back if back is not None else forward
     assert seen is not None

@@ -621,14 +621,20 @@ class TaskController:
             placed = [b for b in placed if lowest <= float(b.position[2]) <= highest]
             # From here on a grasp's `opening` is the estimated cartridge diameter (from the height of its top
             # above the platform; the network's opening includes the labels' margin and is less precise), and
-            # the cartridge's extent along its axis is measured knowing its length (one end in view is enough).
+            # the cartridge's extent along its axis is measured, both ends in view (a pick is planned only then: see
+            # _choose_pick) and checked against its kind's length.
             top = float(self.cell.platform_center[2])
             placed = [
                 replace(b, opening=self.config.diameter_for(b.opening, float(b.position[2]) - top)) for b in placed
             ]
             placed = [refine_on_cylinder(b, frame, self.T_tool_camera, b.opening, top) for b in placed]
             placed = [
-                replace(b, extent=extent_along_axis(b, frame, self.T_tool_camera, length=self._length_seen(b)))
+                replace(
+                    b,
+                    extent=extent_along_axis(
+                        b, frame, self.T_tool_camera, length=self._length_seen(b), one_end_enough=False
+                    ),
+                )
                 for b in placed
             ]
             kept = suppress_duplicate_grasps(placed, axis_reach=max(s[1] for s in self._sizes()) / 2 + 0.02)
@@ -906,7 +912,13 @@ class TaskController:
         when no cartridge has room for the fingers."""
         refusal = None
         seen = self._last_grasps
+        if all(m.grasp.extent is None for m in matches):
+            # Neither end of any of them in view: where along the cartridge the fingers would close is a guess
+            # (the network's grasp point can lie anywhere along it; seen 8-12 cm off its middle, past its end).
+            return "no end of a fitting cartridge in view, so not where its middle is"
         for match in matches:
+            if match.grasp.extent is None:
+                continue
             top = float(self.cell.platform_center[2])
             self._obstacles = seen_cartridges(seen, match.grasp, self.config.length_for, top)
             length = self.config.length_for(match.grasp.opening)
@@ -1359,7 +1371,12 @@ class TaskController:
                     return [*out, *moves, replace(step, joint_target=way[-1]), *rest], q_end
                 if error is not None:
                     raise error
-                # No joint path at all: the executor's detour round the base finds a way and checks the rest then.
+                if held is not None:  # (seen: none at run time either, and the run stopped with it in the hand)
+                    raise SafetyViolation(
+                        f"step '{step.name}': no joint path there keeps the arm and the cartridge clear"
+                    )
+                # No joint path with the hand empty: the executor's detour round the base finds a way and checks
+                # the rest from there.
                 return [*out, *steps[i:]], q
             q_next = self._follow_line(T_prev, step.target, q, held=held, held_vs_cell=not step.held_may_touch)
             problem = self._problem_at(step, q_next, held)

@@ -101,6 +101,12 @@ def held_radius(held: InHand) -> float:
     return held.diameter / 2.0
 
 
+def held_ends(T_base_tool: Matrix4, held: InHand) -> NDArray[np.float64]:
+    """(2, 3): the front and rear end of a held cartridge, in the base frame, with the flange at `T_base_tool`."""
+    ends = np.array([[0.0, held.front_length, 0.0, 1.0], [0.0, -held.rear_length, 0.0, 1.0]])
+    return (np.asarray(T_base_tool) @ np.asarray(held.T_tool_cartridge) @ ends.T).T[:, :3]
+
+
 def check_poses(
     step: Step,
     poses: Sequence[Matrix4],
@@ -115,10 +121,14 @@ def check_poses(
     raise SafetyViolation naming the step."""
     name = step.name
     T_tool_tcp = np.asarray(geometry.T_tool_tcp)
+    # A held end already too near the face where the move starts (a reading in the hand found the cartridge
+    # further out than believed when the move there was planned) may move away from it, not nearer.
+    start_depth = [-np.inf, -np.inf]
+    if held is not None and face is not None and len(poses):
+        start_depth = [face.depth(p) for p in held_ends(poses[0], held)]
     for T in poses:
         if held is not None:
-            ends = np.array([[0.0, held.front_length, 0.0, 1.0], [0.0, -held.rear_length, 0.0, 1.0]])
-            for label, p in zip(("front", "rear"), (T @ held.T_tool_cartridge @ ends.T).T[:, :3], strict=True):
+            for label, p, d0 in zip(("front", "rear"), held_ends(T, held), start_depth, strict=True):
                 if float(np.hypot(p[0], p[1])) < base_radius:
                     raise SafetyViolation(
                         f"step '{name}': the held cartridge's {label} end at {_fmt(p)} comes within "
@@ -131,6 +141,7 @@ def check_poses(
                     and not step.held_may_touch
                     and face.covers(p)
                     and face.depth(p) > -face.margin - held_radius(held)
+                    and face.depth(p) > d0 + 1e-4
                 ):
                     raise SafetyViolation(
                         f"step '{name}': the held cartridge's {label} end at {_fmt(p)} comes within "
