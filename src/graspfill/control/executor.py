@@ -146,6 +146,9 @@ class ControllerConfig:
     """A re-detected hole within this distance of the old estimate replaces it."""
     max_cycles: int | None = None
     max_failed_cycles_in_a_row: int = 2
+    closer_looks: int = 2
+    """Where not both ends of any fitting cartridge are in a platform view, look again from straight over the best
+    one (at most this many times a cycle); then one end seen will do (with the kind's length)."""
 
     @classmethod
     def for_scenario(cls, scenario: Scenario, **overrides: Any) -> ControllerConfig:
@@ -876,7 +879,12 @@ class TaskController:
         the first pick that fits a free hole, leaves the fingers room and passes the checks, or why none did
         (the reason from P2 when no view did better)."""
         reasons: list[str] = []
-        for k, view in enumerate(self.platform_views()):
+        views = self.platform_views()
+        closer_looks = 0
+        k = -1
+        while k + 1 < len(views):
+            k += 1
+            view = views[k]
             try:
                 grasps = self.detect_grasps(view)
             except SafetyViolation as exc:  # a view the arm cannot reach safely from here: the next one
@@ -894,6 +902,18 @@ class TaskController:
             if not matches:
                 reasons.append("no detected cartridge fits a free hole")
                 continue
+            if all(m.grasp.extent is None for m in matches):
+                if closer_looks < self.config.closer_looks:
+                    # Not both ends of any of them in view: look again from straight over the best one's middle
+                    # as far as one end seen tells it (else over the grasp), next.
+                    closer_looks += 1
+                    views.insert(k + 1, self._view_over(self._middle_guess(matches[0].grasp)))
+                    reasons.append("not both ends of a fitting cartridge in view")
+                    continue
+                # Looked closer and still not: one end seen and the kind's length will do (a walk that ran on
+                # into a neighbour misplaces the middle, which a put-back costs; cluttered late in a run, most
+                # cartridges lie so).
+                matches = [replace(m, grasp=replace(m.grasp, extent=self._one_end_extent(m.grasp))) for m in matches]
             choice = self._choose_pick(matches)
             if choice is None:
                 reasons.append("no detected cartridge leaves room for the fingers beside it")
@@ -905,6 +925,34 @@ class TaskController:
             return None, "no platform view"
         more = f" (nor in {len(reasons) - 1} other views)" if len(reasons) > 1 else ""
         return None, reasons[0] + more
+
+    def _one_end_extent(self, grasp: BaseGrasp) -> tuple[float, float] | None:
+        """The grasp's extent along the cartridge in the last platform frame, one end seen being enough."""
+        frame = self._platform_frame
+        if frame is None:
+            return None
+        return extent_along_axis(grasp, frame, self.T_tool_camera, length=self._length_seen(grasp))
+
+    def _middle_guess(self, grasp: BaseGrasp) -> NDArray[np.float64]:
+        """Where a cartridge's middle is from the one end of it seen in the last platform frame and its kind's
+        length; the grasp point when no end is seen."""
+        one_end = self._one_end_extent(grasp)
+        if one_end is None:
+            return np.asarray(grasp.position, dtype=float)
+        back, forward = one_end
+        return np.asarray(grasp.position, dtype=float) + np.asarray(grasp.axis_direction) * (forward - back) / 2.0
+
+    def _view_over(self, point: NDArray[np.float64]) -> Matrix4:
+        """P2 moved level so that the wrist camera's optical axis meets the platform at `point`."""
+        V = self.P2.copy()
+        T_cam = V @ self.T_tool_camera
+        ray = T_cam[:3, 2]
+        if abs(float(ray[2])) < 1e-6:
+            return V
+        t = (float(point[2]) - float(T_cam[2, 3])) / float(ray[2])
+        hit = T_cam[:3, 3] + t * ray
+        V[:2, 3] += np.asarray(point[:2], dtype=float) - hit[:2]
+        return V
 
     def _choose_pick(self, matches: Sequence[Match]) -> tuple[Match, list[Step], InHand] | str | None:
         """The best match whose planned pick leaves the fingers room (seen in the last platform frame) and passes
