@@ -29,6 +29,7 @@ def build(world, robot=None, fail_closes=0, hooks=None, cell=CELL, **config):
     robot = robot or FakeRobot()
     gripper = FakeGripper(world, robot, fail_closes=fail_closes)
     camera = FakeCamera(world, robot)
+    config.setdefault("trusted_in_hand_min_points", 200)  # the fake camera's image is coarse: ~800 points
     cfg = ControllerConfig(geometry=GEOMETRY, cartridge_sizes=((0.032, 0.12),), **config)
     controller = TaskController(
         robot, gripper, camera, FakeGraspDetector(world), FakeHoleDetector(world), face_localiser,
@@ -294,3 +295,15 @@ def test_the_platform_is_surveyed_from_p2_and_over_its_four_quarters() -> None:
     for V in views[1:]:
         np.testing.assert_allclose(V[:3, :3], controller.P2[:3, :3])  # same height and orientation
         assert V[2, 3] == pytest.approx(controller.P2[2, 3])
+
+
+def test_a_closer_look_puts_the_camera_axis_over_the_cartridge() -> None:
+    controller, _, _ = build(make_world(1))
+    point = np.array([0.08, -0.37, 0.016])
+    V = controller._view_over(point)
+    T_cam = V @ T_TOOL_CAMERA
+    ray = T_cam[:3, 2]
+    hit = T_cam[:3, 3] + ray * (point[2] - T_cam[2, 3]) / ray[2]
+    np.testing.assert_allclose(hit[:2], point[:2], atol=1e-9)
+    np.testing.assert_allclose(V[:3, :3], controller.P2[:3, :3])  # level with P2, same orientation
+    assert V[2, 3] == pytest.approx(controller.P2[2, 3])

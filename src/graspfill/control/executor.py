@@ -126,15 +126,20 @@ class ControllerConfig:
     measure_in_hand: bool = True
     max_in_hand_tilt_deg: float = 10.0
     trusted_in_hand_tilt_deg: float = 8.0
-    trusted_in_hand_min_points: int = 400
+    """An in-hand reading tilted more than this is recorded but not used (the nominal pose is) unless it has
+    `sure_in_hand_points`: a parallel grip on a cylinder lying on a flat platform holds it within a fraction of a
+    degree (the judge measured < 0.5 mm off), while the fit misreads a short cartridge whose far end is out of
+    the wrist camera's view by up to 20 deg."""
+    sure_in_hand_points: int = 3000
+    """A tilt beyond `trusted_in_hand_tilt_deg` is believed from this many points: the whole visible part of the
+    cartridge fitted (seen: 5056 points at 0.23 mm RMS, 28 deg and true to 0.1 deg, after a detour)."""
+    trusted_in_hand_min_points: int = 1000
     trusted_in_hand_max_rms_mm: float = 0.5
     """A reading from fewer wrist-camera points, or fitting them worse, is not used either: in the simulated cell
     readings at 0.7-0.8 mm RMS (500-700 points, most of the cartridge hidden behind a finger) were 3-15 deg off
-    where the judge saw the cartridge square in the grip, and re-aiming by them blocked the insertion; readings
-    at 0.2-0.3 mm RMS were within 0.6 deg."""
-    """An in-hand reading tilted more than this is recorded but not used (the nominal pose is): a parallel grip on a
-    cylinder lying on a flat platform holds it within a fraction of a degree (the judge measured < 0.5 mm off),
-    while the fit misreads a short cartridge whose far end is out of the wrist camera's view by up to 20 deg."""
+    where the judge saw the cartridge square in the grip, and re-aiming by them blocked the insertion, as did one
+    of 416 points at 0.39 mm RMS (5.5 deg, the cartridge square); readings at 0.2-0.3 mm RMS from thousands of
+    points were within 0.6 deg."""
     max_in_hand_offset: float = 0.015
     reach_tolerance: float = 0.004
     """A move that ends farther than this from its target was blocked (e.g. a cartridge against the hole rim)."""
@@ -317,6 +322,10 @@ class _ProtectiveStop(Exception):
 
 class _Blocked(Exception):
     """A move ended short of its target."""
+
+
+class _TurnedInGrip(_Blocked):
+    """A trusted reading in the hand, at the hole, finds the cartridge too far off to insert: put it back."""
 
 
 class TaskController:
@@ -923,8 +932,10 @@ class TaskController:
                 return choice, ""
         if not reasons:
             return None, "no platform view"
-        more = f" (nor in {len(reasons) - 1} other views)" if len(reasons) > 1 else ""
-        return None, reasons[0] + more
+        if len(reasons) == 1:
+            return None, reasons[0]
+        distinct = list(dict.fromkeys(reasons[1:]))
+        return None, f"{reasons[0]} (in {len(reasons) - 1} other views: {'; '.join(distinct)})"
 
     def _one_end_extent(self, grasp: BaseGrasp) -> tuple[float, float] | None:
         """The grasp's extent along the cartridge in the last platform frame, one end seen being enough."""
@@ -1044,29 +1055,20 @@ class TaskController:
         p3 = self._plan_clearance(hole, nominal, T_lift)
         self._p3 = p3[-1].target
         self._execute(p3)
-        in_hand, info = self._measure(nominal)
-        distrust = self._distrust(info)
-        if distrust:
-            info = {**info, "measured": False, "note": f"reading not trusted: {distrust}"}
-            in_hand = nominal
+        in_hand, info = self._trusted_measure(nominal)
         self._held = in_hand
         outcome.in_hand = info
-        if info.get("measured") and (
-            info["tilt_deg"] > self.config.max_in_hand_tilt_deg
-            or info["offset_mm"] > self.config.max_in_hand_offset * 1000
-        ):
-            return in_hand, f"cartridge held {info['tilt_deg']:.1f} deg / {info['offset_mm']:.1f} mm off in the hand"
-        return in_hand, None
+        return in_hand, self._too_far_off(info)
 
     def _distrust(self, info: dict[str, Any]) -> str | None:
         """Why an in-hand reading should not be used (None: use it)."""
         cfg = self.config
         if not info.get("measured"):
             return None
-        if info["tilt_deg"] > cfg.trusted_in_hand_tilt_deg:
-            return f"tilt {info['tilt_deg']:.1f} deg"
         if info["n_points"] < cfg.trusted_in_hand_min_points or info["rms_mm"] > cfg.trusted_in_hand_max_rms_mm:
             return f"{info['n_points']} points at {info['rms_mm']:.2f} mm RMS"
+        if info["tilt_deg"] > cfg.trusted_in_hand_tilt_deg and info["n_points"] < cfg.sure_in_hand_points:
+            return f"tilt {info['tilt_deg']:.1f} deg from {info['n_points']} points"
         return None
 
     def _plan_clearance(self, hole: BaseHole, nominal: InHand, T_lift: Matrix4) -> list[Step]:
@@ -1117,6 +1119,24 @@ class TaskController:
             raise error or SafetyViolation("no roll about the hole axis configured (CycleParams.rolls_deg is empty)")
         self._roll_hint = best[1]
         return best[2]
+
+    def _trusted_measure(self, belief: InHand) -> tuple[InHand, dict[str, Any]]:
+        """A reading in the hand, used only if trusted (`_distrust`): else the belief stands."""
+        measured, info = self._measure(belief)
+        distrust = self._distrust(info)
+        if distrust:
+            return belief, {**info, "measured": False, "note": f"reading not trusted: {distrust}"}
+        return measured, info
+
+    def _too_far_off(self, info: dict[str, Any]) -> str | None:
+        """Why a trusted reading says the cartridge sits too far off in the hand to be inserted (None: it does
+        not)."""
+        cfg = self.config
+        if info.get("measured") and (
+            info["tilt_deg"] > cfg.max_in_hand_tilt_deg or info["offset_mm"] > cfg.max_in_hand_offset * 1000
+        ):
+            return f"cartridge held {info['tilt_deg']:.1f} deg / {info['offset_mm']:.1f} mm off in the hand"
+        return None
 
     def _measure(self, nominal: InHand) -> tuple[InHand, dict[str, Any]]:
         """The cartridge's pose in the hand from the wrist camera, or the nominal one if it cannot be seen."""
@@ -1193,17 +1213,21 @@ class TaskController:
                 self._go([back])
                 # A blocked insertion can push the cartridge along the grip (by 10 cm, seen in the cell): measure
                 # it here, out of the hole, before anything is carried past the arm with a wrong belief.
-                in_hand, outcome.in_hand = self._measure(in_hand)
+                in_hand, outcome.in_hand = self._trusted_measure(in_hand)
                 self._held = in_hand
                 self._go([self._move_step("clearance_P3", self._clearance())])
                 self._last_clearance = None
+                if isinstance(exc, _TurnedInGrip):
+                    outcome.reason = f"fill given up at the hole: {exc}"
+                    self._put_back(pick)
+                    return
                 if attempt + 1 >= cfg.max_insert_attempts:
                     outcome.reason = f"insertion failed {cfg.max_insert_attempts} times: {exc}"
                     self._put_back(pick)
                     return
                 hole = self._redetect(hole)
                 self._go([self._move_step("clearance_P3", self._clearance())])
-                in_hand, outcome.in_hand = self._measure(in_hand)
+                in_hand, outcome.in_hand = self._trusted_measure(in_hand)
                 self._held = in_hand
                 continue
             self._execute(steps[release:after_release])
@@ -1249,9 +1273,13 @@ class TaskController:
         rest = steps[1:]
         if not self.config.measure_in_hand:
             return rest, in_hand
-        measured, info = self._measure(in_hand)
-        if not info.get("measured") or self._distrust(info):
+        measured, info = self._trusted_measure(in_hand)
+        if not info.get("measured"):
             return rest, in_hand
+        turned = self._too_far_off(info)
+        if turned:  # (seen: 28 deg after a detour round the base; inserted as believed, it struck the face)
+            outcome.in_hand = {**info, "at": "standoff"}
+            raise _TurnedInGrip(f"{turned} after the transfer")
 
         def front(h: InHand) -> NDArray[np.float64]:
             T = np.asarray(h.T_tool_cartridge, dtype=float)
