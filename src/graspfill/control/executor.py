@@ -151,6 +151,9 @@ class ControllerConfig:
     """A re-detected hole within this distance of the old estimate replaces it."""
     max_cycles: int | None = None
     max_failed_cycles_in_a_row: int = 2
+    approach_fallbacks: tuple[float, ...] = (0.12, 0.07)
+    """Lower approach (and lift) heights above a pick, metres, tried in turn where the paper's 0.2 m
+    (`CycleParams.approach_height`) is out of reach or refused."""
     closer_looks: int = 2
     """Where not both ends of any fitting cartridge are in a platform view, look again from straight over the best
     one (at most this many times a cycle); then one end seen will do (with the kind's length)."""
@@ -986,15 +989,7 @@ class TaskController:
             # lying at an angle may leave the fingers room a few centimetres along.
             for shift in [base, *(base + d for d in self.config.pick_slides if base + d >= 0.0)]:
                 try:
-                    planned, hand = plan_pick(
-                        match.grasp,
-                        length,
-                        self.geometry,
-                        replace(self.params, grasp_shift=shift),
-                        self.cell.limits,
-                        self.P2[:3, :3],
-                        front_toward=match.hole.point,
-                    )
+                    planned, hand = self._plan_pick(match, length, shift, self.params.approach_height)
                 except InfeasiblePlan as exc:
                     refusal = refusal or str(exc)
                     break
@@ -1006,14 +1001,27 @@ class TaskController:
                     T_pick_tcp, match.grasp.opening, width, frame, self.T_tool_camera, self.geometry
                 ):
                     continue
-                try:
-                    checked = self._checked(planned)
-                    checked, _ = self._followed(checked, self.robot.tool_pose(), self._joints(), None)
-                    return match, checked, hand
-                except SafetyViolation as exc:
-                    refusal = refusal or str(exc)
-                    break
+                # Lower approaches where the paper's 0.2 m above the pick is out of reach (a cartridge at the
+                # platform's far corners, 0.47 m out from the base axis).
+                error: SafetyViolation | None = None
+                for approach in (self.params.approach_height, *self.config.approach_fallbacks):
+                    if approach != self.params.approach_height:
+                        planned, hand = self._plan_pick(match, length, shift, approach)
+                    try:
+                        checked = self._checked(planned)
+                        checked, _ = self._followed(checked, self.robot.tool_pose(), self._joints(), None)
+                        return match, checked, hand
+                    except SafetyViolation as exc:
+                        error = error or exc
+                refusal = refusal or str(error)
+                break
         return refusal
+
+    def _plan_pick(self, match: Match, length: float, shift: float, approach: float) -> tuple[list[Step], InHand]:
+        params = replace(self.params, grasp_shift=shift, approach_height=approach)
+        return plan_pick(
+            match.grasp, length, self.geometry, params, self.cell.limits, self.P2[:3, :3], front_toward=match.hole.point
+        )
 
     def _check_width(self, width: float | None, expected: float) -> str | None:
         if width is None:
