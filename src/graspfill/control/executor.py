@@ -151,6 +151,10 @@ class ControllerConfig:
     """A re-detected hole within this distance of the old estimate replaces it."""
     max_cycles: int | None = None
     max_failed_cycles_in_a_row: int = 2
+    detour_with_cartridge: bool = False
+    """Whether a fill may reach its hole through a detour round the base as a last resort. Off: in the 12-cell
+    field campaigns of session 4 each of the three such detours turned the cartridge 16-28 deg in the grip or
+    ran it into the face (the via moves turn the wrist fast with the cartridge sticking out of the hand)."""
     approach_fallbacks: tuple[float, ...] = (0.12, 0.07)
     """Lower approach (and lift) heights above a pick, metres, tried in turn where the paper's 0.2 m
     (`CycleParams.approach_height`) is out of reach or refused."""
@@ -1382,7 +1386,7 @@ class TaskController:
                 if push_failures >= 2:  # the push hardly depends on the insertion's roll: do not try them all
                     break
         if fallback is not None:
-            if allow_detour:
+            if allow_detour and self.config.detour_with_cartridge:
                 return fallback
             raise SafetyViolation("this hole is reached only through a detour round the base with the cartridge held")
         raise error or SafetyViolation("no roll about the hole axis configured (CycleParams.rolls_deg is empty)")
