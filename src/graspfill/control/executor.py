@@ -105,6 +105,9 @@ class ControllerConfig:
     held_joint_speed_scale: float = 0.5
     held_joint_accel_scale: float = 0.2
     """Joint moves with a cartridge in the hand run at these fractions of the joint speed and acceleration caps."""
+    empty_joint_speed_scale: float = 2.0
+    """Joint moves with the hand empty may run this many times `CycleParams.max_rotation_rate` (within the cell's
+    `max_joint_speed`): the rotation cap is there for what the hand holds."""
     held_tcp_speed: float = 0.25
     held_tcp_acceleration: float = 1.2
     """Straight moves with a cartridge in the hand run at most this fast (m/s, m/s^2) whatever the cell's caps (the
@@ -487,11 +490,11 @@ class TaskController:
         acceleration a 200 g field cartridge held 4 cm off its middle turned 7.5 deg in the grip on the way to
         the hole (the pads' friction cannot hold its inertia) and missed the hole mouth."""
         limits = self.cell.limits
-        speed = min(limits.max_joint_speed, self.params.max_rotation_rate)
-        accel = limits.max_joint_acceleration
+        rate = self.params.max_rotation_rate
         if self._holding:
-            speed, accel = speed * self.config.held_joint_speed_scale, accel * self.config.held_joint_accel_scale
-        return speed, accel
+            speed = min(limits.max_joint_speed, rate) * self.config.held_joint_speed_scale
+            return speed, limits.max_joint_acceleration * self.config.held_joint_accel_scale
+        return min(limits.max_joint_speed, rate * self.config.empty_joint_speed_scale), limits.max_joint_acceleration
 
     def _linear_rates(self, step: Step) -> tuple[float, float]:
         """Speed and acceleration of a straight move: the step's, capped while a cartridge is in the hand."""
