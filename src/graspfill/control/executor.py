@@ -105,9 +105,10 @@ class ControllerConfig:
     held_joint_speed_scale: float = 0.5
     held_joint_accel_scale: float = 0.2
     """Joint moves with a cartridge in the hand run at these fractions of the joint speed and acceleration caps."""
-    empty_joint_speed_scale: float = 2.0
-    """Joint moves with the hand empty may run this many times `CycleParams.max_rotation_rate` (within the cell's
-    `max_joint_speed`): the rotation cap is there for what the hand holds."""
+    empty_rotation_scale: float = 2.0
+    """With the hand empty, joint moves and the tool's rotation on straight moves may run this many times
+    `CycleParams.max_rotation_rate` (joint moves within the cell's `max_joint_speed`): the rotation cap is there
+    for what the hand holds."""
     held_tcp_speed: float = 0.25
     held_tcp_acceleration: float = 1.2
     """Straight moves with a cartridge in the hand run at most this fast (m/s, m/s^2) whatever the cell's caps (the
@@ -155,9 +156,9 @@ class ControllerConfig:
     max_cycles: int | None = None
     max_failed_cycles_in_a_row: int = 2
     detour_with_cartridge: bool = False
-    """Whether a fill may reach its hole through a detour round the base as a last resort. Off: in the 12-cell
-    field campaigns of session 4 each of the three such detours turned the cartridge 16-28 deg in the grip or
-    ran it into the face (the via moves turn the wrist fast with the cartridge sticking out of the hand)."""
+    """Whether the transfer to P3 and the fill may go through a detour round the base as a last resort. Off: in
+    the 12-cell field campaigns of session 4 each of the four such detours turned the cartridge 16-28 deg in the
+    grip or ran it into the face (the via moves turn the wrist fast with the cartridge sticking out of the hand)."""
     approach_fallbacks: tuple[float, ...] = (0.12, 0.07)
     """Lower approach (and lift) heights above a pick, metres, tried in turn where the paper's 0.2 m
     (`CycleParams.approach_height`) is out of reach or refused."""
@@ -412,15 +413,17 @@ class TaskController:
         """Slow rotation-heavy moves and safety-check the steps from the current pose (or `start`, with `held` in
         the hand), before any motion."""
         t0 = time.perf_counter()
+        in_hand = self._held if isinstance(held, str) else held
+        rate = self.params.max_rotation_rate * (1.0 if in_hand is not None else self.config.empty_rotation_scale)
         out = route(
             steps,
             self.robot.tool_pose() if start is None else start,
             self.cell,
             self.geometry,
             self.robot,
-            self.params.max_rotation_rate,
+            rate,
             face=self.face,
-            held=self._held if isinstance(held, str) else held,
+            held=in_hand,
             allow_joint_moves=True if allow_joint_moves is None else allow_joint_moves,
             q_start=q_start,
         )
@@ -494,7 +497,7 @@ class TaskController:
         if self._holding:
             speed = min(limits.max_joint_speed, rate) * self.config.held_joint_speed_scale
             return speed, limits.max_joint_acceleration * self.config.held_joint_accel_scale
-        return min(limits.max_joint_speed, rate * self.config.empty_joint_speed_scale), limits.max_joint_acceleration
+        return min(limits.max_joint_speed, rate * self.config.empty_rotation_scale), limits.max_joint_acceleration
 
     def _linear_rates(self, step: Step) -> tuple[float, float]:
         """Speed and acceleration of a straight move: the step's, capped while a cartridge is in the hand."""
@@ -1110,6 +1113,9 @@ class TaskController:
             )
             try:
                 steps = self._checked([planned[0]])
+                if not self.config.detour_with_cartridge and any("_via" in s.name for s in steps):
+                    # (seen: the via move turned the cartridge 19 deg in the grip and into the face)
+                    raise SafetyViolation("step 'clearance_P3': reached only through a detour round the base")
                 steps, q_p3 = self._followed(steps, self.robot.tool_pose(), self._joints(), self._held)
             except SafetyViolation as exc:
                 error = error or exc
