@@ -132,6 +132,8 @@ def test_extent_with_a_known_length_needs_one_end_in_view() -> None:
     back, forward = extent_along_axis(g, frame, T_TOOL_CAMERA, length=0.60)
     assert back == pytest.approx(0.04, abs=0.004)
     assert forward == pytest.approx(0.56, abs=0.004)
+    # Asked for both ends (as the controller asks first), one end is not enough.
+    assert extent_along_axis(g, frame, T_TOOL_CAMERA, length=0.60, one_end_enough=False) is None
     # An end seen farther away than the whole known length (the walk ran on into a cartridge lying end to end
     # with this one) is not trusted.
     assert extent_along_axis(g, frame, T_TOOL_CAMERA, length=0.005) is None

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from graspfill.config import Box, CellSpec, MotionLimits
-from graspfill.control.plan import GripperGeometry, Step
+from graspfill.control.plan import GripperGeometry, InHand, Step
 from graspfill.control.safety import FacePlane, check_steps, route
 from graspfill.errors import SafetyViolation
 from graspfill.frames import make_transform, rot_z
@@ -150,3 +150,15 @@ def test_the_hand_stays_in_front_of_the_face() -> None:
     plane = FacePlane.from_holes([np.array([0.4, -0.1, 0.2]), np.array([0.4, 0.1, 0.2])], [np.array([2.0, 0, 0])] * 2)
     np.testing.assert_allclose(plane.normal, [1.0, 0.0, 0.0])
     np.testing.assert_allclose(plane.point, [0.4, 0.0, 0.2])
+
+
+def test_a_held_end_already_near_the_face_may_move_away_but_not_nearer() -> None:
+    # A reading at the standoff found the cartridge further out than believed: its front end starts 2 mm from
+    # the face, inside the margin. Backing away must pass (else the arm is stuck there); going nearer must not.
+    face = FacePlane(point=np.array([0.4, 0.0, 0.2]), normal=np.array([1.0, 0.0, 0.0]))
+    R_tool_cartridge = np.column_stack([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # axis along +x
+    held = InHand(make_transform(R_tool_cartridge), front_length=0.198, rear_length=0.002, diameter=0.032)
+    start = make_transform(np.eye(3), (0.2, 0.0, 0.2))
+    check_steps([move("back_away", (0.15, 0.0, 0.2), R=np.eye(3))], start, CellSpec(), GEOMETRY, face=face, held=held)
+    with pytest.raises(SafetyViolation, match=r"held cartridge's front end .* within 5 mm of the face"):
+        check_steps([move("nearer", (0.205, 0.0, 0.2), R=np.eye(3))], start, CellSpec(), GEOMETRY, face=face, held=held)
