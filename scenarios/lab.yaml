@@ -22,6 +22,7 @@ cell:
   # keeps 0.25 m/s (ControllerConfig.held_tcp_speed).
   limits: {max_tcp_speed: 0.5}
   # The bench's lower holes take the TCP down to z = -0.05 m and a little below on the push (the floor is at
-  # -0.45 m; the face, platform and floor are checked as obstacles on every move): a floor 5 cm lower than the
-  # default box's refused 6 of 104 lab fills at the default.
+  # -0.45 m; the face, platform and floor are checked as obstacles on every move). With the default box's floor
+  # at -0.05 m, 6 of 104 lab fills were refused by the box; with it here, the collision check refuses those
+  # pushes instead (the arm would strike the cell): the box no longer hides the real reason.
   workspace: {min: [-0.55, -0.55, -0.10], max: [0.60, 0.55, 0.75]}
