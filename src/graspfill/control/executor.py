@@ -112,9 +112,9 @@ class ControllerConfig:
     held_tcp_speed: float = 0.25
     held_tcp_acceleration: float = 1.2
     """Straight moves with a cartridge in the hand run at most this fast (m/s, m/s^2) whatever the cell's caps (the
-    pads hold a 200 g cartridge by friction alone). The defaults equal MotionLimits' defaults, so they matter only
-    where a cell raises its caps: tried at 0.5 m/s and 2.5 m/s^2 for the empty hand, field seed 1 still stopped
-    on the upper arm against a cartridge on the way to P3, so the shipped scenarios keep 0.25 m/s."""
+    pads hold a 200 g cartridge by friction alone). The defaults equal MotionLimits' defaults, so they matter
+    where a cell raises its caps: the shipped scenarios allow 0.5 m/s, for the empty hand only (the 30-cell field
+    campaign of session 4 ran so with no protective stop)."""
     held_margin: float = 0.006
     """A held cartridge is checked against the arm as a cylinder this much larger all round than believed (the
     in-hand estimate's error and the motion between checked samples)."""
