@@ -1454,7 +1454,9 @@ class TaskController:
                 # a joint move to the standoff chosen at run time, then an insertion that drove the wrist into
                 # the face, never checked from there).
                 error: SafetyViolation | None = None
+                width_here = self._planned_width
                 for way in self._joint_paths(step, q, held):
+                    self._planned_width = width_here  # as it is here, whatever a failed way's rest set it to
                     try:
                         rest, q_end = self._follow_from(steps[i + 1 :], step.target, way[-1], held, depth)
                     except SafetyViolation as exc:
