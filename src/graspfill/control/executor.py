@@ -1456,10 +1456,10 @@ class TaskController:
                 error: SafetyViolation | None = None
                 width_here = self._planned_width
                 for way in self._joint_paths(step, q, held):
-                    self._planned_width = width_here  # as it is here, whatever a failed way's rest set it to
                     try:
                         rest, q_end = self._follow_from(steps[i + 1 :], step.target, way[-1], held, depth)
                     except SafetyViolation as exc:
+                        self._planned_width = width_here  # as it is here, whatever the failed way's rest set
                         error = error or exc
                         continue
                     moves = [
