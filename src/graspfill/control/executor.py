@@ -66,6 +66,7 @@ from graspfill.control.safety import (
     check_steps,
     detour_candidates,
     held_base_radius,
+    held_ends,
     joint_path_poses,
     joint_solver,
     route,
@@ -1302,11 +1303,8 @@ class TaskController:
             outcome.in_hand = {**info, "at": "standoff"}
             raise _TurnedInGrip(f"{turned} after the transfer")
 
-        def front(h: InHand) -> NDArray[np.float64]:
-            T = np.asarray(h.T_tool_cartridge, dtype=float)
-            return T[:3, 3] + T[:3, 1] * h.front_length
-
-        moved = float(np.linalg.norm(front(measured) - front(in_hand)))
+        flange = np.eye(4)  # the front ends in the flange frame
+        moved = float(np.linalg.norm(held_ends(flange, measured)[0] - held_ends(flange, in_hand)[0]))
         outcome.in_hand = {**(outcome.in_hand or {}), "front_moved_in_transfer_mm": round(moved * 1000.0, 2)}
         if moved <= self.config.reaim_tolerance:
             return rest, in_hand
