@@ -152,7 +152,9 @@ def test_fill_steps_put_the_cartridge_axis_on_the_hole_axis(tilt_deg: float) -> 
     assert tips["push"] == pytest.approx(PARAMS.charge_depth)
     assert tips["push_near"] == pytest.approx(PARAMS.charge_depth - PARAMS.push_slow_distance)
     assert tips["retract"] == pytest.approx(tips["turn_for_rear"])
-    assert by["insert"].speed == CellSpec().limits.approach_speed
+    # The cartridge in the hole at the hole speed, the open hand backing out faster, the push slow at the end.
+    assert by["insert"].speed == by["slide_in"].speed == min(PARAMS.hole_speed, CellSpec().limits.max_tcp_speed)
+    assert by["back_off"].speed == by["behind_rear"].speed == PARAMS.hand_out_speed > by["insert"].speed
     assert by["push"].speed == PARAMS.push_slow_speed < by["push_near"].speed
     assert by["release_in_hole"].width == pytest.approx(0.032 + PARAMS.release_margin)
     assert by["release_in_hole"].speed == PARAMS.release_speed and not by["open_wide"].speed

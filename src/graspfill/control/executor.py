@@ -103,19 +103,20 @@ class ControllerConfig:
     reaim_tolerance: float = 0.002
     """A cartridge front end seen this far from where it was believed to be, at the hole's standoff, re-plans the
     fill from there."""
-    held_joint_speed_scale: float = 0.5
-    held_joint_accel_scale: float = 0.2
-    """Joint moves with a cartridge in the hand run at these fractions of the joint speed and acceleration caps."""
+    held_joint_speed_scale: float = 1.0
+    held_joint_accel_scale: float = 0.4
+    """Joint moves with a cartridge in the hand run at these fractions of `CycleParams.max_rotation_rate` and of
+    the cell's joint acceleration cap (1 rad/s and 3.2 rad/s^2 by default: session 4 ran 0.5 and 1.6; doubled, 12
+    field cells had no cartridge turned in the grip)."""
     empty_rotation_scale: float = 2.0
     """With the hand empty, joint moves and the tool's rotation on straight moves may run this many times
     `CycleParams.max_rotation_rate` (joint moves within the cell's `max_joint_speed`): the rotation cap is there
     for what the hand holds."""
-    held_tcp_speed: float = 0.25
+    held_tcp_speed: float = 0.4
     held_tcp_acceleration: float = 1.2
     """Straight moves with a cartridge in the hand run at most this fast (m/s, m/s^2) whatever the cell's caps (the
-    pads hold a 200 g cartridge by friction alone). The defaults equal MotionLimits' defaults, so they matter
-    where a cell raises its caps: the shipped scenarios allow 0.5 m/s, for the empty hand only (the 30-cell field
-    campaign of session 4 ran so with no protective stop)."""
+    pads hold a 200 g cartridge by friction alone). They matter where a cell raises its caps: the shipped
+    scenarios allow 0.5 m/s, the full speed for the empty hand only (session 4 held 0.25 m/s)."""
     held_margin: float = 0.006
     """A held cartridge is checked against the arm as a cylinder this much larger all round than believed (the
     in-hand estimate's error and the motion between checked samples)."""
@@ -1360,7 +1361,13 @@ class TaskController:
                     insertion = self._checked(planned[1:n_insert])
                     insertion, q_end = self._followed(insertion, self.robot.tool_pose(), q_now, self._held)
                 except SafetyViolation as exc:
+                    insertion, q_end = [], q_now
                     error = error or exc
+                if not insertion or any("_via" in s.name for s in insertion):
+                    direct = self._joint_way_in(planned[1:n_insert], q_now)
+                    if direct is not None:
+                        insertion, q_end = direct
+                if not insertion:
                     continue
                 T_end = insertion[-1].target
                 best: tuple[float, list[Step]] | None = None
@@ -1397,6 +1404,23 @@ class TaskController:
                 return fallback
             raise SafetyViolation("this hole is reached only through a detour round the base with the cartridge held")
         raise error or SafetyViolation("no roll about the hole axis configured (CycleParams.rolls_deg is empty)")
+
+    def _joint_way_in(
+        self, insertion: Sequence[Step], q_start: NDArray[np.float64] | None
+    ) -> tuple[list[Step], NDArray[np.float64] | None] | None:
+        """The insertion with its first move (P3 to the standoff) as a checked joint path (`_joint_paths`: with a
+        cartridge held, the base turned first) where the straight move has to go round the base or cannot be
+        made at all: the detour's via moves turned the cartridge in the grip (16-28 deg, session 4's field
+        campaign). The rest is checked from the standoff. None when no joint path from which the rest can be
+        followed passes the checks."""
+        if q_start is None or not insertion or not insertion[0].transit:
+            return None
+        first = replace(insertion[0], joint_move=True, joint_target=None)
+        try:
+            rest = self._checked(insertion[1:], start=first.target)
+            return self._followed([first, *rest], self.robot.tool_pose(), q_start, self._held)
+        except SafetyViolation:
+            return None
 
     # ------------------------------------------------------------------ can the arm follow it?
 

@@ -143,7 +143,16 @@ class CycleParams:
     turn_gap: float = 0.080
     """The hand turns to point along the hole axis with its fingertips this far behind the rear face (a turn
     nearer sweeps the open fingers through the part that sticks out)."""
+    hole_speed: float = 0.10
+    """m/s of the moves at the hole that carry or take the cartridge without pushing it to depth: the insertion,
+    taking its rear end, sliding it in and the pads backing off it (capped by the cell's `max_tcp_speed`). The
+    hole leaves a field cartridge 6.5 mm a side: at 0.1 m/s, 12 field cells had no stop in these moves."""
+    hand_out_speed: float = 0.20
+    """m/s of the open hand's moves along the hole axis clear of the cartridge: backing off after the first
+    release, and lining up behind the rear end."""
     push_speed: float = 0.03
+    """The push until `push_slow_distance` short of the depth: the fingertips meet the rear face on the way (at
+    0.05 m/s that struck it at 157-178 N, a protective stop, twice in 12 field cells)."""
     push_slow_distance: float = 0.010
     push_slow_speed: float = 0.005
     """The last `push_slow_distance` of the push runs at this speed: a fast tip kicks a light cartridge past the
@@ -753,11 +762,11 @@ def insertion_steps(
     s_front = -max(params.standoff, in_hand.front_length + params.slow_distance)
     s_near = min(-(params.slow_distance + in_hand.front_length), s_insert)
     release_width = min(geometry.max_opening, in_hand.diameter + params.release_margin)
-    fast, slow = limits.max_tcp_speed, limits.approach_speed
+    fast = limits.max_tcp_speed
     return [
         _move("in_front_of_hole", fill_tool_pose(hole, in_hand, s_front, roll), fast, limits, transit=True),
         _move("near_hole", fill_tool_pose(hole, in_hand, s_near, roll), fast * 0.6, limits),
-        _move("insert", fill_tool_pose(hole, in_hand, s_insert, roll), slow, limits, held_may_touch=True),
+        _move("insert", fill_tool_pose(hole, in_hand, s_insert, roll), params.hole_speed, limits, held_may_touch=True),
         Step(name="release", action="open", width=release_width, speed=params.release_speed),
         # Then wide: a released cartridge droops onto the lower finger, which dragged it back out of the hole
         # in the back-off (seen in 3 of 101 field cycles). The hand's reach counts the fingers fully open.
@@ -766,7 +775,7 @@ def insertion_steps(
         _move(
             "back_off",
             fill_tool_pose(hole, in_hand, s_insert - params.back_off, roll),
-            slow * 2,
+            params.hand_out_speed,
             limits,
             held_may_touch=True,
         ),
@@ -790,7 +799,7 @@ def push_steps(
     back out) -> open_wide -> clear_rear (pads back off it) -> close_for_push -> push_near -> push (the last
     `push_slow_distance` slowly, tips at the charge depth) -> retract (to where the hand turned)."""
     _, s_rear = insertion_depths(in_hand, geometry, params)
-    fast, slow = limits.max_tcp_speed, limits.approach_speed
+    fast, slow, out = limits.max_tcp_speed, params.hole_speed, params.hand_out_speed
     pad = geometry.pad_reach
     s_take = min(s_rear + 2.0 * pad, -params.face_clearance)
     s_slid = -params.face_clearance
@@ -804,7 +813,7 @@ def push_steps(
     return [
         Step(name="open_for_rear", action="open", width=geometry.max_opening),
         at("turn_for_rear", s_rear - params.turn_gap, fast, transit=True),
-        at("behind_rear", s_rear - params.rear_gap, slow * 2),
+        at("behind_rear", s_rear - params.rear_gap, out),
         at("take_rear", s_take, slow, enters_hole=True),
         Step(name="close_on_rear", action="close", width=in_hand.diameter),
         at("slide_in", s_slid, slow, enters_hole=True),
