@@ -72,7 +72,7 @@ from graspfill.control.safety import (
     route,
 )
 from graspfill.errors import GraspfillError, InputError, LocalizationError, SafetyViolation, UnreachableError
-from graspfill.frames import Matrix4, make_transform, rotation_angle_between
+from graspfill.frames import Matrix4, make_transform, rot_z, rotation_angle_between
 from graspfill.interfaces import (
     Camera,
     GraspDetector,
@@ -931,7 +931,8 @@ class TaskController:
                     # Not both ends of any of them in view: look again from straight over the best one's middle
                     # as far as one end seen tells it (else over the grasp), next.
                     closer_looks += 1
-                    views.insert(k + 1, self._view_over(self._middle_guess(matches[0].grasp)))
+                    best = matches[0].grasp
+                    views.insert(k + 1, self._view_over(self._middle_guess(best), best.axis_direction))
                     reasons.append("not both ends of a fitting cartridge in view")
                     continue
                 # Looked closer and still not: one end seen and the kind's length will do (a walk that ran on
@@ -968,8 +969,13 @@ class TaskController:
         back, forward = one_end
         return np.asarray(grasp.position, dtype=float) + np.asarray(grasp.axis_direction) * (forward - back) / 2.0
 
-    def _view_over(self, point: NDArray[np.float64]) -> Matrix4:
-        """P2 moved level so that the wrist camera's optical axis meets the platform at `point`."""
+    def _view_over(self, point: NDArray[np.float64], along: NDArray[np.float64] | None = None) -> Matrix4:
+        """P2 moved level so that the wrist camera's optical axis meets the platform at `point` and, with a
+        cartridge axis `along`, turned about the vertical there so that the axis runs along the image's width
+        (0.31 m of platform at 0.3 m, against 0.23 m across: a 0.2 m field cartridge seen from over a point within
+        5 cm of its middle then has both ends in view, and from over any point of it at least one). Where the arm
+        cannot reach that pose (a cartridge lying near the base axis: field seed 100), the view is moved out
+        from the base axis, square to the cartridge, a few centimetres at a time."""
         V = self.P2.copy()
         T_cam = V @ self.T_tool_camera
         ray = T_cam[:3, 2]
@@ -978,6 +984,24 @@ class TaskController:
         t = (float(point[2]) - float(T_cam[2, 3])) / float(ray[2])
         hit = T_cam[:3, 3] + t * ray
         V[:2, 3] += np.asarray(point[:2], dtype=float) - hit[:2]
+        hit = np.asarray(point, dtype=float)
+        if along is not None and float(np.hypot(along[0], along[1])) > 1e-6:
+            width = T_cam[:3, 0]  # the image's x axis, unchanged by the level shift
+            cross = width[0] * along[1] - width[1] * along[0]
+            turn = float(np.arctan2(cross, width[0] * along[0] + width[1] * along[1]))
+            turn = (turn + np.pi / 2.0) % np.pi - np.pi / 2.0  # either way along the cartridge will do
+            Rz = rot_z(turn)
+            V = make_transform(Rz, hit - Rz @ hit) @ V  # about the vertical through the point
+        out = np.array([V[0, 3], V[1, 3], 0.0])
+        if along is not None:
+            flat = np.array([along[0], along[1], 0.0]) / max(float(np.hypot(along[0], along[1])), 1e-9)
+            out -= float(out @ flat) * flat
+        out /= max(float(np.linalg.norm(out)), 1e-9)
+        for shift in (0.0, 0.03, 0.06, 0.09):
+            W = V.copy()
+            W[:3, 3] += shift * out
+            if self.robot.is_reachable(W):
+                return W
         return V
 
     def _choose_pick(self, matches: Sequence[Match]) -> tuple[Match, list[Step], InHand] | str | None:
