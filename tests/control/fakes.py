@@ -34,7 +34,7 @@ class Cartridge:
     """Direction of the axis about base z."""
     diameter: float = 0.032
     length: float = 0.12
-    state: str = "platform"  # platform | held | inserted
+    state: str = "platform"  # platform | held | inserted | fallen
     T_tcp_cartridge: Matrix4 | None = None
     tip_error: float | None = None
     """At the release in a hole: distance of the leading tip from the hole axis, metres."""
@@ -56,6 +56,8 @@ class World:
     holes: list[Hole]
     grip_offset: Matrix4 = field(default_factory=lambda: np.eye(4))
     """How a grasped cartridge ends up in the hand relative to the TCP (tilt, offsets)."""
+    falls_out: bool = False
+    """A cartridge let go of in a hole falls out of it (as one with too little of it inside does)."""
 
 
 class FakeRobot:
@@ -129,7 +131,9 @@ class FakeGripper:
         c = self.held()
         if c is not None:
             tcp = self._tcp()
-            if tcp[0, 3] > FACE_X - 0.1:
+            if tcp[0, 3] > FACE_X - 0.1 and self.world.falls_out:
+                c.state = "fallen"
+            elif tcp[0, 3] > FACE_X - 0.1:
                 c.state = "inserted"
                 T = tcp @ c.T_tcp_cartridge
                 direction = T[:3, 1] if T[0, 1] > 0 else -T[:3, 1]
@@ -149,6 +153,9 @@ class FakeGripper:
             self.width = 0.0
             return self.width
         tcp = self._tcp()
+        if tcp[0, 3] > FACE_X - 0.2 and any(c.state == "inserted" for c in self.world.cartridges):
+            self.width = min(c.diameter for c in self.world.cartridges if c.state == "inserted")
+            return self.width  # on the rear end of the one let go of in the hole (taking it, not moving it)
         for c in self.world.cartridges:
             if c.state != "platform":
                 continue

@@ -113,6 +113,18 @@ def test_a_grasp_that_fails_once_succeeds_on_the_retry() -> None:
     assert world.cartridges[0].state == "inserted"
 
 
+def test_a_cartridge_that_falls_out_of_the_hole_is_a_recorded_failure_not_a_push_against_nothing() -> None:
+    world = make_world(1)
+    world.falls_out = True
+    controller, _, gripper = build(world, max_cycles=1)
+    report = controller.run()
+    first = report.outcomes[0]
+    assert first.grasp_ok and not first.fill_done
+    assert first.reason == "fill failed: nothing between the fingers at the hole mouth after the release"
+    assert gripper.actions.count("close") == 2  # on the cartridge, on (nothing at) its rear end: no push
+    assert world.cartridges[0].state == "fallen"
+
+
 def test_a_protective_stop_ends_the_run_cleanly() -> None:
     world = make_world(2)
     robot = FakeRobot(stop_after_moves=6)

@@ -1279,7 +1279,17 @@ class TaskController:
                 continue
             self._execute(steps[release:after_release])
             self._holding, self._held = False, None
-            self._execute(steps[after_release:])
+            take = next((i for i, s in enumerate(steps) if s.name == "close_on_rear"), len(steps) - 1)
+            width = self._execute(steps[after_release : take + 1])
+            if steps[take].name == "close_on_rear" and width is not None and width < cfg.min_grasp_width / 2.0:
+                # The fingers met where the rear end should have been: the cartridge left the hole after the
+                # release (seen at lab scale: a 7 mm cartridge held 33 mm off its middle, too little of it inside,
+                # fell to the floor, and the push went on against nothing).
+                outcome.reason = "fill failed: nothing between the fingers at the hole mouth after the release"
+                retract = next(s for s in steps if s.name == "retract")
+                self._go([Step(name="open_after_miss", action="open", width=self.geometry.max_opening), retract])
+                return
+            self._execute(steps[take + 1 :])
             outcome.fill_done = True
             event_match = Match(match.grasp, hole, match.grasp_index, match.hole_index)
             outcome.scores.update(self._hook(self.hooks.after_push, outcome, event_match, None))
