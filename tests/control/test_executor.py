@@ -321,26 +321,6 @@ def test_a_closer_look_puts_the_camera_axis_over_the_cartridge() -> None:
     assert V[2, 3] == pytest.approx(controller.P2[2, 3])
 
 
-def _camera_hit(V: np.ndarray, z: float) -> tuple[np.ndarray, np.ndarray]:
-    T_cam = V @ T_TOOL_CAMERA
-    ray = T_cam[:3, 2]
-    return T_cam[:3, 3] + ray * (z - T_cam[2, 3]) / ray[2], T_cam[:3, 0]
-
-
-@pytest.mark.parametrize("yaw_deg", [0.0, 35.0, 100.0, -60.0])
-def test_a_closer_look_turns_the_image_width_along_the_cartridge(yaw_deg: float) -> None:
-    controller, _, _ = build(make_world(1))
-    point = np.array([0.08, -0.37, 0.016])
-    along = np.array([np.cos(np.deg2rad(yaw_deg)), np.sin(np.deg2rad(yaw_deg)), 0.0])
-    V = controller._view_over(point, along)
-    hit, width = _camera_hit(V, point[2])
-    np.testing.assert_allclose(hit[:2], point[:2], atol=1e-9)  # still straight over the point
-    assert abs(float(width @ along)) == pytest.approx(1.0, abs=1e-9)  # the cartridge along the image's width
-    assert V[2, 3] == pytest.approx(controller.P2[2, 3]) and V[2, 2] == pytest.approx(controller.P2[2, 2])
-    # Turned the short way: never more than a quarter turn from P2's orientation about the vertical.
-    assert float(V[:3, 0] @ controller.P2[:3, 0]) >= np.cos(np.pi / 2) - 1e-9
-
-
 def test_a_closer_look_the_arm_cannot_reach_moves_out_from_the_base() -> None:
     controller, robot, _ = build(make_world(1))
     point = np.array([0.0, -0.37, 0.016])
@@ -352,3 +332,4 @@ def test_a_closer_look_the_arm_cannot_reach_moves_out_from_the_base() -> None:
     assert V[1, 3] == pytest.approx(wanted[1, 3] - 0.06)  # the first step (3 cm) that reaches: out, square to it
     np.testing.assert_allclose(V[[0, 2], 3], wanted[[0, 2], 3])
     np.testing.assert_allclose(V[:3, :3], wanted[:3, :3])
+    np.testing.assert_allclose(wanted[:3, :3], controller.P2[:3, :3])  # level with P2, same orientation

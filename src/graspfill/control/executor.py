@@ -72,7 +72,7 @@ from graspfill.control.safety import (
     route,
 )
 from graspfill.errors import GraspfillError, InputError, LocalizationError, SafetyViolation, UnreachableError
-from graspfill.frames import Matrix4, make_transform, rot_z, rotation_angle_between
+from graspfill.frames import Matrix4, make_transform, rotation_angle_between
 from graspfill.interfaces import (
     Camera,
     GraspDetector,
@@ -970,12 +970,11 @@ class TaskController:
         return np.asarray(grasp.position, dtype=float) + np.asarray(grasp.axis_direction) * (forward - back) / 2.0
 
     def _view_over(self, point: NDArray[np.float64], along: NDArray[np.float64] | None = None) -> Matrix4:
-        """P2 moved level so that the wrist camera's optical axis meets the platform at `point` and, with a
-        cartridge axis `along`, turned about the vertical there so that the axis runs along the image's width
-        (0.31 m of platform at 0.3 m, against 0.23 m across: a 0.2 m field cartridge seen from over a point within
-        5 cm of its middle then has both ends in view, and from over any point of it at least one). Where the arm
-        cannot reach that pose (a cartridge lying near the base axis: field seed 100), the view is moved out
-        from the base axis, square to the cartridge, a few centimetres at a time."""
+        """P2 moved level so that the wrist camera's optical axis meets the platform at `point`. Where the arm
+        cannot reach that pose (a cartridge lying near the base axis: field seed 100), the view is moved out from
+        the base axis, square to the cartridge's axis `along` when given, a few centimetres at a time. (Turning
+        the view so that the cartridge lies along the image's width was tried: the grasp network then found
+        nothing on it in two of 12 field cells, and the arm's own upper link came into view.)"""
         V = self.P2.copy()
         T_cam = V @ self.T_tool_camera
         ray = T_cam[:3, 2]
@@ -984,14 +983,6 @@ class TaskController:
         t = (float(point[2]) - float(T_cam[2, 3])) / float(ray[2])
         hit = T_cam[:3, 3] + t * ray
         V[:2, 3] += np.asarray(point[:2], dtype=float) - hit[:2]
-        hit = np.asarray(point, dtype=float)
-        if along is not None and float(np.hypot(along[0], along[1])) > 1e-6:
-            width = T_cam[:3, 0]  # the image's x axis, unchanged by the level shift
-            cross = width[0] * along[1] - width[1] * along[0]
-            turn = float(np.arctan2(cross, width[0] * along[0] + width[1] * along[1]))
-            turn = (turn + np.pi / 2.0) % np.pi - np.pi / 2.0  # either way along the cartridge will do
-            Rz = rot_z(turn)
-            V = make_transform(Rz, hit - Rz @ hit) @ V  # about the vertical through the point
         out = np.array([V[0, 3], V[1, 3], 0.0])
         if along is not None:
             flat = np.array([along[0], along[1], 0.0]) / max(float(np.hypot(along[0], along[1])), 1e-9)
