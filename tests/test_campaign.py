@@ -258,9 +258,11 @@ def test_cli_campaign_with_a_runner(tmp_path: Path, monkeypatch: pytest.MonkeyPa
 
     runner_module = types.ModuleType("graspfill.runner")
 
-    def run_job(scenario_path: str, seed: int, out_dir: Path, calib: Path | None = None) -> dict[str, Any]:
+    def run_job(
+        scenario_path: str, seed: int, out_dir: Path, calib: Path | None = None, grasp_model: Path | None = None
+    ) -> dict[str, Any]:
         record = fake_run(scenario_path, seed, out_dir, log_dir=str(tmp_path))
-        record["calib"] = str(calib)
+        record["calib"], record["grasp_model"] = str(calib), str(grasp_model)
         return record
 
     runner_module.run_job = run_job  # type: ignore[attr-defined]
@@ -275,6 +277,18 @@ def test_cli_campaign_with_a_runner(tmp_path: Path, monkeypatch: pytest.MonkeyPa
     assert printed["n_trials"] == 2 and printed == json.loads((out / "summary.json").read_text())
     assert (out / "report.html").is_file()
     assert read_record(trial_dir(out, 0) / "run.json")["calib"] == str(calib)
+
+    # A grasp model goes to every run; one that is not there is a one-line error before anything runs.
+    model = tmp_path / "model"
+    model.mkdir()
+    result = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "m"), "--grasp-model", str(model)])
+    assert result.exit_code == 0, result.output
+    assert read_record(trial_dir(tmp_path / "m", 1) / "run.json")["grasp_model"] == str(model)
+    result = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "n"), "--grasp-model", str(tmp_path / "none")])
+    assert (
+        result.exit_code != 0 and "--grasp-model" in str(result.exception) and "does not exist" in str(result.exception)
+    )
+    assert not (tmp_path / "n").exists()
 
     # An option the runner does not take is refused before anything runs.
     result = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "b"), "--remote", "localhost:50051"])

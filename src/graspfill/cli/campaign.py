@@ -98,6 +98,8 @@ def campaign(
     out: Path = typer.Option(Path("runs/campaign"), "--out", help="Campaign folder (resumed if it has trials)."),
     calib: Path | None = typer.Option(None, "--calib", help="Hand-eye calibration YAML passed to every run."),
     remote: str | None = typer.Option(None, "--remote", help="HOST:PORT of a graspfill inference service."),
+    grasp_model: Path | None = typer.Option(None, "--grasp-model", help="Grasp model folder or checkpoint."),
+    hole_model: Path | None = typer.Option(None, "--hole-model", help="Hole detector model folder or .pt."),
     retry_errors: bool = typer.Option(False, "--retry-errors", help="On resume, run again trials that raised."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
 ) -> None:
@@ -116,6 +118,11 @@ def campaign(
         run_kwargs["calib"] = calib
     if remote is not None:
         run_kwargs["remote"] = remote
+    for name, model in (("grasp_model", grasp_model), ("hole_model", hole_model)):
+        if model is not None:
+            if not model.exists():
+                raise ConfigError(f"--{name.replace('_', '-')}: {model} does not exist")
+            run_kwargs[name] = model
     run_job = _load_run_job()
     _check_accepts(run_job, run_kwargs)
 
