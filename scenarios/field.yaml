@@ -24,5 +24,5 @@ cell:
   face_center: [0.30, 0.24, 0.03]
   cartridge_gap_mm: 25       # the tray leaves a finger's room beside each cartridge (see config.CellSpec)
   # Empty-hand straight moves up to 0.5 m/s (a UR3 allows 1 m/s); with a cartridge in the hand the controller
-  # keeps 0.25 m/s (ControllerConfig.held_tcp_speed).
-  limits: {max_tcp_speed: 0.5}
+  # keeps 0.4 m/s (ControllerConfig.held_tcp_speed). The pick's last 3 cm at 0.1 m/s.
+  limits: {max_tcp_speed: 0.5, approach_speed: 0.1}

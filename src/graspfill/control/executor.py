@@ -108,10 +108,10 @@ class ControllerConfig:
     """Joint moves with a cartridge in the hand run at these fractions of `CycleParams.max_rotation_rate` and of
     the cell's joint acceleration cap (1 rad/s and 3.2 rad/s^2 by default: session 4 ran 0.5 and 1.6; doubled, 12
     field cells had no cartridge turned in the grip)."""
-    empty_rotation_scale: float = 2.0
+    empty_rotation_scale: float = 3.0
     """With the hand empty, joint moves and the tool's rotation on straight moves may run this many times
-    `CycleParams.max_rotation_rate` (joint moves within the cell's `max_joint_speed`): the rotation cap is there
-    for what the hand holds."""
+    `CycleParams.max_rotation_rate` (joint moves within the cell's `max_joint_speed`, a UR3's 3.14 rad/s by
+    default): the rotation cap is there for what the hand holds."""
     held_tcp_speed: float = 0.4
     held_tcp_acceleration: float = 1.2
     """Straight moves with a cartridge in the hand run at most this fast (m/s, m/s^2) whatever the cell's caps (the

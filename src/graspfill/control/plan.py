@@ -143,10 +143,11 @@ class CycleParams:
     turn_gap: float = 0.080
     """The hand turns to point along the hole axis with its fingertips this far behind the rear face (a turn
     nearer sweeps the open fingers through the part that sticks out)."""
-    hole_speed: float = 0.10
+    hole_speed: float = 0.15
     """m/s of the moves at the hole that carry or take the cartridge without pushing it to depth: the insertion,
     taking its rear end, sliding it in and the pads backing off it (capped by the cell's `max_tcp_speed`). The
-    hole leaves a field cartridge 6.5 mm a side: at 0.1 m/s, 12 field cells had no stop in these moves."""
+    hole leaves a field cartridge 6.5 mm a side: at 0.15 m/s the 12 field cells of seeds 100-111 had no stop in
+    these moves (session 4 ran them at 0.05 m/s)."""
     hand_out_speed: float = 0.20
     """m/s of the open hand's moves along the hole axis clear of the cartridge: backing off after the first
     release, and lining up behind the rear end."""
@@ -154,9 +155,10 @@ class CycleParams:
     """The push until `push_slow_distance` short of the depth: the fingertips meet the rear face on the way (at
     0.05 m/s that struck it at 157-178 N, a protective stop, twice in 12 field cells)."""
     push_slow_distance: float = 0.010
-    push_slow_speed: float = 0.005
+    push_slow_speed: float = 0.01
     """The last `push_slow_distance` of the push runs at this speed: a fast tip kicks a light cartridge past the
-    target depth."""
+    target depth (at 0.01 m/s the 12 field cells' fills ended -0.32 to +0.01 mm from it; the last 5 mm at
+    0.03 m/s wedged the cartridge under a finger at 171 N once)."""
     charge_depth: float = 0.005
     """Target depth of the cartridge's rear face below the face surface (the push ends there)."""
     min_clearance: float = 0.002
