@@ -1438,8 +1438,8 @@ class TaskController:
         made at all: the detour's via moves turned the cartridge in the grip (16-28 deg, session 4's field
         campaign). The rest is checked from the standoff. None when no joint path from which the rest can be
         followed passes the checks."""
-        if q_start is None or not insertion or not insertion[0].transit:
-            return None
+        if q_start is None or joint_solver(self.robot) is None or not insertion or not insertion[0].transit:
+            return None  # (without kinematics the joint move would be left to a run-time detour)
         first = replace(insertion[0], joint_move=True, joint_target=None)
         try:
             rest = self._checked(insertion[1:], start=first.target)
