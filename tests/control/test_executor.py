@@ -333,3 +333,67 @@ def test_a_closer_look_the_arm_cannot_reach_moves_out_from_the_base() -> None:
     np.testing.assert_allclose(V[[0, 2], 3], wanted[[0, 2], 3])
     np.testing.assert_allclose(V[:3, :3], wanted[:3, :3])
     np.testing.assert_allclose(wanted[:3, :3], controller.P2[:3, :3])  # level with P2, same orientation
+
+
+class PolarArm(FakeRobot):
+    """A fake whose base joint turns the arm about the base axis: joints (azimuth, radius, z, rotation vector), so
+    a joint move swings round the base while a straight move between the same ends crosses the column over it,
+    which the arm cannot reach (as a UR)."""
+
+    def is_reachable(self, T_base_tool) -> bool:
+        return super().is_reachable(T_base_tool) and float(np.hypot(*np.asarray(T_base_tool)[:2, 3])) > 0.05
+
+    def move_linear(self, T_base_tool, speed, acceleration) -> None:
+        if not all(self.is_reachable(T) for T in interpolate_poses(self.pose, np.asarray(T_base_tool), 50)):
+            raise UnreachableError("the straight path crosses the base column")
+        super().move_linear(T_base_tool, speed, acceleration)
+
+    def forward_kinematics(self, q) -> np.ndarray:
+        phi, r, z = q[:3]
+        return pose_to_transform([r * np.cos(phi), r * np.sin(phi), z, *q[3:]])
+
+    def inverse_kinematics(self, T, q_seed=None):
+        if not self.is_reachable(T):
+            return None
+        p = transform_to_pose(T)
+        q = np.array([np.arctan2(p[1], p[0]), np.hypot(p[0], p[1]), p[2], *p[3:]])
+        if q_seed is not None:  # the azimuth and rotation vector nearest the seed
+            q[0] += 2 * np.pi * np.round((q_seed[0] - q[0]) / (2 * np.pi))
+            angle = float(np.linalg.norm(q[3:]))
+            if angle > 1e-9:
+                other = q[3:] * (angle - 2 * np.pi) / angle
+                if np.abs(other - q_seed[3:]).max() < np.abs(q[3:] - q_seed[3:]).max():
+                    q[3:] = other
+        return q
+
+    def joint_positions(self) -> np.ndarray:
+        return self.inverse_kinematics(self.pose, None)
+
+    def move_joints(self, q, speed, acceleration) -> None:
+        FakeRobot.move_linear(self, self.forward_kinematics(q), 0.25, acceleration)
+
+
+def test_a_held_cartridge_goes_round_the_base_to_the_standoff_by_a_joint_path_not_a_detour() -> None:
+    from graspfill.control.chain import BaseHole
+    from graspfill.control.plan import nominal_in_hand
+
+    robot = PolarArm()
+    # Something over the base's left, halfway up: a joint move straight from P3 (high, behind the base) down to
+    # the standoff passes through it, one that turns the base first, up there, and then comes down does not.
+    in_the_way = Box(min=(-0.10, 0.13, 0.27), max=(0.10, 0.35, 0.38))
+    controller, _, _ = build(make_world(1), robot=robot, cell=CELL.model_copy(update={"keep_out": [in_the_way]}))
+    hole = BaseHole(point=np.array([0.42, 0.0, 0.20]), axis=np.array([1.0, 0.0, 0.0]), diameter=0.045)
+    in_hand = nominal_in_hand(0.032, 0.12, GEOMETRY, shift=0.02)
+    # Held behind the base from the face, the cartridge along the hole axis: the straight way to the standoff
+    # (TCP 0.2 m in front of the hole) runs through the column over the base.
+    T_tcp = make_transform(np.column_stack([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]), (-0.25, 0.0, 0.45))
+    robot.pose = T_tcp @ np.linalg.inv(GEOMETRY.T_tool_tcp)
+    controller._holding, controller._held = True, in_hand
+    T_lift = make_transform(np.diag([1.0, -1.0, -1.0]), (0.0, -0.30, 0.30))
+    steps = controller._plan_fill(hole, in_hand, T_lift)
+    assert not any("_via" in s.name for s in steps)
+    moves = [s for s in steps if s.action == "move"]
+    assert [m.name for m in moves[:2]] == ["in_front_of_hole_base", "in_front_of_hole"]
+    q0, q_turned, q_standoff = robot.joint_positions(), moves[0].joint_target, moves[1].joint_target
+    np.testing.assert_allclose(q_turned[1:], q0[1:])  # the base alone turns first
+    assert q_standoff[0] == pytest.approx(q_turned[0])
