@@ -45,3 +45,18 @@ def test_no_cartridge_in_view_is_a_localization_error() -> None:
     far = make_transform(translation=(0.0, 0.0, 0.5))  # nowhere near the fingers
     with pytest.raises(LocalizationError, match="cartridge pixels"):
         measure_in_hand(in_hand_frame(far), T_TOOL_CAMERA, GEOMETRY, diameter=0.032)
+
+
+def test_a_pitched_grip_is_measured_against_its_planned_pitch() -> None:
+    # Planned: the front end tipped 10 deg towards the fingertips; really 1 deg more and 1 mm lower.
+    pitch = np.deg2rad(10.0)
+    T_true = make_transform(rot_x(pitch + np.deg2rad(1.0)), (0.0, 0.0, 0.001))
+    frame = in_hand_frame(T_true)
+    m = measure_in_hand(frame, T_TOOL_CAMERA, GEOMETRY, diameter=0.032, expected_length=0.12, pitch=pitch)
+    T_tcp = invert(GEOMETRY.T_tool_tcp) @ m.T_tool_cartridge
+    assert np.degrees(np.arccos(min(1.0, abs(T_tcp[:3, 1] @ T_true[:3, 1])))) < 0.3
+    assert m.tilt_deg == pytest.approx(1.0, abs=0.3)  # off the planned pitch, not off square
+    assert m.in_hand.pitch == pitch
+    # Read as if square, the same view is 11 deg off (a grip the controller would call turned).
+    square = measure_in_hand(frame, T_TOOL_CAMERA, GEOMETRY, diameter=0.032, expected_length=0.12)
+    assert square.tilt_deg > 8.0

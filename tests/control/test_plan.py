@@ -15,6 +15,7 @@ from graspfill.control.plan import (
     CycleParams,
     GripperGeometry,
     InfeasiblePlan,
+    InHand,
     Match,
     cartridge_frame_on_hole,
     clearance_step,
@@ -313,3 +314,49 @@ def test_other_cartridges_seen_become_obstacles_and_the_target_does_not() -> Non
     assert radius == pytest.approx(0.016) and half == pytest.approx(0.1)
     np.testing.assert_allclose(T[:3, 3], [0.1, -0.3, 0.016], atol=1e-12)
     np.testing.assert_allclose(T[:3, 2], other.axis_direction, atol=1e-12)  # cylinder z along the cartridge
+
+
+SIM_LIKE_HAND = SimpleNamespace(
+    finger_width=0.006, tip_z=0.16, tcp_z=0.1548, half_extent_x=0.038, finger_thickness=0.002, pad_thickness=0.001,
+    outline=((0.0, 0.024, 0.038), (0.024, 0.100, 0.030), (0.100, 0.160, 0.003)),
+)  # fmt: skip
+
+
+def sim_like_geometry() -> GripperGeometry:
+    camera = make_transform(translation=(-0.07, 0.0, 0.035))
+    arm = SimpleNamespace(gripper=SIM_LIKE_HAND, T_tool_tcp=make_transform(translation=(0, 0, 0.1548)),
+                          max_width=0.085, T_tool_camera_nominal=camera)  # fmt: skip
+    return GripperGeometry.from_arm(arm)
+
+
+def test_a_short_cartridge_is_gripped_pitched_so_that_half_of_it_goes_in() -> None:
+    from graspfill.control.plan import grasp_pitch, hand_reach_along_cartridge
+
+    g = sim_like_geometry()
+    length, d = 0.08, 0.007
+
+    def inside(hand: InHand) -> float:
+        return hand.front_length - hand_reach_along_cartridge(hand, g) - PARAMS.face_clearance
+
+    # Held square at its very end, the 38 mm coupling lets only 32 of its 80 mm in: it would tip out.
+    shift = grasp_shift(length, g, PARAMS)
+    square = nominal_in_hand(d, length, g, flip=True, shift=shift)
+    assert inside(square) < 0.5 * length
+    pitch = grasp_pitch(length, d, g, PARAMS)
+    assert np.rad2deg(pitch) == pytest.approx(10.0)  # the first of grasp_pitches_deg that is enough
+    lying = BaseGrasp(np.array([0.0, -0.3, d]), yaw=0.0, opening=d, quality=0.9, depth=0.3, extent=(0.04, 0.04))
+    steps, hand = plan_pick(lying, length, g, PARAMS)
+    assert hand.pitch == pitch and inside(hand) >= 0.5 * length
+    T_tool = next(s for s in steps if s.name == "pick").target
+    T_tcp = tcp_from_tool(T_tool, g)
+    assert abs(T_tcp[2, 0]) < 1e-12  # the fingers still open horizontally, across the cartridge
+    # The believed cartridge lies where the cartridge lies: its axis horizontal along the grasp, at its height.
+    T_cart = T_tool @ hand.T_tool_cartridge
+    assert abs(T_cart[2, 1]) < 1e-12 and abs(T_cart[0, 1]) < 1e-12
+    assert T_cart[2, 3] == pytest.approx(d / 2)
+    # The fingertips' lowest corner stays above the platform (z = 0).
+    corners = [T_tcp @ [x, y, g.fingertip_below_tcp, 1.0] for x in (-0.004, 0.004) for y in (-0.003, 0.003)]
+    assert min(c[2] for c in corners) >= PARAMS.platform_clearance - 1e-9
+    # A long cartridge goes half in held square; and a hand without an outline gains nothing by leaning.
+    assert grasp_pitch(0.2, 0.032, g, PARAMS) == 0.0
+    assert grasp_pitch(length, d, GEOMETRY, PARAMS) == 0.0

@@ -1195,6 +1195,7 @@ class TaskController:
                     expected_length=length,
                     expected_front=nominal.front_length,
                     front_sign=front_side(nominal, self.geometry),
+                    pitch=nominal.pitch,
                 )
             )
         except LocalizationError as exc:

@@ -17,7 +17,7 @@ from scipy.optimize import least_squares
 
 from graspfill.control.plan import GripperGeometry, InHand
 from graspfill.errors import LocalizationError
-from graspfill.frames import Matrix4, compose, invert, make_transform, transform_points
+from graspfill.frames import Matrix4, compose, invert, make_transform, rot_x, transform_points
 from graspfill.interfaces import RGBDFrame
 
 
@@ -27,7 +27,7 @@ class InHandMeasurement:
     n_points: int
     rms_mm: float
     tilt_deg: float
-    """Angle between the fitted axis and the TCP y-axis (where it should be)."""
+    """Angle between the fitted axis and where it should be (TCP y, or tipped by the grip's planned pitch)."""
     offset_mm: float
     """Distance of the fitted axis from the TCP."""
 
@@ -83,6 +83,7 @@ def measure_in_hand(
     min_points: int = 40,
     stride: int = 2,
     max_rms: float = 0.001,
+    pitch: float = 0.0,
 ) -> InHandMeasurement:
     """Fit the held cartridge's axis in a wrist-camera frame; `diameter` is the width the gripper closed to.
 
@@ -91,6 +92,9 @@ def measure_in_hand(
 
     Raises LocalizationError when too few cartridge pixels are seen or the fit is poor (the caller then falls
     back to the nominal in-hand pose or regrasps).
+
+    `pitch` is the grip's planned pitch (`InHand.pitch`): the fit runs in the TCP frame tipped by it, where the
+    cartridge should lie along y as a square grip's does, and the result keeps it.
     """
     if not diameter > 0:
         raise LocalizationError(f"cannot fit a cartridge of diameter {diameter}")
@@ -101,8 +105,10 @@ def measure_in_hand(
         raise LocalizationError("the in-hand frame has no valid depth")
     pixels = np.column_stack([us * stride, vs * stride]).astype(float)
     points_camera = frame.intrinsics.deproject(pixels, depth[vs, us])
-    T_tcp_camera = compose(invert(geometry.T_tool_tcp), T_tool_camera)
-    p = transform_points(T_tcp_camera, points_camera)
+    # The expected axis frame: the TCP frame, tipped about its x-axis by the grip's pitch (front end down).
+    T_tcp_expected = make_transform(rot_x(front_sign * pitch))
+    T_expected_camera = compose(invert(T_tcp_expected), invert(geometry.T_tool_tcp), T_tool_camera)
+    p = transform_points(T_expected_camera, points_camera)
     # Between the fingers, around the expected axis height, within one cartridge length of the TCP.
     keep = (np.abs(p[:, 0]) < 0.7 * r) & (p[:, 2] > -2.0 * r - 0.01) & (p[:, 2] < 0.01) & (np.abs(p[:, 1]) < max_length)
     pts = p[keep]
@@ -139,10 +145,10 @@ def measure_in_hand(
         d = -d  # towards the planned front end: TCP +y (front_sign +1) or -y
     t = (pts - origin) @ d
     seen_front, seen_rear = float(t.max()), float(-t.min())
-    T_camera_tcp = invert(T_tcp_camera)
+    T_camera_expected = invert(T_expected_camera)
     ends_seen = [
-        _end_in_view(pts[t >= seen_front - 0.003].mean(axis=0) + 0.008 * d, frame, T_camera_tcp),
-        _end_in_view(pts[t <= -seen_rear + 0.003].mean(axis=0) - 0.008 * d, frame, T_camera_tcp),
+        _end_in_view(pts[t >= seen_front - 0.003].mean(axis=0) + 0.008 * d, frame, T_camera_expected),
+        _end_in_view(pts[t <= -seen_rear + 0.003].mean(axis=0) - 0.008 * d, frame, T_camera_expected),
     ]
     front, rear = seen_front, seen_rear
     if expected_length is not None:
@@ -163,11 +169,12 @@ def measure_in_hand(
     x = np.cross(y, z)
     T_tcp_cartridge = make_transform(np.column_stack([x, y, z]), origin)
     in_hand = InHand(
-        T_tool_cartridge=np.asarray(geometry.T_tool_tcp) @ T_tcp_cartridge,
+        T_tool_cartridge=np.asarray(geometry.T_tool_tcp) @ T_tcp_expected @ T_tcp_cartridge,
         front_length=front,
         rear_length=rear,
         diameter=diameter,
         measured=True,
+        pitch=pitch,
     )
     tilt = float(np.rad2deg(np.arccos(min(1.0, abs(d[1])))))
     return InHandMeasurement(

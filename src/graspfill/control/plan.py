@@ -31,6 +31,7 @@ from graspfill.frames import (
     invert,
     look_at,
     make_transform,
+    rot_x,
     rotation_angle_between,
     transform_points,
     transform_to_pose,
@@ -64,6 +65,10 @@ class GripperGeometry:
     pad_reach: float = 0.012
     """Half the pads' length along the approach axis (TCP z): taking a cartridge's rear end along the hole axis,
     the pads hold this much either side of the TCP."""
+    outline: tuple[tuple[float, float, float, float], ...] | None = None
+    """The hand as slabs along TCP z (towards the fingertips): (z from, z to, reach along TCP +y, along -y), in
+    the TCP frame. What lets a pitched grip (`CycleParams.grasp_pitches_deg`) put a short cartridge deeper into a
+    hole: narrow fingers under a wide body. None: one box of `hand_ahead`/`hand_behind` from flange to tips."""
 
     def reach(self, direction_sign: float) -> float:
         """How far the hand reaches from the TCP along TCP y (+1) or -y (-1), at least the pads."""
@@ -83,6 +88,15 @@ class GripperGeometry:
         camera_reach = abs(float(camera[1, 3])) + camera_housing
         hand = float(g.half_extent_x)
         ahead, behind = (max(hand, camera_reach), hand) if camera[1, 3] >= 0 else (hand, max(hand, camera_reach))
+        outline = None
+        if getattr(g, "outline", None) is not None:
+            # Slabs given in the flange frame along its x (TCP -y for an opening along y); the camera's box,
+            # `camera_housing` round its optical centre, on its side.
+            slabs = [(z0 - tcp_offset, z1 - tcp_offset, r, r) for z0, z1, r in g.outline]
+            z_cam = float(camera[2, 3])
+            cam = (z_cam - 2 * camera_housing, z_cam + 2 * camera_housing)
+            slabs.append((*cam, camera_reach, 0.0) if camera[1, 3] >= 0 else (*cam, 0.0, camera_reach))
+            outline = tuple((float(a), float(b), float(c), float(d)) for a, b, c, d in slabs)
         return replace(
             base,
             max_opening=float(arm.max_width),
@@ -92,6 +106,7 @@ class GripperGeometry:
             hand_ahead=ahead,
             hand_behind=behind,
             finger_thickness=float(g.finger_thickness + g.pad_thickness),
+            outline=outline,
         )
 
     @property
@@ -176,6 +191,10 @@ class CycleParams:
     transfer sweeps it into the arm."""
     end_margin: float = 0.004
     """The finger pads stay this far from the cartridge's end."""
+    grasp_pitches_deg: tuple[float, ...] = (0.0, 10.0, 15.0, 20.0)
+    """Pitches of the grip tried in turn (see `grasp_pitch`) until `insert_fraction` of the cartridge can go into
+    the hole: a short cartridge held square at its very end still leaves its middle outside, where the hand's
+    body meets the face (lab: 32 of 80 mm in; seven 7 mm cartridges in 12 cells fell out when let go)."""
     clearance_tcp: tuple[float, float, float] | None = None
     """P3 as a TCP position in the base frame; None: above the midpoint between the lift and the hole approach."""
     rolls_deg: tuple[float, ...] = (0, 30, -30, 60, -60, 90, -90, 120, -120, 150, -150, 180)
@@ -248,6 +267,9 @@ class InHand:
     rear_length: float
     diameter: float
     measured: bool = False
+    pitch: float = 0.0
+    """How far the grip leans the hand back from the front end, radians: the cartridge's front end points this
+    much from TCP y towards the fingertips (0: held square, as the paper's gripper does)."""
 
 
 @dataclass(frozen=True)
@@ -394,16 +416,51 @@ def grasp_shift(length: float, geometry: GripperGeometry, params: CycleParams) -
     return float(np.clip(need, 0.0, most))
 
 
+def grasp_pitch(length: float, diameter: float, geometry: GripperGeometry, params: CycleParams) -> float:
+    """The least pitch of the grip (radians, from `CycleParams.grasp_pitches_deg`) that puts `insert_fraction`
+    of a cartridge held `grasp_shift` behind its middle into the hole before the hand meets the face; the
+    deepest-going one where none does. 0 without the hand's `outline` (a box gains nothing by leaning).
+
+    Pitched, the fingers grip the lying cartridge leaning back over its rear end (the pads stay vertical, on
+    its sides); at the hole the hand's wide body is then that much further from the face than its fingers.
+    """
+    if geometry.outline is None:
+        return 0.0
+    shift = grasp_shift(length, geometry, params)
+    flip = geometry.short_side < 0
+    best, best_depth = 0.0, -np.inf
+    for deg in params.grasp_pitches_deg:
+        pitch = float(np.deg2rad(deg))
+        hand = nominal_in_hand(diameter, length, geometry, flip=flip, shift=shift, pitch=pitch)
+        depth = hand.front_length - hand_reach_along_cartridge(hand, geometry) - params.face_clearance
+        if depth >= params.insert_fraction * length:
+            return pitch
+        if depth > best_depth + 1e-6:
+            best, best_depth = pitch, depth
+    return best
+
+
 def nominal_in_hand(
-    diameter: float, length: float, geometry: GripperGeometry, flip: bool = False, shift: float = 0.0
+    diameter: float,
+    length: float,
+    geometry: GripperGeometry,
+    flip: bool = False,
+    shift: float = 0.0,
+    pitch: float = 0.0,
 ) -> InHand:
     """A cartridge held as planned: axis along TCP y through the TCP, `shift` behind its middle (so the end
-    along TCP +y is `length / 2 + shift` ahead)."""
+    along TCP +y is `length / 2 + shift` ahead), its front end tipped `pitch` towards the fingertips."""
     T = np.asarray(geometry.T_tool_tcp, dtype=float)
+    if pitch:
+        T = T @ make_transform(rot_x(-pitch if flip else pitch))
     if flip:  # the other end goes in first: half a turn about the TCP z-axis
         T = T @ make_transform(np.diag([-1.0, -1.0, 1.0]))
     return InHand(
-        T_tool_cartridge=T, front_length=length / 2.0 + shift, rear_length=length / 2.0 - shift, diameter=diameter
+        T_tool_cartridge=T,
+        front_length=length / 2.0 + shift,
+        rear_length=length / 2.0 - shift,
+        diameter=diameter,
+        pitch=pitch,
     )
 
 
@@ -460,6 +517,9 @@ def choose_insertion_end(
     side = front_side(in_hand, geometry)
     depth_as_is = in_hand.front_length - geometry.reach(side)
     depth_flipped = in_hand.rear_length - geometry.reach(-side)
+    if in_hand.pitch:  # the hand leans back from one end only: towards the other it leans forward
+        depth_as_is = in_hand.front_length - hand_reach_along_cartridge(in_hand, geometry)
+        depth_flipped = in_hand.rear_length - hand_reach_along_cartridge(flipped, geometry)
     if abs(depth_as_is - depth_flipped) > 0.01:
         return in_hand if depth_as_is >= depth_flipped else flipped
     if R_ref is None:
@@ -527,6 +587,15 @@ def plan_pick(
     shift = grasp_shift(length, geometry, params)
     front = geometry.short_side * T_pick[:3, 1]  # the end that goes in first: where the hand is shortest
     T_pick[:3, 3] -= shift * np.array([front[0], front[1], 0.0]) / max(np.linalg.norm(front[:2]), 1e-9)
+    pitch = grasp_pitch(length, grasp.opening, geometry, params)
+    if pitch:
+        # Lean the hand back over the rear end about the opening direction (the pads stay on the cartridge's
+        # sides); the fingertips' front corners then reach lower: lift the TCP to keep them off the platform.
+        flip = geometry.short_side < 0
+        T_pick[:3, :3] = T_pick[:3, :3] @ rot_x(pitch if flip else -pitch)
+        lowest = geometry.fingertip_below_tcp * np.cos(pitch) + geometry.pad_half_length * np.sin(pitch)
+        platform_z = grasp.position[2] - grasp.opening
+        T_pick[2, 3] = max(T_pick[2, 3], platform_z + lowest + params.platform_clearance)
     up = np.array([0.0, 0.0, 1.0])
     T_above = T_pick.copy()
     T_above[:3, 3] += params.approach_height * up
@@ -542,7 +611,14 @@ def plan_pick(
         Step(name="close_on_cartridge", action="close"),
         _move("lift", tool_from_tcp(T_above, geometry), fast * 0.6, limits),
     ]
-    hand = nominal_in_hand(grasp.opening, length, geometry, flip=geometry.short_side < 0, shift=shift)
+    hand = nominal_in_hand(grasp.opening, length, geometry, flip=geometry.short_side < 0, shift=shift, pitch=pitch)
+    below = T_pick[2, 3] - (grasp.position[2] - grasp.opening / 2.0)
+    if below > 0:
+        # A thin cartridge's axis lies lower than the fingertips let the TCP go: the pads close on it there
+        # (a 7 mm one 3 mm below the TCP, which put its tip that much low at the hole).
+        T = np.array(hand.T_tool_cartridge, dtype=float)
+        T[:3, 3] += np.asarray(geometry.T_tool_tcp, dtype=float)[:3, :3] @ (T_pick[:3, :3].T @ [0.0, 0.0, -below])
+        hand = replace(hand, T_tool_cartridge=T)
     return steps, hand
 
 
@@ -730,12 +806,19 @@ def hand_reach_along_cartridge(in_hand: InHand, geometry: GripperGeometry) -> fl
     T_cartridge_tcp = invert(np.asarray(in_hand.T_tool_cartridge, dtype=float)) @ np.asarray(geometry.T_tool_tcp)
     half_x = geometry.max_opening / 2.0 + geometry.finger_thickness
     flange = -float(np.asarray(geometry.T_tool_tcp, dtype=float)[2, 3])
+    # The outline for a pitched grip only: a square one keeps the one box its campaigns were measured with.
+    slabs = (
+        geometry.outline
+        if in_hand.pitch and geometry.outline is not None
+        else ((flange, geometry.fingertip_below_tcp, geometry.reach(1.0), geometry.reach(-1.0)),)
+    )
     corners = np.array(
         [
             [x, y, z, 1.0]
+            for z0, z1, plus, minus in slabs
             for x in (-half_x, half_x)
-            for y in (-geometry.reach(-1.0), geometry.reach(1.0))
-            for z in (flange, geometry.fingertip_below_tcp)
+            for y in (-minus, plus)
+            for z in (z0, z1)
         ]
     )
     return float(max((T_cartridge_tcp @ corners.T)[1]))

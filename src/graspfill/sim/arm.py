@@ -116,6 +116,17 @@ class GripperGeometry:
         return max(COUPLING_RADIUS, HOUSING_HALF_X, self.finger_width / 2)
 
     @property
+    def outline(self) -> tuple[tuple[float, float, float], ...]:
+        """The hand (camera left out) as slabs along tool z: (from, to, half extent along tool x), flange first.
+        Narrow fingers under a wide body: a grip that leans the hand back along a held cartridge lets more of
+        the cartridge into a hole before the body meets the face."""
+        return (
+            (0.0, 0.024, COUPLING_RADIUS),
+            (0.024, PALM_Z, HOUSING_HALF_X),
+            (PALM_Z, self.tip_z, self.finger_width / 2),
+        )
+
+    @property
     def closed_tip_size(self) -> tuple[float, float]:
         """(x, y) extent of the two closed fingertips together."""
         return (self.finger_width, 2.0 * (self.finger_thickness + self.pad_thickness))
