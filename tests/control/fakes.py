@@ -58,6 +58,8 @@ class World:
     """How a grasped cartridge ends up in the hand relative to the TCP (tilt, offsets)."""
     falls_out: bool = False
     """A cartridge let go of in a hole falls out of it (as one with too little of it inside does)."""
+    drops_in_transfer: bool = False
+    """A held cartridge has left the hand by the time the controller asks the gripper near the face."""
 
 
 class FakeRobot:
@@ -173,6 +175,9 @@ class FakeGripper:
         return self.width
 
     def state(self) -> GripperState:
+        c = self.held()
+        if c is not None and self.world.drops_in_transfer and self._tcp()[0, 3] > FACE_X - 0.3:
+            c.state, self.width = "fallen", 0.0
         return GripperState(width=self.width, object_detected=self.held() is not None)
 
 

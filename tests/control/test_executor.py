@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from fakes import (
     CELL,
+    FACE_X,
     GEOMETRY,
     T_TOOL_CAMERA,
     FakeCamera,
@@ -123,6 +124,20 @@ def test_a_cartridge_that_falls_out_of_the_hole_is_a_recorded_failure_not_a_push
     assert first.reason == "fill failed: nothing between the fingers at the hole mouth after the release"
     assert gripper.actions.count("close") == 2  # on the cartridge, on (nothing at) its rear end: no push
     assert world.cartridges[0].state == "fallen"
+
+
+def test_a_cartridge_dropped_on_the_way_is_found_at_the_standoff_and_nothing_goes_into_the_hole() -> None:
+    world = make_world(1)
+    world.drops_in_transfer = True
+    controller, robot, gripper = build(world, max_cycles=1)
+    report = controller.run()
+    first = report.outcomes[0]
+    assert first.grasp_ok and not first.fill_done
+    assert first.reason.startswith("fill failed: the cartridge left the hand on the way to the hole")
+    # The hand went to the standoff and no nearer the face: no insertion, release or push of nothing.
+    nearest = max((T @ GEOMETRY.T_tool_tcp)[0, 3] for _, T, *_ in robot.moves)
+    assert FACE_X - 0.3 < nearest < FACE_X - 0.1
+    assert gripper.actions.count("close") == 1 and gripper.actions.count("open") == 1  # the pick's open only
 
 
 def test_a_protective_stop_ends_the_run_cleanly() -> None:

@@ -341,6 +341,10 @@ class _TurnedInGrip(_Blocked):
     """A trusted reading in the hand, at the hole, finds the cartridge too far off to insert: put it back."""
 
 
+class _Dropped(Exception):
+    """The fingers closed past where the cartridge was: it left the hand on the way to the hole."""
+
+
 class TaskController:
     """Charges holes with cartridges: one call of `run` does every cycle until the holes or cartridges run out."""
 
@@ -1243,6 +1247,12 @@ class TaskController:
                 release = next(i for i, s in enumerate(steps) if s.name == "release")
                 after_release = next(i for i, s in enumerate(steps) if s.name == "back_off")
                 self._execute(steps[:release], check_reached=("insert",))
+            except _Dropped as exc:
+                outcome.reason = f"fill failed: {exc}"
+                self._holding, self._held = False, None
+                self._go([self._move_step("clearance_P3", self._clearance())])
+                self._last_clearance = None
+                return
             except _Blocked as exc:
                 # Out along the axis from a blocked insertion: the cartridge starts in the hole mouth.
                 back = replace(
@@ -1319,6 +1329,9 @@ class TaskController:
         it. Returns the steps still to run and the in-hand pose they assume; raises _Blocked when the re-aimed
         fill cannot be planned (the caller backs out and retries)."""
         self._execute(steps[:1])
+        width = float(self.gripper.state().width)
+        if width < self.config.min_grasp_width:  # (seen at lab scale: a 7 mm cartridge slid out of the pads)
+            raise _Dropped(f"the cartridge left the hand on the way to the hole (fingers at {width * 1000:.1f} mm)")
         rest = steps[1:]
         if not self.config.measure_in_hand:
             return rest, in_hand
