@@ -391,6 +391,7 @@ class PolarArm(FakeRobot):
 def test_a_held_cartridge_goes_round_the_base_to_the_standoff_by_a_joint_path_not_a_detour() -> None:
     from graspfill.control.chain import BaseHole
     from graspfill.control.plan import nominal_in_hand
+    from graspfill.errors import SafetyViolation
 
     robot = PolarArm()
     # Something over the base's left, halfway up: a joint move straight from P3 (high, behind the base) down to
@@ -412,3 +413,9 @@ def test_a_held_cartridge_goes_round_the_base_to_the_standoff_by_a_joint_path_no
     q0, q_turned, q_standoff = robot.joint_positions(), moves[0].joint_target, moves[1].joint_target
     np.testing.assert_allclose(q_turned[1:], q0[1:])  # the base alone turns first
     assert q_standoff[0] == pytest.approx(q_turned[0])
+    # Planned from the standoff itself (a re-aim there, `joint_way_in=False`): never a joint swing "to" it.
+    try:
+        again = controller._plan_fill(hole, in_hand, T_lift, joint_way_in=False)
+    except SafetyViolation:
+        again = []
+    assert "in_front_of_hole_base" not in [s.name for s in again]

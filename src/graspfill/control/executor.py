@@ -1351,7 +1351,9 @@ class TaskController:
         outcome.in_hand = {**info, "reaimed_at": "standoff", "front_moved_in_transfer_mm": round(moved * 1000.0, 2)}
         self._held = measured
         try:
-            return self._plan_fill(hole, measured, T_lift), measured
+            # From the standoff itself: a joint path "to" it swung a held field cartridge into the platform
+            # (seed 126, a protective stop that ended the run); the re-aimed standoff is a few mm away.
+            return self._plan_fill(hole, measured, T_lift, joint_way_in=False), measured
         except (SafetyViolation, InfeasiblePlan) as exc:
             raise _Blocked(f"re-aiming at the standoff: {exc}") from None
 
@@ -1372,11 +1374,13 @@ class TaskController:
                 continue
         return None
 
-    def _plan_fill(self, hole: BaseHole, in_hand: InHand, T_lift: Matrix4, allow_detour: bool = True) -> list[Step]:
+    def _plan_fill(
+        self, hole: BaseHole, in_hand: InHand, T_lift: Matrix4, allow_detour: bool = True, joint_way_in: bool = True
+    ) -> list[Step]:
         """The checked fill steps from P3: the paper's 0.2 m standoff, or a shorter one where the arm cannot reach
         that far out in front of the hole; the first roll about the hole axis whose insertion passes the checks
         and can be followed by the arm, then the first roll whose push to depth can, from where the insertion
-        ends."""
+        ends. `joint_way_in` False: no joint path to the standoff (planning from the standoff itself)."""
         error: SafetyViolation | None = None
         limits = self.cell.limits
         standoffs = [self.params.standoff, *(s for s in self.params.standoff_fallbacks if s < self.params.standoff)]
@@ -1402,7 +1406,7 @@ class TaskController:
                 except SafetyViolation as exc:
                     insertion, q_end = [], q_now
                     error = error or exc
-                if not insertion or any("_via" in s.name for s in insertion):
+                if joint_way_in and (not insertion or any("_via" in s.name for s in insertion)):
                     direct = self._joint_way_in(planned[1:n_insert], q_now)
                     if direct is not None:
                         insertion, q_end = direct
