@@ -587,7 +587,10 @@ def plan_pick(
     shift = grasp_shift(length, geometry, params)
     front = geometry.short_side * T_pick[:3, 1]  # the end that goes in first: where the hand is shortest
     T_pick[:3, 3] -= shift * np.array([front[0], front[1], 0.0]) / max(np.linalg.norm(front[:2]), 1e-9)
-    pitch = grasp_pitch(length, grasp.opening, geometry, params)
+    # The pitch of the place the cartridge kind is planned to be held at: a pick slid nearer the middle (a
+    # neighbour in the way) keeps it (pitched for its own shift, a field pick was turned 15 deg and the insertion
+    # ended in a protective stop, seed 103; held square it fills).
+    pitch = grasp_pitch(length, grasp.opening, geometry, replace(params, grasp_shift=None))
     if pitch:
         # Lean the hand back over the rear end about the opening direction (the pads stay on the cartridge's
         # sides); the fingertips' front corners then reach lower: lift the TCP to keep them off the platform.
