@@ -194,7 +194,8 @@ class CycleParams:
     grasp_pitches_deg: tuple[float, ...] = (0.0, 10.0, 15.0, 20.0)
     """Pitches of the grip tried in turn (see `grasp_pitch`) until `insert_fraction` of the cartridge can go into
     the hole: a short cartridge held square at its very end still leaves its middle outside, where the hand's
-    body meets the face (lab: 32 of 80 mm in; seven 7 mm cartridges in 12 cells fell out when let go)."""
+    body meets the face (lab: 32 of 80 mm in; in 12 lab cells four cartridges were gone from the hole mouth after
+    the release)."""
     clearance_tcp: tuple[float, float, float] | None = None
     """P3 as a TCP position in the base frame; None: above the midpoint between the lift and the hole approach."""
     rolls_deg: tuple[float, ...] = (0, 30, -30, 60, -60, 90, -90, 120, -120, 150, -150, 180)
