@@ -419,3 +419,37 @@ def test_a_held_cartridge_goes_round_the_base_to_the_standoff_by_a_joint_path_no
     except SafetyViolation:
         again = []
     assert "in_front_of_hole_base" not in [s.name for s in again]
+
+
+def test_the_empty_hand_goes_back_to_the_platform_view_straight_not_through_p3() -> None:
+    world = make_world(2)
+    controller, _, _ = build(world)
+    ways: list[list[str]] = []
+    go = controller._go
+
+    def recording_go(steps, *args, **kwargs):
+        ways.append([s.name for s in steps])
+        return go(steps, *args, **kwargs)
+
+    controller._go = recording_go  # type: ignore[method-assign]
+    report = controller.run()
+    assert sorted(report.filled_holes) == [0, 1]
+    # After the first fill the hand is empty: the way back to P2 is the view alone (the arm checks it as any move).
+    assert ways.count(["platform_view_P2"]) >= 2
+    assert ["clearance_P3", "platform_view_P2"] not in ways
+
+
+def test_move_time_estimates_follow_the_trapezoid_the_robot_runs() -> None:
+    from graspfill.control.executor import _trapezoid_seconds
+    from graspfill.control.plan import Step
+
+    assert _trapezoid_seconds(1.0, 0.5, 1.0) == pytest.approx(2.5)  # reaches 0.5 m/s: 2 s cruising, 0.5 s ramps
+    assert _trapezoid_seconds(0.1, 1.0, 1.0) == pytest.approx(2.0 * np.sqrt(0.1))  # too short: a triangle
+    assert _trapezoid_seconds(0.0, 1.0, 1.0) == 0.0
+    world = make_world(1)
+    controller, robot, _ = build(world)
+    start = robot.tool_pose()
+    end = start.copy()
+    end[0, 3] += 0.3
+    steps = [Step(name="there", action="move", T_base_tool=end, speed=0.2, acceleration=1.0)]
+    assert controller._estimated_seconds(steps, start, None) == pytest.approx(0.3 / 0.2 + 0.2 / 1.0)

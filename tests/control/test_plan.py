@@ -17,12 +17,14 @@ from graspfill.control.plan import (
     InfeasiblePlan,
     InHand,
     Match,
+    Step,
     cartridge_frame_on_hole,
     clearance_step,
     face_view_pose,
     fill_steps,
     grasp_shift,
     insertion_depths,
+    limit_rotation_rate,
     match_grasps_to_holes,
     nominal_in_hand,
     pick_steps,
@@ -34,7 +36,7 @@ from graspfill.control.plan import (
     tcp_from_tool,
 )
 from graspfill.errors import InputError
-from graspfill.frames import invert, look_at, make_transform, rot_y
+from graspfill.frames import invert, look_at, make_transform, rot_y, rot_z
 
 GEOMETRY = GripperGeometry(
     T_tool_tcp=make_transform(translation=(0.0, 0.0, 0.16)),
@@ -159,7 +161,9 @@ def test_fill_steps_put_the_cartridge_axis_on_the_hole_axis(tilt_deg: float) -> 
     assert by["push"].speed == PARAMS.push_slow_speed < by["push_near"].speed
     assert by["release_in_hole"].width == pytest.approx(0.032 + PARAMS.release_margin)
     assert by["release_in_hole"].speed == PARAMS.release_speed and not by["open_wide"].speed
-    assert by["open_wide"].width == GEOMETRY.max_opening and by["close_for_push"].width == 0.0
+    # Off the rear end wide enough to clear it, not fully (the close before the push starts nearer).
+    assert by["open_wide"].width == pytest.approx(min(GEOMETRY.max_opening, 0.032 + PARAMS.rear_clear_margin))
+    assert by["release_in_hole"].width < by["open_wide"].width and by["close_for_push"].width == 0.0
     assert by["push"].enters_hole and by["slide_in"].enters_hole and not by["insert"].enters_hole
     # Inserting, the gripper points as close to down as the hole allows.
     assert tcp["insert"][2, 2] < -0.9
@@ -360,3 +364,18 @@ def test_a_short_cartridge_is_gripped_pitched_so_that_half_of_it_goes_in() -> No
     # A long cartridge goes half in held square; and a hand without an outline gains nothing by leaning.
     assert grasp_pitch(0.2, 0.032, g, PARAMS) == 0.0
     assert grasp_pitch(length, d, GEOMETRY, PARAMS) == 0.0
+
+
+def test_a_turning_straight_move_is_paced_to_the_rotation_rate_as_the_robot_reckons_its_length() -> None:
+    # 0.1 m of travel and a 2 rad turn: at most 1 rad/s means 2 s. A robot that paces the move along the longer
+    # of the travel and 0.2 m per radian (0.4 m here) needs 0.2 m/s for that; one that goes by travel, 0.05 m/s.
+    end = make_transform(rot_z(2.0), (0.1, 0.0, 0.0))
+    move = Step(name="turn", action="move", T_base_tool=end, speed=0.5, acceleration=1.2)
+    (by_travel,) = limit_rotation_rate([move], np.eye(4), 1.0)
+    (by_radius,) = limit_rotation_rate([move], np.eye(4), 1.0, rotation_radius=0.2)
+    assert by_travel.speed == pytest.approx(0.05)
+    assert by_radius.speed == pytest.approx(0.2)
+    assert max(0.1, 0.2 * 2.0) / by_radius.speed == pytest.approx(2.0)
+    # A move that turns slowly enough keeps its speed.
+    (slow_turn,) = limit_rotation_rate([replace(move, speed=0.1)], np.eye(4), 1.0, rotation_radius=0.2)
+    assert slow_turn.speed == pytest.approx(0.1)

@@ -103,11 +103,13 @@ class ControllerConfig:
     reaim_tolerance: float = 0.002
     """A cartridge front end seen this far from where it was believed to be, at the hole's standoff, re-plans the
     fill from there."""
-    held_joint_speed_scale: float = 1.0
+    held_joint_speed_scale: float = 1.5
     held_joint_accel_scale: float = 0.4
     """Joint moves with a cartridge in the hand run at these fractions of `CycleParams.max_rotation_rate` and of
-    the cell's joint acceleration cap (1 rad/s and 3.2 rad/s^2 by default: session 4 ran 0.5 and 1.6; doubled, 12
-    field cells had no cartridge turned in the grip)."""
+    the cell's joint acceleration cap (1.5 rad/s and 3.2 rad/s^2 by default: session 4 ran 0.5 and 1.6; doubled,
+    12 field cells had no cartridge turned in the grip). The acceleration is what turns a cartridge in the grip
+    (its inertia against the pads' friction); the speed adds only a centripetal pull, 0.2 N on a 200 g cartridge
+    0.4 m out at 1.5 rad/s, against a 100 N grip, so session 7 raised the speed alone (1.0 before)."""
     empty_rotation_scale: float = 3.0
     """With the hand empty, joint moves and the tool's rotation on straight moves may run this many times
     `CycleParams.max_rotation_rate` (joint moves within the cell's `max_joint_speed`, a UR3's 3.14 rad/s by
@@ -432,9 +434,15 @@ class TaskController:
             held=in_hand,
             allow_joint_moves=True if allow_joint_moves is None else allow_joint_moves,
             q_start=q_start,
+            rotation_radius=self._rotation_radius,
         )
         self._compute += time.perf_counter() - t0
         return out
+
+    @property
+    def _rotation_radius(self) -> float:
+        """How the robot paces a turning straight move (see `limit_rotation_rate`); 0 where it does not say."""
+        return float(getattr(self.robot, "rotation_radius", 0.0))
 
     def _stop_reason(self) -> str | None:
         """What the robot says stopped it, where it says (the simulated arm and ur_rtde's safety status do)."""
@@ -557,7 +565,9 @@ class TaskController:
             moves = [replace(step, name=f"{step.name}_via{k + 1}", T_base_tool=V) for k, V in enumerate(vias)]
             start = self.robot.tool_pose()
             try:
-                planned = limit_rotation_rate([*moves, step], start, self.params.max_rotation_rate)
+                planned = limit_rotation_rate(
+                    [*moves, step], start, self.params.max_rotation_rate, self._rotation_radius
+                )
                 check_steps(planned, start, self.cell, self.geometry, self.robot, face=self.face, held=self._held)
                 # Followable on one branch, the arm and a held cartridge clear of the cell, where the robot tells.
                 followed, _ = self._followed(
@@ -594,18 +604,22 @@ class TaskController:
         return self._p3
 
     def _route_to(self, name: str, T: Matrix4) -> None:
-        """Move to a viewing pose, through the last clearance waypoint when coming back from the face."""
-        steps = []
+        """Move to a viewing pose. Coming back from the face with the hand empty, straight there (the checked
+        move, or joint path, that `_go` finds: 1.5-2 s sooner than by the last clearance waypoint), through P3
+        when that is refused or a cartridge is held."""
+        view = self._move_step(name, T)
+        ways = [[view]]
         if self._last_clearance is not None:
-            steps.append(self._move_step("clearance_P3", self._last_clearance))
+            via_p3 = [self._move_step("clearance_P3", self._last_clearance), view]
+            ways = [via_p3] if self._holding else [[view], via_p3]
             self._last_clearance = None
-        steps.append(self._move_step(name, T))
-        try:
-            self._go(steps)
-        except SafetyViolation:
-            if len(steps) == 1 or self._holding:
-                raise
-            self._go(steps[1:])  # the hand is empty: straight there (or the detours), not through P3
+        for k, way in enumerate(ways):
+            try:
+                self._go(way)
+                return
+            except SafetyViolation:
+                if k + 1 == len(ways):
+                    raise
 
     # ------------------------------------------------------------------ perception
 
@@ -720,7 +734,14 @@ class TaskController:
         views = [self._move_step("face_view_P1", self.P1), self._move_step("platform_view_P2", self.P2)]
         try:
             views = route(
-                views, start, self.cell, self.geometry, self.robot, self.params.max_rotation_rate, face=self.face
+                views,
+                start,
+                self.cell,
+                self.geometry,
+                self.robot,
+                self.params.max_rotation_rate,
+                face=self.face,
+                rotation_radius=self._rotation_radius,
             )
         except SafetyViolation as exc:
             violations.append(str(exc))
@@ -754,6 +775,7 @@ class TaskController:
                         self.robot,
                         self.params.max_rotation_rate,
                         face=face,
+                        rotation_radius=self._rotation_radius,
                     ),
                 )
             except SafetyViolation as exc:
@@ -1141,22 +1163,25 @@ class TaskController:
             except SafetyViolation as exc:
                 error = error or exc
                 continue
-            # On from P3 to the hole straight, with no detour round the base: a detour swings the cartridge
-            # sticking out of the hand past the arm (seen: into it, at the detour's end).
-            try:
-                onward = self._checked([planned[1]], start=steps[-1].target)
-                onward, _ = self._followed(onward, steps[-1].target, q_p3, self._held)
-                detour = any(s.joint_move or "_via" in s.name for s in onward)
-            except SafetyViolation:
-                detour = True  # the fill planning decides (another standoff or hole)
-            # The roll that turns the joints least: a cartridge held near its end sticks far out of the hand, and
-            # a long wrist turn sweeps it round (and into) the forearm, pushing it along in the grip.
-            cost = self._joint_travel(steps, q_now) + (10.0 if detour else 0.0)
+            # On from P3 into the hole as the fill planning will go (`_insertion_from`), with no detour round the
+            # base: a detour swings the cartridge sticking out of the hand past the arm (seen: into it).
+            n_insert = next(i for i, s in enumerate(planned) if s.name == "back_off") + 1
+            onward, _, _ = self._insertion_from(planned[1:n_insert], steps[-1].target, q_p3)
+            if not onward or any("_via" in s.name for s in onward):
+                detour_cost = 10.0  # the fill planning decides (another standoff or hole)
+            else:  # a joint move to the standoff is checked but swings the cartridge more than a straight one
+                detour_cost = 1.0 if onward[0].joint_move else 0.0
+            # The roll that gets the cartridge to the standoff soonest: a long wrist turn (or a change of the
+            # arm's branch on the way on, 5 s at the held joint rates, seen) also sweeps a cartridge held near
+            # its end round the forearm.
+            cost = (
+                self._estimated_seconds(steps, self.robot.tool_pose(), q_now)
+                + self._estimated_seconds(onward, steps[-1].target, q_p3)
+                + detour_cost
+            )
             if best is None or cost < best[0]:
                 best = (cost, float(roll_deg), steps)
             tried.add((roll_deg, on_arc))
-            if best[0] == 0.0:
-                break
         if best is None:
             raise error or SafetyViolation("no roll about the hole axis configured (CycleParams.rolls_deg is empty)")
         self._roll_hint = best[1]
@@ -1400,16 +1425,10 @@ class TaskController:
                     )
                 )
                 n_insert = next(i for i, s in enumerate(planned) if s.name == "back_off") + 1
-                try:
-                    insertion = self._checked(planned[1:n_insert])
-                    insertion, q_end = self._followed(insertion, self.robot.tool_pose(), q_now, self._held)
-                except SafetyViolation as exc:
-                    insertion, q_end = [], q_now
-                    error = error or exc
-                if joint_way_in and (not insertion or any("_via" in s.name for s in insertion)):
-                    direct = self._joint_way_in(planned[1:n_insert], q_now)
-                    if direct is not None:
-                        insertion, q_end = direct
+                insertion, q_end, exc = self._insertion_from(
+                    planned[1:n_insert], self.robot.tool_pose(), q_now, joint_way_in
+                )
+                error = error or exc
                 if not insertion:
                     continue
                 T_end = insertion[-1].target
@@ -1448,8 +1467,31 @@ class TaskController:
             raise SafetyViolation("this hole is reached only through a detour round the base with the cartridge held")
         raise error or SafetyViolation("no roll about the hole axis configured (CycleParams.rolls_deg is empty)")
 
+    def _insertion_from(
+        self,
+        insertion: Sequence[Step],
+        T_start: Matrix4,
+        q_start: NDArray[np.float64] | None,
+        joint_way_in: bool = True,
+    ) -> tuple[list[Step], NDArray[np.float64] | None, SafetyViolation | None]:
+        """The insertion (standoff to back-off) checked and followed from `T_start`, the arm at `q_start`; where it
+        needs a detour round the base or cannot be made, with a joint path to the standoff instead
+        (`_joint_way_in`, unless `joint_way_in` is False). Returns the steps (empty when none passes), the arm's
+        configuration at their end and the first refusal."""
+        error = None
+        try:
+            steps = self._checked(insertion, start=T_start)
+            steps, q_end = self._followed(steps, T_start, q_start, self._held)
+        except SafetyViolation as exc:
+            steps, q_end, error = [], q_start, exc
+        if joint_way_in and (not steps or any("_via" in s.name for s in steps)):
+            direct = self._joint_way_in(insertion, T_start, q_start)
+            if direct is not None:
+                steps, q_end = direct
+        return steps, q_end, error
+
     def _joint_way_in(
-        self, insertion: Sequence[Step], q_start: NDArray[np.float64] | None
+        self, insertion: Sequence[Step], T_start: Matrix4, q_start: NDArray[np.float64] | None
     ) -> tuple[list[Step], NDArray[np.float64] | None] | None:
         """The insertion with its first move (P3 to the standoff) as a checked joint path (`_joint_paths`: with a
         cartridge held, the base turned first) where the straight move has to go round the base or cannot be
@@ -1461,7 +1503,7 @@ class TaskController:
         first = replace(insertion[0], joint_move=True, joint_target=None)
         try:
             rest = self._checked(insertion[1:], start=first.target)
-            return self._followed([first, *rest], self.robot.tool_pose(), q_start, self._held)
+            return self._followed([first, *rest], T_start, q_start, self._held)
         except SafetyViolation:
             return None
 
@@ -1592,6 +1634,31 @@ class TaskController:
             return f"step '{step.name}': a joint ends too near its limit"
         return None
 
+    def _estimated_seconds(self, steps: Sequence[Step], T_start: Matrix4, q_start: NDArray[np.float64] | None) -> float:
+        """Robot seconds of the moves among checked steps, at the rates `_execute` runs them with the hand as it
+        is now: trapezoids on the leading joint of a joint move (each joint within its own speed cap) and on the
+        paced length of a straight one (`limit_rotation_rate`)."""
+        caps = np.asarray(getattr(self.robot, "max_joint_speed", self.cell.limits.max_joint_speed), dtype=float)
+        joint_speed, joint_accel = self._joint_rates()
+        seconds, T_prev, q = 0.0, np.asarray(T_start, dtype=float), q_start
+        for step in steps:
+            if step.action != "move":
+                continue
+            if step.joint_target is not None and q is not None:
+                dq = np.abs(np.asarray(step.joint_target, dtype=float) - q)
+                lead = float(dq.max())
+                speed = min(joint_speed, float((caps * lead / np.maximum(dq, 1e-12)).min()))
+                seconds += _trapezoid_seconds(lead, speed, joint_accel)
+                q = np.asarray(step.joint_target, dtype=float)
+            else:
+                travel = float(np.linalg.norm(step.target[:3, 3] - T_prev[:3, 3]))
+                angle = rotation_angle_between(T_prev[:3, :3], step.target[:3, :3])
+                speed, accel = self._linear_rates(step)
+                seconds += _trapezoid_seconds(max(travel, self._rotation_radius * angle), speed, accel)
+                q = None  # (a straight move's end configuration is not tracked here)
+            T_prev = step.target
+        return seconds
+
     @staticmethod
     def _joint_travel(steps: Sequence[Step], q: NDArray[np.float64] | None) -> float:
         """The largest joint travel (rad) of the joint moves among the steps; 0 when all are straight moves."""
@@ -1697,3 +1764,12 @@ class TaskController:
         if float(np.linalg.norm(nearest.point - hole.point)) <= self.config.hole_match_distance:
             return nearest
         return hole
+
+
+def _trapezoid_seconds(length: float, speed: float, acceleration: float) -> float:
+    """Duration of a rest-to-rest trapezoidal (or triangular, when too short to reach `speed`) profile."""
+    if length <= 0.0 or speed <= 0.0 or acceleration <= 0.0:
+        return 0.0
+    if length >= speed * speed / acceleration:
+        return length / speed + speed / acceleration
+    return 2.0 * float(np.sqrt(length / acceleration))

@@ -145,6 +145,10 @@ class CycleParams:
     release_margin: float = 0.006
     """Open this much wider than the cartridge to let it go in the hole (not wider: the fingers stay clear of the
     rim)."""
+    rear_clear_margin: float = 0.025
+    """After the slide-in the fingers open this much wider than the cartridge to back off its rear end: 6 mm
+    clear of a field cartridge lying on the bore's lower wall. Not fully: the close before the push then starts
+    nearer (0.4 s less of finger travel a cycle)."""
     release_speed: float = 0.02
     """Finger speed when letting go of a cartridge in the hole, m/s (slowly: a fast finger kicks it)."""
     platform_clearance: float = 0.001
@@ -894,6 +898,7 @@ def push_steps(
     s_slid = -params.face_clearance
     s_clear = s_slid - (2.0 * pad + 0.01)
     release_width = min(geometry.max_opening, in_hand.diameter + params.release_margin)
+    clear_width = min(geometry.max_opening, max(release_width, in_hand.diameter + params.rear_clear_margin))
 
     def at(name: str, s_tips: float, speed: float, enters_hole: bool = False, transit: bool = False) -> Step:
         T = tool_from_tcp(push_tcp_frame(hole, s_tips, geometry, roll), geometry)
@@ -907,7 +912,7 @@ def push_steps(
         Step(name="close_on_rear", action="close", width=in_hand.diameter),
         at("slide_in", s_slid, slow, enters_hole=True),
         Step(name="release_in_hole", action="open", width=release_width, speed=params.release_speed),
-        Step(name="open_wide", action="open", width=geometry.max_opening),  # off it: no need to go slowly
+        Step(name="open_wide", action="open", width=clear_width),  # off it: no need to go slowly
         at("clear_rear", s_clear, slow, enters_hole=True),
         Step(name="close_for_push", action="close", width=0.0),
         at("push_near", params.charge_depth - params.push_slow_distance, params.push_speed, enters_hole=True),
@@ -933,13 +938,21 @@ def fill_steps(
     ]
 
 
-def limit_rotation_rate(steps: Sequence[Step], T_start: Matrix4, max_rate: float) -> list[Step]:
-    """Slow down any straight move whose rotation would turn the tool faster than `max_rate` rad/s."""
+def limit_rotation_rate(
+    steps: Sequence[Step], T_start: Matrix4, max_rate: float, rotation_radius: float = 0.0
+) -> list[Step]:
+    """Slow down any straight move whose rotation would turn the tool faster than `max_rate` rad/s.
+
+    `rotation_radius` (m) is how the robot paces a straight move that turns: its speed holds along the longer of
+    the flange's travel and this radius times the turn (the simulated arm's controller: 0.2 m). Slowing such a
+    move by its travel alone would turn it slower than asked (seen: a transfer turning 2.5 rad over 23 cm ran
+    5.7 s, at 0.45 rad/s)."""
     out, T_prev = [], np.asarray(T_start, dtype=float)
     for step in steps:
         if step.action == "move" and step.T_base_tool is not None:
-            length = float(np.linalg.norm(step.T_base_tool[:3, 3] - T_prev[:3, 3]))
+            travel = float(np.linalg.norm(step.T_base_tool[:3, 3] - T_prev[:3, 3]))
             angle = rotation_angle_between(T_prev[:3, :3], step.T_base_tool[:3, :3])
+            length = max(travel, rotation_radius * angle)
             if angle > 1e-6 and length > 1e-6 and length / step.speed < angle / max_rate:
                 step = replace(step, speed=max(length * max_rate / angle, 1e-3))
             T_prev = step.T_base_tool

@@ -305,15 +305,19 @@ def route(
     held: InHand | None = None,
     allow_joint_moves: bool = True,
     q_start: NDArray[np.float64] | None = None,
+    rotation_radius: float = 0.0,
 ) -> list[Step]:
     """Like `check_steps`, but a `transit` move that fails is tried as a joint move (when allowed and the robot
     has kinematics: `joint_path_clear`, from `q_start` when the arm's configuration at `T_start` is known and
     the move is the first), then through a detour (`detour_candidates`),
     inserted as a step named `<name>_via`. Moves that would turn faster than `max_rotation_rate` are slowed
-    first. Returns the steps to run; raises SafetyViolation when no way passes."""
+    first (`rotation_radius`: see `limit_rotation_rate`). Returns the steps to run; raises SafetyViolation when
+    no way passes."""
 
     def paced(moves: list[Step], T_from: Matrix4) -> list[Step]:
-        return moves if max_rotation_rate is None else limit_rotation_rate(moves, T_from, max_rotation_rate)
+        if max_rotation_rate is None:
+            return moves
+        return limit_rotation_rate(moves, T_from, max_rotation_rate, rotation_radius)
 
     out: list[Step] = []
     T_prev = np.asarray(T_start, dtype=float)

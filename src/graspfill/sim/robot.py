@@ -470,6 +470,8 @@ class SimRobot:
         self.joint_names: tuple[str, ...] = arm.joint_names
         self.home_q: NDArray[np.float64] = arm.home_q.copy()
         self.max_joint_speed: NDArray[np.float64] = arm.max_joint_speed.copy()
+        self.rotation_radius: float = ROTATION_RADIUS
+        """A straight move's speed holds along the longer of the flange's travel and this times its turn (rad)."""
         self.last_trajectory: JointTrajectory | None = None
 
     @classmethod
