@@ -3,7 +3,8 @@
 The 20 s cycle target is a question of which moves to speed up; this answers it. Each seed is a full
 `graspfill run` (calibration, hole detection, then up to `--cycles` cycles); the robot's clock is read before and
 after every step the task controller executes (moves, gripper actions; a detour's via moves are counted under
-the step they lead to). Calibration and the face view before the first cycle are left out.
+the step they lead to; a finger opening overlapped with the next move, and straight moves run without stopping
+between them, under the last of them). Calibration and the face view before the first cycle are left out.
 
     .venv/bin/python benchmarks/cycle_profile.py --scenario scenarios/field.yaml --seeds 101 102 --cycles 3
 
@@ -39,12 +40,21 @@ def profile(scenario: str, seeds: Sequence[int], cycles: int) -> dict[str, Any]:
         if not in_cycle["on"]:
             return execute(self, steps, *args, **kwargs)
         width = None
-        for step in steps:  # one at a time, so that each step's time is its own
+        steps = list(steps)
+        check_reached = kwargs.get("check_reached", args[0] if args else ())
+        i = 0
+        while i < len(steps):  # one at a time, so that each step's time is its own, except what runs as one:
+            n = 1  # an opening overlapped with the next move, or straight moves run without stopping between
+            if steps[i].action == "open" and steps[i].overlap:
+                n = 2
+            elif steps[i].action == "move":
+                n = self._straight_run(steps, i, check_reached)
+            group, i = steps[i : i + n], i + n
             t0 = self.robot.elapsed()
             try:
-                width = execute(self, [step], *args, **kwargs)
+                width = execute(self, group, *args, **kwargs)
             finally:
-                name = step.name.split("_via")[0]
+                name = group[-1].name.split("_via")[0]
                 seconds[name] += self.robot.elapsed() - t0
                 counts[name] += 1
         return width

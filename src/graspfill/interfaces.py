@@ -125,7 +125,11 @@ class Camera(Protocol):
 
 @runtime_checkable
 class Robot(Protocol):
-    """A six-axis arm. Poses are `T_base_tool` (flange in the base frame), 4x4, metres."""
+    """A six-axis arm. Poses are `T_base_tool` (flange in the base frame), 4x4, metres.
+
+    Optional, used where a robot has them (the simulated arm and the UR driver do): `move_linear_path(targets,
+    speeds, acceleration)` runs straight moves one after another without stopping between them, and
+    `rotation_radius` (m) says how its straight moves pace a turn (see control.plan.limit_rotation_rate)."""
 
     def tool_pose(self) -> Matrix4: ...
 
@@ -154,7 +158,11 @@ class Robot(Protocol):
 
 @runtime_checkable
 class Gripper(Protocol):
-    """A parallel two-finger gripper."""
+    """A parallel two-finger gripper.
+
+    Optional, used where a gripper has them (the simulated 2F-85 and the Robotiq driver do): `start_open(width,
+    speed)` commands an opening and returns at once, `wait()` waits for the fingers to stop and returns the width,
+    so the fingers open while the arm moves."""
 
     max_width: float
 

@@ -453,3 +453,57 @@ def test_move_time_estimates_follow_the_trapezoid_the_robot_runs() -> None:
     end[0, 3] += 0.3
     steps = [Step(name="there", action="move", T_base_tool=end, speed=0.2, acceleration=1.0)]
     assert controller._estimated_seconds(steps, start, None) == pytest.approx(0.3 / 0.2 + 0.2 / 1.0)
+
+
+def test_the_fingers_open_for_the_pick_on_the_way_down_where_the_gripper_can() -> None:
+    world = make_world(1)
+    controller, robot, gripper = build(world)
+    log: list[str] = []
+    move_linear = robot.move_linear
+
+    def logged_move(T, speed, acceleration):
+        log.append("move")
+        move_linear(T, speed, acceleration)
+
+    def start_open(width=None, speed=None):
+        log.append("start_open")
+        gripper.pending = width
+
+    def wait():
+        log.append("wait")
+        width = gripper.pending
+        gripper.pending = None
+        return gripper.open(width)
+
+    robot.move_linear = logged_move
+    gripper.start_open, gripper.wait = start_open, wait
+    report = controller.run()
+    assert report.outcomes[0].fill_done
+    # The opening before the pick is started, one move runs, then it is waited for; the other openings block.
+    i = log.index("start_open")
+    assert log[i + 1] == "move" and log[i + 2] == "wait"
+    assert log.count("start_open") == 1
+
+
+def test_straight_moves_along_one_line_run_as_one_path_where_the_robot_can() -> None:
+    world = make_world(1)
+    controller, robot, _ = build(world)
+    paths: list[int] = []
+
+    def move_linear_path(targets, speeds, acceleration):
+        assert len(targets) == len(speeds) >= 2
+        for k, (T, v) in enumerate(zip(targets, speeds, strict=True)):  # each segment on the line of the first
+            d = T[:3, 3] - robot.tool_pose()[:3, 3]
+            if k:
+                assert float(d @ first) / float(np.linalg.norm(d)) > 1.0 - 1e-4
+            else:
+                first = d / np.linalg.norm(d)
+            robot.move_linear(T, v, acceleration)
+        paths.append(len(targets))
+
+    robot.move_linear_path = move_linear_path
+    report = controller.run()
+    assert report.outcomes[0].fill_done
+    # The pick's approach and its slow last 3 cm, the insertion after the approach to the hole, taking the rear
+    # end after lining up behind it, and the push's two speeds.
+    assert len(paths) >= 4 and all(n == 2 for n in paths)

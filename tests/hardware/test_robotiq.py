@@ -162,6 +162,20 @@ def test_activation_then_open_and_close(fake: tuple[FakeGripper, int], no_networ
     assert model.commands.count("SET ACT 1") == before
 
 
+def test_an_opening_started_returns_at_once_and_wait_finishes_it(fake: tuple[FakeGripper, int]) -> None:
+    model, port = fake
+    g = gripper(port)
+    assert g.close() == pytest.approx(0.0)
+    model.REGISTERS_PER_S = 300.0  # about 0.7 s for the whole stroke: slow enough to see it still moving
+    g.start_open(0.050)
+    state = g.state()
+    assert state.moving and state.width < 0.045  # commanded, not there yet
+    assert g.wait() == pytest.approx(0.050, abs=STROKE / 255)
+    assert not g.state().moving
+    assert g.wait() == pytest.approx(0.050, abs=STROKE / 255)  # nothing pending: where the fingers are
+    g.disconnect()
+
+
 def test_close_on_an_object_reports_detection_and_the_width(fake: tuple[FakeGripper, int]) -> None:
     model, port = fake
     g = gripper(port)

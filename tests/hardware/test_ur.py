@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from graspfill.config import MotionLimits
-from graspfill.errors import HardwareError, SafetyViolation, UnreachableError
+from graspfill.errors import HardwareError, InputError, SafetyViolation, UnreachableError
 from graspfill.frames import make_transform, pose_to_transform, rot_x, rot_z, transform_to_pose
 from graspfill.hardware.ur import FLANGE_TCP, URRobot
 
@@ -72,8 +72,13 @@ class FakeControl:
         self._r("getInverseKinematicsHasSolution", list(pose))
         return self.arm.ik
 
-    def moveL(self, pose: list[float], speed: float, acc: float, asynchronous: bool) -> bool:
-        self._r("moveL", list(pose), speed, acc, asynchronous)
+    def moveL(self, pose: list, speed: object = None, acc: float | None = None, asynchronous: bool = False) -> bool:
+        if acc is None:  # ur_rtde's other overload: moveL(path, asynchronous), [x y z rx ry rz v a blend] each
+            path, asynchronous = [list(p) for p in pose], bool(speed)
+            self._r("moveL", path, asynchronous)
+            pose = path[-1][:6]
+        else:
+            self._r("moveL", list(pose), speed, acc, asynchronous)
         self.arm._target = ("tcp", list(pose))
         self.arm._progress = list(range(self.arm.polls_per_move))
         return True
@@ -206,6 +211,33 @@ def test_move_linear_sends_the_clamped_command_and_follows_it() -> None:
     np.testing.assert_allclose(pose_to_transform(arm.tcp), target, atol=1e-12)
     # the safety state is read before the move and on every poll
     assert arm.calls("receive").count("getSafetyMode") == 1 + 3
+
+
+def test_a_straight_path_is_one_moveL_with_blends_inside_and_a_stop_at_the_end() -> None:
+    arm = FakeArm()
+    robot = make_robot(arm, limits=MotionLimits(max_tcp_speed=0.25, max_tcp_acceleration=1.2))
+    start = robot.tool_pose()
+    mid, end = start.copy(), start.copy()
+    mid[2, 3] -= 0.10
+    end[2, 3] -= 0.13
+    arm.log.clear()
+    robot.move_linear_path([mid, end], [0.5, 0.05], 1.0)
+    calls = arm.calls("control")
+    assert calls.count("isPoseWithinSafetyLimits") == 2 and calls.count("moveL") == 1  # both checked, one command
+    assert calls.index("moveL") > max(i for i, c in enumerate(calls) if c == "isPoseWithinSafetyLimits")
+    ((path, asynchronous),) = arm.args("moveL")
+    assert asynchronous and len(path) == 2
+    np.testing.assert_allclose(path[0][:6], transform_to_pose(mid), atol=1e-12)
+    assert path[0][6:] == [0.25, 1.0, pytest.approx(0.005)]  # speed clamped; a blend through the inner point
+    assert path[1][6:] == [0.05, 1.0, 0.0]  # and none at the end, where the arm stops
+    np.testing.assert_allclose(pose_to_transform(arm.tcp), end, atol=1e-12)
+    with pytest.raises(InputError, match="one speed per target"):
+        robot.move_linear_path([mid, end], [0.1], 1.0)
+    arm.safe_poses = False
+    arm.log.clear()
+    with pytest.raises(SafetyViolation):
+        robot.move_linear_path([mid, end], [0.1, 0.1], 1.0)
+    assert "moveL" not in arm.calls("control")
 
 
 def test_pose_outside_safety_limits_or_ik_is_refused_before_motion() -> None:

@@ -93,6 +93,30 @@ def test_linear_move_is_straight_and_keeps_the_speed_limits() -> None:
     assert (qd <= robot.max_joint_speed * 1.1).all()
 
 
+def test_a_straight_path_of_segments_changes_speed_without_stopping_between_them() -> None:
+    _, robot, _ = _cell_robot()
+    T0 = robot.tool_pose()
+    down = T0[:3, 1].copy()  # sideways along the tool's y (straight down meets the lab platform)
+    T_mid, T_end = T0.copy(), T0.copy()
+    T_mid[:3, 3] += 0.12 * down
+    T_end[:3, 3] += 0.15 * down  # the last 3 cm slowly, as in the pick's approach
+    traj = robot.plan_linear_path([T_mid, T_end], [0.4, 0.05], 1.2)
+    flange = np.array([robot.forward_kinematics(q)[:3, 3] for q in traj.q])
+    along = (flange - T0[:3, 3]) @ down
+    v = np.diff(np.concatenate([[0.0], along])) / CONTROL_DT
+    assert np.all(np.diff(along) >= -1e-9) and along[-1] == pytest.approx(0.15, abs=1e-6)
+    assert np.linalg.norm(np.cross(flange - T0[:3, 3], down), axis=1).max() < 1e-6  # on the line
+    assert v[along <= 0.12].max() <= 0.4 * 1.01 and v[along > 0.121].max() <= 0.05 * 1.01
+    at_mid = int(np.argmin(np.abs(along - 0.12)))
+    assert v[at_mid] == pytest.approx(0.05, rel=0.1)  # through the boundary at the slow speed, not at rest
+    separate = robot.plan_linear(T_mid, 0.4, 1.2).duration + 0.03 / 0.05 + 0.05 / 1.2
+    assert traj.duration < separate - 0.04  # the brake to rest and the start again at the boundary saved
+    robot.move_linear_path([T_mid, T_end], [0.4, 0.05], 1.2)
+    assert np.allclose(robot.tool_pose()[:3, 3], T_end[:3, 3], atol=5e-4)
+    with pytest.raises(InputError, match="one speed per target"):
+        robot.move_linear_path([T_mid, T_end], [0.4], 1.2)
+
+
 def test_fast_request_is_slowed_to_the_joint_speed_limits() -> None:
     _, robot, _ = _cell_robot()
     # a long move near the base makes the shoulder pan turn fast; ask for the UR3's full 1 m/s

@@ -383,6 +383,7 @@ class TaskController:
         self._last_clearance: Matrix4 | None = None
         self._obstacles: list[tuple[float, float, Matrix4]] = []
         self._last_grasps: list[BaseGrasp] = []
+        self._next_view: Matrix4 | None = None
         """The other cartridges seen on the platform (for the arm's collision check at the pick)."""
         self._p3: Matrix4 | None = None
         self._roll_hint: float | None = None
@@ -453,15 +454,26 @@ class TaskController:
         """Run checked steps; returns the last width a gripper action reached."""
         width = None
         steps = list(steps)
+        opening = False  # an overlapped opening is under way
         i = 0
         while i < len(steps):
             step = steps[i]
+            if opening and step.action != "move":
+                width, opening = self.gripper.wait(), False  # type: ignore[attr-defined]
             if step.action == "move" and step.joint_target is not None:
                 self.robot.move_joints(step.joint_target, *self._joint_rates())
             elif step.action == "move" and step.joint_move:
                 if not self._joint_transit(step):
                     self._detour(step, depth=2)
                 steps[i + 1 :] = self._followed_from_here(step, steps[i + 1 :])
+            elif step.action == "move" and (run := self._straight_run(steps, i, check_reached)) > 1:
+                chain = steps[i : i + run]
+                rates = [self._linear_rates(s) for s in chain]
+                self.robot.move_linear_path(  # type: ignore[attr-defined]
+                    [s.target for s in chain], [v for v, _ in rates], min(a for _, a in rates)
+                )
+                i += run - 1
+                step = steps[i]
             elif step.action == "move":
                 try:
                     self.robot.move_linear(step.target, *self._linear_rates(step))
@@ -478,6 +490,9 @@ class TaskController:
                     if not self._joint_transit(step):
                         self._detour(step, depth=2)
                     steps[i + 1 :] = self._followed_from_here(step, steps[i + 1 :])
+            elif step.action == "open" and step.overlap and self._overlaps and i + 1 < len(steps):
+                self.gripper.start_open(step.width, speed=step.speed or None)  # type: ignore[attr-defined]
+                opening = True
             elif step.action == "open":
                 width = self.gripper.open(step.width, speed=step.speed or None)
             else:
@@ -488,8 +503,45 @@ class TaskController:
                 miss = float(np.linalg.norm(self.robot.tool_pose()[:3, 3] - step.target[:3, 3]))
                 if miss > self.config.reach_tolerance:
                     raise _Blocked(f"step '{step.name}' stopped {miss * 1000:.1f} mm short of its target")
+            if opening and step.action == "move":
+                width, opening = self.gripper.wait(), False  # type: ignore[attr-defined]
             i += 1
+        if opening:
+            width = self.gripper.wait()  # type: ignore[attr-defined]
         return width
+
+    def _straight_run(self, steps: Sequence[Step], i: int, check_reached: Sequence[str]) -> int:
+        """How many steps from `i` on are straight moves along one line without turning the tool (planned to
+        stop in between only because their speeds differ: the pick's last 3 cm, the insertion after the
+        approach to the hole, taking the rear end after lining up behind it), for a robot that runs such a path
+        without stopping (`move_linear_path`). The path is the same as step by step; the speed changes at a
+        segment's start instead of falling to zero there (0.2-0.3 s each). A transit (its way may change at
+        run time) or a step whose arrival is checked ends a run."""
+        if not callable(getattr(self.robot, "move_linear_path", None)):
+            return 1
+        T_prev = self.robot.tool_pose()
+        direction: NDArray[np.float64] | None = None
+        n = 0
+        for step in steps[i:]:
+            if step.action != "move" or step.joint_move or step.joint_target is not None or step.transit:
+                break
+            d = step.target[:3, 3] - T_prev[:3, 3]
+            length = float(np.linalg.norm(d))
+            if length < 1e-6 or rotation_angle_between(T_prev[:3, :3], step.target[:3, :3]) > 1e-3:
+                break
+            # Along the line within 0.8 deg (the arm stands a fraction of a millimetre off the planned pose): the
+            # speed kept through the bend jumps sideways by 4 mm/s at most.
+            if direction is not None and float(d @ direction) / length < 1.0 - 1e-4:
+                break
+            direction, T_prev, n = d / length, step.target, n + 1
+            if step.name in check_reached:
+                break
+        return max(n, 1)
+
+    @property
+    def _overlaps(self) -> bool:
+        """Whether the gripper can open while the arm moves (`start_open`, `wait`)."""
+        return callable(getattr(self.gripper, "start_open", None)) and callable(getattr(self.gripper, "wait", None))
 
     def _followed_from_here(self, step: Step, rest: list[Step]) -> list[Step]:
         """The steps after a way found at run time (a joint move or a detour), checked again from the arm
@@ -877,6 +929,7 @@ class TaskController:
                 outcome.reason = why
                 return
             match, pick, planned_hand = choice
+            self._next_view = self._view_for_next(match.grasp)
             outcome.hole_index, outcome.expected_diameter = match.hole_index, match.grasp.opening
             outcome.grasp, outcome.hole = match.grasp.to_dict(), match.hole.to_dict()
             close_at = next(i for i, s in enumerate(pick) if s.action == "close")
@@ -930,11 +983,16 @@ class TaskController:
         (the reason from P2 when no view did better)."""
         reasons: list[str] = []
         views = self.platform_views()
+        guess, self._next_view = self._next_view, None
+        if guess is not None:
+            views.insert(0, guess)
         closer_looks = 0
         k = -1
         while k + 1 < len(views):
             k += 1
             view = views[k]
+            if guess is not None and k == 1:
+                reasons.clear()  # the guess did not do: as if the survey had started at P2
             try:
                 grasps = self.detect_grasps(view)
             except SafetyViolation as exc:  # a view the arm cannot reach safely from here: the next one
@@ -978,6 +1036,27 @@ class TaskController:
             return None, reasons[0]
         distinct = list(dict.fromkeys(reasons[1:]))
         return None, f"{reasons[0]} (in {len(reasons) - 1} other views: {'; '.join(distinct)})"
+
+    def _view_for_next(self, picked: BaseGrasp) -> Matrix4 | None:
+        """Where the next cycle looks first: straight over the best other cartridge of this platform frame (the
+        P2 view alone had not both ends of a field cartridge in view in most cycles, and the closer look after it
+        cost 0.6-0.8 s). None when there is no other; the survey from P2 follows when it does not do."""
+        axis = np.asarray(picked.axis_direction, dtype=float)
+        reach = max(s[1] for s in self._sizes()) / 2.0 + 0.02
+        for grasp in self._last_grasps:
+            offset = np.asarray(grasp.position, dtype=float) - np.asarray(picked.position, dtype=float)
+            along = float(offset @ axis)
+            if float(np.linalg.norm(offset - along * axis)) < 0.02 and abs(along) < reach:
+                continue  # the picked cartridge itself (another grasp on it)
+            if grasp.extent is not None:
+                back, forward = grasp.extent
+                middle = (
+                    np.asarray(grasp.position, dtype=float) + np.asarray(grasp.axis_direction) * (forward - back) / 2.0
+                )
+            else:
+                middle = self._middle_guess(grasp)
+            return self._view_over(middle, grasp.axis_direction)
+        return None
 
     def _one_end_extent(self, grasp: BaseGrasp) -> tuple[float, float] | None:
         """The grasp's extent along the cartridge in the last platform frame, one end seen being enough."""

@@ -104,6 +104,8 @@ class RobotiqGripper:
         self.max_width = STROKE
         self._sock: socket.socket | None = None
         self._buffer = b""
+        self._pending: int | None = None
+        """The target of a move sent by `start_open` and not yet waited for."""
         self._lock = threading.Lock()
         self._connect()
         if activate:
@@ -233,6 +235,10 @@ class RobotiqGripper:
     # ----- motion -----
     def move(self, position: int, speed: float | None = None, force: float | None = None) -> tuple[int, int]:
         """Go to a POS register value and wait until the fingers stop; returns (position reached, OBJ status)."""
+        return self._await(self._command(position, speed, force))
+
+    def _command(self, position: int, speed: float | None, force: float | None) -> int:
+        """Send a move (activating or clearing a fault first); returns the target register value."""
         target = min(max(int(position), 0), 255)
         if self.fault() != 0:
             self.clear_fault()
@@ -241,6 +247,11 @@ class RobotiqGripper:
         spe = speed_to_register(self.default_speed if speed is None else speed)
         frc = force_to_register(self.default_force if force is None else force)
         self._set(pos=target, spe=spe, **{"for": frc}, gto=1)
+        self._pending = target
+        return target
+
+    def _await(self, target: int) -> tuple[int, int]:
+        self._pending = None
         deadline = time.monotonic() + self.move_timeout
         while time.monotonic() < deadline:
             code = self.fault()
@@ -258,6 +269,17 @@ class RobotiqGripper:
         """Open to `width` metres (fully when None); returns the width reached."""
         target = self.open_position if width is None else self.width_to_position(width)
         reached, _ = self.move(target, speed=speed)
+        return self.position_to_width(reached)
+
+    def start_open(self, width: float | None = None, speed: float | None = None) -> None:
+        """Command the opening and return at once (the fingers move while the arm does); `wait` finishes it."""
+        self._command(self.open_position if width is None else self.width_to_position(width), speed, None)
+
+    def wait(self) -> float:
+        """Until the fingers stop at the last command sent by `start_open`; returns the width reached."""
+        if self._pending is None:
+            return self.position_to_width(self.position())
+        reached, _ = self._await(self._pending)
         return self.position_to_width(reached)
 
     def close(self, force: float | None = None, speed: float | None = None) -> float:

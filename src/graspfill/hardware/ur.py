@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import itertools
 import logging
 import threading
 import time
@@ -21,7 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from graspfill.config import MotionLimits
-from graspfill.errors import HardwareError, SafetyViolation, UnreachableError
+from graspfill.errors import HardwareError, InputError, SafetyViolation, UnreachableError
 from graspfill.frames import Matrix4, check_transform, pose_to_transform, transform_to_pose
 from graspfill.hardware._extra import require
 
@@ -223,14 +224,8 @@ class URRobot:
         T = check_transform(T_base_tool, "T_base_tool")
         v = self._cap(speed, self.limits.max_tcp_speed, "TCP speed (m/s)")
         a = self._cap(acceleration, self.limits.max_tcp_acceleration, "TCP acceleration (m/s^2)")
-        pose = [float(x) for x in transform_to_pose(T)]
         self.check_safety()
-        if not self._ctl("isPoseWithinSafetyLimits", pose):
-            raise SafetyViolation(
-                f"UR at {self.host} reports pose {np.round(pose, 4).tolist()} outside its safety limits; not moving"
-            )
-        if not self._has_ik(pose):
-            raise UnreachableError(f"no inverse-kinematics solution for pose {np.round(pose, 4).tolist()}")
+        pose = self._checked_pose(T)
         if self.dry_run:
             self.dry_run_moves.append(("linear", np.asarray(pose)))
             return
@@ -239,6 +234,42 @@ class URRobot:
         if not self._ctl("moveL", pose, v, a, True):
             raise HardwareError(f"UR at {self.host} rejected moveL to {np.round(pose, 4).tolist()}")
         self._follow(distance / v + 2 * v / a, "moveL")
+
+    def _checked_pose(self, T: Matrix4) -> list[float]:
+        """The controller's pose vector for `T` once it says the pose is within its safety limits and reachable."""
+        pose = [float(x) for x in transform_to_pose(T)]
+        if not self._ctl("isPoseWithinSafetyLimits", pose):
+            raise SafetyViolation(
+                f"UR at {self.host} reports pose {np.round(pose, 4).tolist()} outside its safety limits; not moving"
+            )
+        if not self._has_ik(pose):
+            raise UnreachableError(f"no inverse-kinematics solution for pose {np.round(pose, 4).tolist()}")
+        return pose
+
+    def move_linear_path(self, targets: list[Matrix4], speeds: list[float], acceleration: float) -> None:
+        """Straight moves to each target in turn, each at most at its own speed, without stopping between them:
+        one moveL path whose inner waypoints blend (the controller keeps the speed through them; the planner
+        sends only targets along one line, where a blend leaves the path as it is). Every pose is checked
+        before anything moves."""
+        if not targets or len(targets) != len(speeds):
+            raise InputError(f"a path needs one speed per target, got {len(targets)} targets, {len(speeds)} speeds")
+        Ts = [check_transform(T, "T_base_tool") for T in targets]
+        vs = [self._cap(v, self.limits.max_tcp_speed, "TCP speed (m/s)") for v in speeds]
+        a = self._cap(acceleration, self.limits.max_tcp_acceleration, "TCP acceleration (m/s^2)")
+        self.check_safety()
+        poses = [self._checked_pose(T) for T in Ts]
+        if self.dry_run:
+            self.dry_run_moves += [("linear", np.asarray(pose)) for pose in poses]
+            return
+        points = [self.tool_pose()[:3, 3], *(T[:3, 3] for T in Ts)]
+        lengths = [float(np.linalg.norm(b - a_)) for a_, b in itertools.pairwise(points)]
+        # A blend must stay within half of each neighbouring segment (UR refuses overlapping blends).
+        blends = [min(0.005, 0.4 * min(lengths[k], lengths[k + 1])) for k in range(len(Ts) - 1)] + [0.0]
+        path = [[*pose, v, a, r] for pose, v, r in zip(poses, vs, blends, strict=True)]
+        self._last_motion = "linear"
+        if not self._ctl("moveL", path, True):
+            raise HardwareError(f"UR at {self.host} rejected a moveL path of {len(path)} waypoints")
+        self._follow(sum(d / v for d, v in zip(lengths, vs, strict=True)) + 2 * max(vs) / a, "moveL path")
 
     def move_joints(self, q: ArrayLike, speed: float, acceleration: float) -> None:
         """Joint-space move; speed (rad/s) and acceleration (rad/s^2) of the leading joint."""

@@ -93,6 +93,34 @@ def trapezoid_duration(length: float, speed: float, acceleration: float) -> floa
     return float(2 * t_acc + (length - acceleration * t_acc**2) / speed)
 
 
+def piecewise_profile(
+    lengths: NDArray[np.float64], speeds: NDArray[np.float64], acceleration: float, dt: float = CONTROL_DT
+) -> NDArray[np.float64]:
+    """Distance travelled at each tick (dt apart, the last at the end) along segments run one after another,
+    each at most at its own speed, from rest to rest: the speed changes at a segment's start without stopping
+    there (accelerating after it, braking before it where the next is slower) and never exceeds `acceleration`."""
+    total = float(np.sum(lengths))
+    n = max(2, int(np.ceil(total / 2e-4)) + 1)
+    s = np.linspace(0.0, total, n)
+    ends, last = np.cumsum(lengths), len(lengths) - 1
+    caps = np.asarray(speeds, dtype=float)
+    # a point on a boundary belongs to both segments: the slower one's speed
+    v = np.minimum(
+        caps[np.minimum(np.searchsorted(ends, s, side="left"), last)],
+        caps[np.minimum(np.searchsorted(ends, s, side="right"), last)],
+    )
+    ds = total / (n - 1)
+    v[0] = 0.0
+    for i in range(1, n):  # accelerating
+        v[i] = min(v[i], np.sqrt(v[i - 1] ** 2 + 2.0 * acceleration * ds))
+    v[-1] = 0.0
+    for i in range(n - 2, -1, -1):  # braking
+        v[i] = min(v[i], np.sqrt(v[i + 1] ** 2 + 2.0 * acceleration * ds))
+    t = np.concatenate([[0.0], np.cumsum(2.0 * ds / np.maximum(v[1:] + v[:-1], 1e-9))])
+    ticks = max(1, int(np.ceil(t[-1] / dt)))
+    return np.interp(np.arange(1, ticks + 1) * (t[-1] / ticks), t, s)
+
+
 def _rot_error(R_target: NDArray[np.float64], R_current: NDArray[np.float64]) -> NDArray[np.float64]:
     """World-frame rotation vector taking R_current to R_target."""
     q = np.zeros(4)
@@ -706,6 +734,50 @@ class SimRobot:
             qs[k] = q = sol
         return self._respect_joint_speed(np.concatenate([[0.0], s]), np.vstack([q0, qs]))
 
+    def plan_linear_path(self, targets: list[Matrix4], speeds: list[float], acceleration: float) -> JointTrajectory:
+        """The joint trajectory `move_linear_path` would execute; raises UnreachableError if any part fails."""
+        if not targets or len(targets) != len(speeds):
+            raise InputError(f"a path needs one speed per target, got {len(targets)} targets, {len(speeds)} speeds")
+        try:
+            poses = [check_transform(T, "T_base_tool") for T in targets]
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
+        for v in speeds:
+            self._check_motion(v, acceleration)
+        q0 = self.stepper.q_ref.copy()
+        T0 = self._ik.fk(q0)
+        starts = [T0, *poses[:-1]]
+        lengths = np.array(
+            [max(float(np.linalg.norm(b[:3, 3] - a[:3, 3])), ROTATION_RADIUS * float(np.linalg.norm(
+                _rot_error(b[:3, :3], a[:3, :3])))) for a, b in zip(starts, poses, strict=True)]
+        )  # fmt: skip
+        if float(lengths.sum()) < 1e-7:
+            return JointTrajectory(np.zeros(1), q0[None, :])
+        keep = lengths > 1e-7
+        starts = [a for a, k in zip(starts, keep, strict=True) if k]
+        poses = [b for b, k in zip(poses, keep, strict=True) if k]
+        lengths = lengths[keep]
+        capped = np.minimum(np.asarray(speeds, dtype=float)[keep], MAX_TCP_SPEED)
+        dist = piecewise_profile(lengths, capped, acceleration)
+        dist[-1] = float(lengths.sum())
+        ends = np.cumsum(lengths)
+        qs = np.empty((len(dist), 6))
+        q = q0
+        for k, d in enumerate(dist):
+            j = min(int(np.searchsorted(ends, d - 1e-12)), len(lengths) - 1)
+            u = float(np.clip((d - (ends[j] - lengths[j])) / lengths[j], 0.0, 1.0))
+            a, b = starts[j], poses[j]
+            T = make_transform(_interp_rotation(a[:3, :3], b[:3, :3], u), a[:3, 3] + u * (b[:3, 3] - a[:3, 3]))
+            sol = self._ik.solve(T, q, max_jump=MAX_JOINT_STEP)
+            if sol is None:
+                p = T[:3, 3]
+                raise UnreachableError(
+                    f"flange pose at ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m on segment {j + 1} of a straight path "
+                    f"has no IK solution on the arm's branch within the joint limits"
+                )
+            qs[k] = q = sol
+        return self._respect_joint_speed(np.concatenate([[0.0], dist / dist[-1]]), np.vstack([q0, qs]))
+
     def _respect_joint_speed(self, s: NDArray[np.float64], qs: NDArray[np.float64]) -> JointTrajectory:
         """Slow the whole profile uniformly if any joint would exceed its speed limit (keeps the path)."""
         vel = np.abs(np.diff(qs, axis=0)) / CONTROL_DT
@@ -745,6 +817,12 @@ class SimRobot:
         """Straight-line flange move; the whole path is checked before anything moves."""
         self._ensure_ready()
         self.execute(self.plan_linear(T_base_tool, speed, acceleration))
+
+    def move_linear_path(self, targets: list[Matrix4], speeds: list[float], acceleration: float) -> None:
+        """Straight flange moves to each target in turn, each at most at its own speed, without stopping between
+        them (a UR's moveL path with blends); the whole path is checked before anything moves."""
+        self._ensure_ready()
+        self.execute(self.plan_linear_path(targets, speeds, acceleration))
 
     def move_joints(self, q: NDArray[np.float64], speed: float, acceleration: float) -> None:
         self._ensure_ready()
@@ -810,6 +888,12 @@ class SimGripper:
                 still = 0
 
     def open(self, width: float | None = None, speed: float | None = None) -> float:
+        self.start_open(width, speed)
+        return self.wait()
+
+    def start_open(self, width: float | None = None, speed: float | None = None) -> None:
+        """Command the opening and return at once: the fingers move while the arm does (each control tick steps
+        both); `wait` then finishes it."""
         w = self.max_width if width is None else float(width)
         if not np.isfinite(w) or w < 0 or w > self.max_width + 1e-9:
             raise InputError(f"gripper width must be in [0, {self.max_width}] m, got {width}")
@@ -819,8 +903,12 @@ class SimGripper:
         # Open from where the fingers are, as a Robotiq does: after a close on a cartridge the command sits at
         # "fully closed", and ramping back from there would hold the squeeze for most of the opening time.
         self.stepper.grip_ctrl = min(self.stepper.grip_ctrl, self.stepper.closing())
-        self._run(GRIPPER_STROKE - w)
+        self.stepper.grip_target = GRIPPER_STROKE - w
         self._object_detected = False
+
+    def wait(self) -> float:
+        """Until the fingers stop at the last command; returns the width reached."""
+        self._run(self.stepper.grip_target)
         return self.width()
 
     def close(self, force: float | None = None, speed: float | None = None) -> float:
