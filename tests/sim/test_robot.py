@@ -218,3 +218,8 @@ def test_seen_obstacles_and_the_platform_box_are_checked_against_the_arm() -> No
     )
     with pytest.raises(InputError, match="at most"):
         robot.collision_free(q, obstacles=[(0.01, 0.01, on_link3)] * 9)
+    # A thin rod through the left fingertip: ignored (the fingers may touch what they grasp) unless asked.
+    tip = cell.data.geom_xpos[cell.model.geom("gripper_left_tip").id]
+    at_tip = [(0.004, 0.02, make_transform(np.eye(3), tip))]
+    assert robot.collision_free(q, obstacles=at_tip)
+    assert not robot.collision_free(q, obstacles=at_tip, obstacles_vs_fingers=True)

@@ -119,6 +119,10 @@ class ControllerConfig:
     """Straight moves with a cartridge in the hand run at most this fast (m/s, m/s^2) whatever the cell's caps (the
     pads hold a 200 g cartridge by friction alone). They matter where a cell raises its caps: the shipped
     scenarios allow 0.5 m/s, the full speed for the empty hand only (session 4 held 0.25 m/s)."""
+    released_margin: float = 0.010
+    """The open fingers keep this much further off a cartridge just let go of in a hole than its radius while the
+    hand turns to its rear end: it droops about the rim (9 deg, its rear end lower), which the controller's
+    model of it on the hole axis does not show."""
     held_margin: float = 0.006
     """A held cartridge is checked against the arm as a cylinder this much larger all round than believed (the
     in-hand estimate's error and the motion between checked samples)."""
@@ -384,6 +388,8 @@ class TaskController:
         self._obstacles: list[tuple[float, float, Matrix4]] = []
         self._last_grasps: list[BaseGrasp] = []
         self._next_view: Matrix4 | None = None
+        self._obstacles_vs_fingers = False
+        """The fingers too must keep off the seen obstacles (planning the turn to a released cartridge's rear)."""
         """The other cartridges seen on the platform (for the arm's collision check at the pick)."""
         self._p3: Matrix4 | None = None
         self._roll_hint: float | None = None
@@ -1412,13 +1418,25 @@ class TaskController:
         the arm must keep off the cartridge it let go of, sticking out of the hole (seen: the forearm on it while
         the hand turned to its rear end); the fingers may touch it. From there on it moves with the hand."""
         split = next((i for i, s in enumerate(push) if s.action == "close"), len(push))
+        take = next((i for i, s in enumerate(push[:split]) if s.name == "take_rear"), split)
         platform = self._obstacles
-        self._obstacles = [released, *platform][:8]
+        r, h, T_released = released
         try:
-            first = self._checked(push[:split], start=T_end, held=None, allow_joint_moves=True, q_start=q_end)
-            first, q_taken = self._followed(first, T_end, q_end, None)
+            # Turning to the rear end and lining up behind it, the open fingers keep off it as well, with room
+            # for its droop (seen: a fingertip swept into it at 200 N, a protective stop, field seed 107); taking
+            # it, they close round it.
+            self._obstacles = [(r + self.config.released_margin, h, T_released), *platform][:8]
+            self._obstacles_vs_fingers = True
+            turn = self._checked(push[:take], start=T_end, held=None, allow_joint_moves=True, q_start=q_end)
+            turn, q_behind = self._followed(turn, T_end, q_end, None)
+            self._obstacles, self._obstacles_vs_fingers = [released, *platform][:8], False
+            T_behind = next((s.target for s in reversed(turn) if s.action == "move"), T_end)
+            taking = self._checked(push[take:split], start=T_behind, held=None, allow_joint_moves=True,
+                                   q_start=q_behind)  # fmt: skip
+            taking, q_taken = self._followed(taking, T_behind, q_behind, None)
+            first = [*turn, *taking]
         finally:
-            self._obstacles = platform
+            self._obstacles, self._obstacles_vs_fingers = platform, False
         T_taken = next((s.target for s in reversed(first) if s.action == "move"), T_end)
         rest = self._checked(push[split:], start=T_taken, held=None, allow_joint_moves=True, q_start=q_taken)
         rest, _ = self._followed(rest, T_taken, q_taken, None)
@@ -1759,8 +1777,10 @@ class TaskController:
         held_vs_cell: bool = True,
     ) -> NDArray[np.float64] | None:
         """The arm configuration at the end of a straight move followed from `q`, or None when IK fails or jumps
-        more than `max_jump` rad between samples `resolution` apart (a branch change), or (with `held`) the held
-        cartridge would strike the arm at a sample on the way (every fourth one, 2 cm apart)."""
+        more than `max_jump` rad between samples `resolution` apart (a branch change), or the arm (and with `held`
+        the held cartridge) would strike the cell at a sample on the way (every fourth one, 2 cm apart): checked
+        at its end only, an empty hand's detour to the rear end swept the housing through the cartridge just let
+        go of in the hole (164 N, a protective stop, field seed 107)."""
         from graspfill.control.safety import interpolate_poses
 
         length = float(np.linalg.norm(np.asarray(T_b)[:3, 3] - np.asarray(T_a)[:3, 3]))
@@ -1771,7 +1791,7 @@ class TaskController:
             if q_next is None or float(np.abs(np.asarray(q_next) - q).max()) > max_jump:
                 return None
             q = np.asarray(q_next, dtype=float)
-            if held is not None and k % 4 == 3 and not self._clear(q, held, held_vs_cell):
+            if k % 4 == 3 and not self._clear(q, held, held_vs_cell):
                 return None
         return q
 
@@ -1805,6 +1825,8 @@ class TaskController:
             kw.update(held_cylinder=held_cylinder(held, self.config.held_margin), held_vs_cell=held_vs_cell)
         if self._obstacles:
             kw["obstacles"] = self._obstacles
+            if self._obstacles_vs_fingers:
+                kw["obstacles_vs_fingers"] = True
         kw["upper_arm_keep_out"] = self._platform_slab()
         try:
             return bool(check(q, **kw))

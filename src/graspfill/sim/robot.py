@@ -553,6 +553,7 @@ class SimRobot:
         held_cylinder: tuple[float, float, Matrix4] | None = None,
         held_vs_cell: bool = True,
         obstacles: Sequence[tuple[float, float, Matrix4]] = (),
+        obstacles_vs_fingers: bool = False,
         upper_arm_keep_out: tuple[NDArray[np.float64], Matrix4] | None = None,
     ) -> bool:
         """Whether the arm at `q` stays clear of the static world (face, platform, floor); no motion.
@@ -564,10 +565,10 @@ class SimRobot:
         = (body name, T_tool_body) places a simulated body rigidly in the hand instead and checks it against the
         arm and the static world: ground truth, for tests. `obstacles` = (radius, half length, T_base_cylinder)
         each are things the controller has seen (cartridges lying on the platform): the arm other than the fingers
-        must stay clear of them. Loose objects themselves are ignored: the controller cannot know them but by
-        seeing them, and touching them with the fingers is what a grasp does. `upper_arm_keep_out` = (half
-        extents, T_base_box) is a box the upper arm and forearm must stay out of (over the platform, up to its
-        loads' top: where cartridges out of the camera's view may lie)."""
+        (the fingers too with `obstacles_vs_fingers`) must stay clear of them. Loose objects themselves are
+        ignored: the controller cannot know them but by seeing them, and touching them with the fingers is what a
+        grasp does. `upper_arm_keep_out` = (half extents, T_base_box) is a box the upper arm and forearm must stay
+        out of (over the platform, up to its loads' top: where cartridges out of the camera's view may lie)."""
         st = self.stepper
         m, d = st.model, self._ik.data
         d.qpos[:] = st.data.qpos
@@ -604,7 +605,9 @@ class SimRobot:
         if len(seen) > OBSTACLE_PROBES:
             raise InputError(f"at most {OBSTACLE_PROBES} obstacles per collision query, got {len(seen)}")
         for k, (r, h, T_base_cyl) in enumerate(seen):
-            probes.append((self._probe_id(obstacle_probe(k)), cylinder(r, h), np.asarray(T_base_cyl, float), arm))
+            against_seen = robot_arm | st.finger_geom if obstacles_vs_fingers else arm
+            T_seen = np.asarray(T_base_cyl, float)
+            probes.append((self._probe_id(obstacle_probe(k)), cylinder(r, h), T_seen, against_seen))
         if upper_arm_keep_out is not None:
             half, T_base_box = upper_arm_keep_out
             probes.append((self._probe_id(SLAB_PROBE), np.asarray(half, float), np.asarray(T_base_box, float), upper))
