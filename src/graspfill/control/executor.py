@@ -103,13 +103,12 @@ class ControllerConfig:
     reaim_tolerance: float = 0.002
     """A cartridge front end seen this far from where it was believed to be, at the hole's standoff, re-plans the
     fill from there."""
-    held_joint_speed_scale: float = 1.5
+    held_joint_speed_scale: float = 1.0
     held_joint_accel_scale: float = 0.4
     """Joint moves with a cartridge in the hand run at these fractions of `CycleParams.max_rotation_rate` and of
-    the cell's joint acceleration cap (1.5 rad/s and 3.2 rad/s^2 by default: session 4 ran 0.5 and 1.6; doubled,
-    12 field cells had no cartridge turned in the grip). The acceleration is what turns a cartridge in the grip
-    (its inertia against the pads' friction); the speed adds only a centripetal pull, 0.2 N on a 200 g cartridge
-    0.4 m out at 1.5 rad/s, against a 100 N grip, so session 7 raised the speed alone (1.0 before)."""
+    the cell's joint acceleration cap (1 rad/s and 3.2 rad/s^2 by default: session 4 ran 0.5 and 1.6; doubled, 12
+    field cells had no cartridge turned in the grip). 1.5 rad/s was tried in session 7: a field cartridge slid
+    along the pads into a fingertip at 212 N on the way to P3 (a protective stop, seed 118)."""
     empty_rotation_scale: float = 3.0
     """With the hand empty, joint moves and the tool's rotation on straight moves may run this many times
     `CycleParams.max_rotation_rate` (joint moves within the cell's `max_joint_speed`, a UR3's 3.14 rad/s by
@@ -1259,10 +1258,14 @@ class TaskController:
             # The roll that gets the cartridge to the standoff soonest: a long wrist turn (or a change of the
             # arm's branch on the way on, 5 s at the held joint rates, seen) also sweeps a cartridge held near
             # its end round the forearm.
+            # P3 lower than planned only where no higher one will do: chosen by time alone, a P3 9 cm below the
+            # lift swept the fingertips into a cartridge the camera had not seen (212 N, field seed 118).
+            low_cost = 0.0 if rise >= self.params.clearance_rise else (2.0 if rise >= 0.0 else 10.0)
             cost = (
                 self._estimated_seconds(steps, self.robot.tool_pose(), q_now)
                 + self._estimated_seconds(onward, steps[-1].target, q_p3)
                 + detour_cost
+                + low_cost
             )
             if best is None or cost < best[0]:
                 best = (cost, float(roll_deg), steps)
@@ -1825,9 +1828,15 @@ class TaskController:
             kw.update(held_cylinder=held_cylinder(held, self.config.held_margin), held_vs_cell=held_vs_cell)
         if self._obstacles:
             kw["obstacles"] = self._obstacles
-            if self._obstacles_vs_fingers:
+            # Holding one, the fingers have no business with the other cartridges either (seen: a fingertip
+            # swept into a neighbour on the platform at 212 N on the way to P3, field seed 118).
+            if self._obstacles_vs_fingers or held is not None:
                 kw["obstacles_vs_fingers"] = True
         kw["upper_arm_keep_out"] = self._platform_slab()
+        if held is not None and held_vs_cell:
+            # Carrying one away, the hand stays above where unseen cartridges may lie (seen: a fingertip swept
+            # into one on the way to P3 at 212 N, field seed 118); setting it down it goes in on purpose.
+            kw["hand_keep_out"] = True
         try:
             return bool(check(q, **kw))
         except TypeError:  # a robot that checks the arm against the cell only
@@ -1845,9 +1854,10 @@ class TaskController:
             check_poses(step, poses, self.cell, self.geometry, self.face, held, held_base_radius(self.robot))
         except SafetyViolation:
             return False
-        # A sample every 0.05 rad of the largest joint travel (the wrist swings 2-3 cm between samples), every
-        # 0.03 rad holding a cartridge (its far end moves most).
-        step_rad = 0.05 if held is None else 0.03
+        # A sample every 0.02 rad of the largest joint travel: at 0.05 rad (the wrist swinging 2-3 cm between
+        # samples) a 2 rad sweep from the face to the platform passed the check between two clips of the wrist
+        # camera's housing on the platform (u = 0.44-0.45 and 0.61 of the way; 402 N, field seed 116).
+        step_rad = 0.02
         samples = max(12, int(np.ceil(float(np.abs(q_to - q_from).max()) / step_rad)) + 1)
         return all(self._clear(q_from + (q_to - q_from) * u, held) for u in np.linspace(0.0, 1.0, samples))
 

@@ -555,6 +555,7 @@ class SimRobot:
         obstacles: Sequence[tuple[float, float, Matrix4]] = (),
         obstacles_vs_fingers: bool = False,
         upper_arm_keep_out: tuple[NDArray[np.float64], Matrix4] | None = None,
+        hand_keep_out: bool = False,
     ) -> bool:
         """Whether the arm at `q` stays clear of the static world (face, platform, floor); no motion.
 
@@ -568,7 +569,8 @@ class SimRobot:
         (the fingers too with `obstacles_vs_fingers`) must stay clear of them. Loose objects themselves are
         ignored: the controller cannot know them but by seeing them, and touching them with the fingers is what a
         grasp does. `upper_arm_keep_out` = (half extents, T_base_box) is a box the upper arm and forearm must stay
-        out of (over the platform, up to its loads' top: where cartridges out of the camera's view may lie)."""
+        out of (over the platform, up to its loads' top: where cartridges out of the camera's view may lie); with
+        `hand_keep_out` the wrist, gripper and fingers too (carrying a cartridge away)."""
         st = self.stepper
         m, d = st.model, self._ik.data
         d.qpos[:] = st.data.qpos
@@ -588,7 +590,8 @@ class SimRobot:
             d.qpos[adr + 3 : adr + 7] = _quat_of(T[:3, :3])
             held_body = body.id
         # Probes: (geom id, half extents, base-frame pose, what they must not touch).
-        arm = robot_arm = st.robot_geom & ~st.finger_geom
+        robot = st.robot_geom
+        arm = robot_arm = robot & ~st.finger_geom
         upper = np.isin(m.geom_bodyid, [m.body(n).id for n in UPPER_ARM_BODIES])
         probes: list[tuple[int, NDArray[np.float64], Matrix4, NDArray[np.bool_]]] = []
 
@@ -610,7 +613,9 @@ class SimRobot:
             probes.append((self._probe_id(obstacle_probe(k)), cylinder(r, h), T_seen, against_seen))
         if upper_arm_keep_out is not None:
             half, T_base_box = upper_arm_keep_out
-            probes.append((self._probe_id(SLAB_PROBE), np.asarray(half, float), np.asarray(T_base_box, float), upper))
+            keep_out = robot if hand_keep_out else upper
+            T_box = np.asarray(T_base_box, float)
+            probes.append((self._probe_id(SLAB_PROBE), np.asarray(half, float), T_box, keep_out))
         for gid, _half, T, _against in probes:
             mocap = m.body_mocapid[m.geom_bodyid[gid]]
             d.mocap_pos[mocap] = T[:3, 3]
