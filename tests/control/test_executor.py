@@ -492,12 +492,11 @@ def test_straight_moves_along_one_line_run_as_one_path_where_the_robot_can() -> 
 
     def move_linear_path(targets, speeds, acceleration):
         assert len(targets) == len(speeds) >= 2
-        for k, (T, v) in enumerate(zip(targets, speeds, strict=True)):  # each segment on the line of the first
+        line = targets[0][:3, 3] - robot.tool_pose()[:3, 3]
+        line /= np.linalg.norm(line)
+        for T, v in zip(targets, speeds, strict=True):  # each segment on the line of the first
             d = T[:3, 3] - robot.tool_pose()[:3, 3]
-            if k:
-                assert float(d @ first) / float(np.linalg.norm(d)) > 1.0 - 1e-4
-            else:
-                first = d / np.linalg.norm(d)
+            assert float(d @ line) / float(np.linalg.norm(d)) > 1.0 - 1e-4
             robot.move_linear(T, v, acceleration)
         paths.append(len(targets))
 
