@@ -169,6 +169,11 @@ class ControllerConfig:
     approach_fallbacks: tuple[float, ...] = (0.12, 0.07)
     """Lower approach (and lift) heights above a pick, metres, tried in turn where the paper's 0.2 m
     (`CycleParams.approach_height`) is out of reach or refused."""
+    look_first_where_seen: bool = False
+    """Start the next cycle's platform survey straight over the best other cartridge of the last frame
+    (`_view_for_next`) instead of at P2: 0.6-0.8 s a cycle, and on in the field campaign at afdff2c. Off since:
+    in the README's run (field seed 1) the pick planned from that view put a finger on a neighbour at 178 N, a
+    protective stop in its second cycle; the room check needs the neighbours in view, which P2 gives."""
     closer_looks: int = 2
     """Where not both ends of any fitting cartridge are in a platform view, look again from straight over the best
     one (at most this many times a cycle); then one end seen will do (with the kind's length)."""
@@ -934,7 +939,7 @@ class TaskController:
                 outcome.reason = why
                 return
             match, pick, planned_hand = choice
-            self._next_view = self._view_for_next(match.grasp)
+            self._next_view = self._view_for_next(match.grasp) if cfg.look_first_where_seen else None
             outcome.hole_index, outcome.expected_diameter = match.hole_index, match.grasp.opening
             outcome.grasp, outcome.hole = match.grasp.to_dict(), match.hole.to_dict()
             close_at = next(i for i, s in enumerate(pick) if s.action == "close")
