@@ -440,8 +440,8 @@ def test_the_empty_hand_goes_back_to_the_platform_view_straight_not_through_p3()
 
 
 def test_move_time_estimates_follow_the_trapezoid_the_robot_runs() -> None:
-    from graspfill.control.executor import _trapezoid_seconds
     from graspfill.control.plan import Step
+    from graspfill.motion import trapezoid_duration as _trapezoid_seconds
 
     assert _trapezoid_seconds(1.0, 0.5, 1.0) == pytest.approx(2.5)  # reaches 0.5 m/s: 2 s cruising, 0.5 s ramps
     assert _trapezoid_seconds(0.1, 1.0, 1.0) == pytest.approx(2.0 * np.sqrt(0.1))  # too short: a triangle

@@ -83,6 +83,7 @@ from graspfill.interfaces import (
     RGBDFrame,
     Robot,
 )
+from graspfill.motion import trapezoid_duration
 
 Localiser = Callable[[HoleDetection, RGBDFrame], HoleEstimate]
 """Places a hole box in 3-D in the camera frame (e.g. graspfill.holes.localize)."""
@@ -169,11 +170,6 @@ class ControllerConfig:
     approach_fallbacks: tuple[float, ...] = (0.12, 0.07)
     """Lower approach (and lift) heights above a pick, metres, tried in turn where the paper's 0.2 m
     (`CycleParams.approach_height`) is out of reach or refused."""
-    look_first_where_seen: bool = False
-    """Start the next cycle's platform survey straight over the best other cartridge of the last frame
-    (`_view_for_next`) instead of at P2: 0.6-0.8 s a cycle, and on in the field campaign at afdff2c. Off since:
-    in the README's run (field seed 1) the pick planned from that view put a finger on a neighbour at 178 N, a
-    protective stop in its second cycle; the room check needs the neighbours in view, which P2 gives."""
     closer_looks: int = 2
     """Where not both ends of any fitting cartridge are in a platform view, look again from straight over the best
     one (at most this many times a cycle); then one end seen will do (with the kind's length)."""
@@ -390,11 +386,10 @@ class TaskController:
         self._compute = 0.0
         self._last_clearance: Matrix4 | None = None
         self._obstacles: list[tuple[float, float, Matrix4]] = []
-        self._last_grasps: list[BaseGrasp] = []
-        self._next_view: Matrix4 | None = None
+        """The other cartridges seen on the platform (for the arm's collision check at the pick)."""
         self._obstacles_vs_fingers = False
         """The fingers too must keep off the seen obstacles (planning the turn to a released cartridge's rear)."""
-        """The other cartridges seen on the platform (for the arm's collision check at the pick)."""
+        self._last_grasps: list[BaseGrasp] = []
         self._p3: Matrix4 | None = None
         self._roll_hint: float | None = None
         self._planned_width: float | None = None
@@ -939,7 +934,6 @@ class TaskController:
                 outcome.reason = why
                 return
             match, pick, planned_hand = choice
-            self._next_view = self._view_for_next(match.grasp) if cfg.look_first_where_seen else None
             outcome.hole_index, outcome.expected_diameter = match.hole_index, match.grasp.opening
             outcome.grasp, outcome.hole = match.grasp.to_dict(), match.hole.to_dict()
             close_at = next(i for i, s in enumerate(pick) if s.action == "close")
@@ -993,16 +987,11 @@ class TaskController:
         (the reason from P2 when no view did better)."""
         reasons: list[str] = []
         views = self.platform_views()
-        guess, self._next_view = self._next_view, None
-        if guess is not None:
-            views.insert(0, guess)
         closer_looks = 0
         k = -1
         while k + 1 < len(views):
             k += 1
             view = views[k]
-            if guess is not None and k == 1:
-                reasons.clear()  # the guess did not do: as if the survey had started at P2
             try:
                 grasps = self.detect_grasps(view)
             except SafetyViolation as exc:  # a view the arm cannot reach safely from here: the next one
@@ -1046,27 +1035,6 @@ class TaskController:
             return None, reasons[0]
         distinct = list(dict.fromkeys(reasons[1:]))
         return None, f"{reasons[0]} (in {len(reasons) - 1} other views: {'; '.join(distinct)})"
-
-    def _view_for_next(self, picked: BaseGrasp) -> Matrix4 | None:
-        """Where the next cycle looks first: straight over the best other cartridge of this platform frame (the
-        P2 view alone had not both ends of a field cartridge in view in most cycles, and the closer look after it
-        cost 0.6-0.8 s). None when there is no other; the survey from P2 follows when it does not do."""
-        axis = np.asarray(picked.axis_direction, dtype=float)
-        reach = max(s[1] for s in self._sizes()) / 2.0 + 0.02
-        for grasp in self._last_grasps:
-            offset = np.asarray(grasp.position, dtype=float) - np.asarray(picked.position, dtype=float)
-            along = float(offset @ axis)
-            if float(np.linalg.norm(offset - along * axis)) < 0.02 and abs(along) < reach:
-                continue  # the picked cartridge itself (another grasp on it)
-            if grasp.extent is not None:
-                back, forward = grasp.extent
-                middle = (
-                    np.asarray(grasp.position, dtype=float) + np.asarray(grasp.axis_direction) * (forward - back) / 2.0
-                )
-            else:
-                middle = self._middle_guess(grasp)
-            return self._view_over(middle, grasp.axis_direction)
-        return None
 
     def _one_end_extent(self, grasp: BaseGrasp) -> tuple[float, float] | None:
         """The grasp's extent along the cartridge in the last platform frame, one end seen being enough."""
@@ -1753,13 +1721,13 @@ class TaskController:
                 dq = np.abs(np.asarray(step.joint_target, dtype=float) - q)
                 lead = float(dq.max())
                 speed = min(joint_speed, float((caps * lead / np.maximum(dq, 1e-12)).min()))
-                seconds += _trapezoid_seconds(lead, speed, joint_accel)
+                seconds += trapezoid_duration(lead, speed, joint_accel)
                 q = np.asarray(step.joint_target, dtype=float)
             else:
                 travel = float(np.linalg.norm(step.target[:3, 3] - T_prev[:3, 3]))
                 angle = rotation_angle_between(T_prev[:3, :3], step.target[:3, :3])
                 speed, accel = self._linear_rates(step)
-                seconds += _trapezoid_seconds(max(travel, self._rotation_radius * angle), speed, accel)
+                seconds += trapezoid_duration(max(travel, self._rotation_radius * angle), speed, accel)
                 q = None  # (a straight move's end configuration is not tracked here)
             T_prev = step.target
         return seconds
@@ -1880,12 +1848,3 @@ class TaskController:
         if float(np.linalg.norm(nearest.point - hole.point)) <= self.config.hole_match_distance:
             return nearest
         return hole
-
-
-def _trapezoid_seconds(length: float, speed: float, acceleration: float) -> float:
-    """Duration of a rest-to-rest trapezoidal (or triangular, when too short to reach `speed`) profile."""
-    if length <= 0.0 or speed <= 0.0 or acceleration <= 0.0:
-        return 0.0
-    if length >= speed * speed / acceleration:
-        return length / speed + speed / acceleration
-    return 2.0 * float(np.sqrt(length / acceleration))

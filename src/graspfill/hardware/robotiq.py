@@ -267,9 +267,8 @@ class RobotiqGripper:
 
     def open(self, width: float | None = None, speed: float | None = None) -> float:
         """Open to `width` metres (fully when None); returns the width reached."""
-        target = self.open_position if width is None else self.width_to_position(width)
-        reached, _ = self.move(target, speed=speed)
-        return self.position_to_width(reached)
+        self.start_open(width, speed)
+        return self.wait()
 
     def start_open(self, width: float | None = None, speed: float | None = None) -> None:
         """Command the opening and return at once (the fingers move while the arm does); `wait` finishes it."""

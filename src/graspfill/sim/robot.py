@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from graspfill.errors import HardwareError, InputError, UnreachableError
 from graspfill.frames import Matrix4, check_transform, make_transform
 from graspfill.interfaces import GripperState
+from graspfill.motion import trapezoid_duration
 from graspfill.sim.arm import (
     GRIPPER_FORCE_RANGE,
     GRIPPER_SPEED_RANGE,
@@ -84,13 +85,6 @@ def trapezoid(length: float, speed: float, acceleration: float, t: NDArray[np.fl
     t_dec = np.clip(t - (t_total - t_acc), 0.0, t_acc)
     s_dec = speed * t_dec - 0.5 * acceleration * t_dec**2
     return s_acc + s_cruise + s_dec
-
-
-def trapezoid_duration(length: float, speed: float, acceleration: float) -> float:
-    t_acc = speed / acceleration
-    if acceleration * t_acc**2 > length:
-        return float(2 * np.sqrt(length / acceleration))
-    return float(2 * t_acc + (length - acceleration * t_acc**2) / speed)
 
 
 def piecewise_profile(
