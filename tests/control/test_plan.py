@@ -129,13 +129,16 @@ def test_fill_steps_put_the_cartridge_axis_on_the_hole_axis(tilt_deg: float) -> 
     by = {s.name: s for s in steps}
     tcp = {n: tcp_from_tool(by[n].target, GEOMETRY) for n in by if by[n].action == "move"}
     down = cartridge_frame_on_hole(h, 0.0)[:3, 2]
+    lying = (0.045 - 0.032) / 2.0  # how far below the hole's axis a released cartridge's axis lies
     for name, T in tcp.items():
-        # Holding the cartridge: its axis (TCP y) on the hole axis; taking its rear end and pushing: the
-        # fingertips (TCP z) on it, the fingers opening up and down (TCP x) so closing lifts a drooping one.
+        # Holding the cartridge: its axis (TCP y) on the hole axis; taking its rear end: the fingertips (TCP z)
+        # on it, the fingers opening up and down (TCP x) so closing lifts a drooping one; backing off it and
+        # pushing: the tips part of the way down to where the released cartridge lies.
         pushing = name in PUSHING
         point = T[:3, 3] + (GEOMETRY.fingertip_below_tcp * T[:3, 2] if pushing else 0.0)
         offset = point - h.point
-        np.testing.assert_allclose(offset - np.dot(offset, axis) * axis, 0.0, atol=1e-12)
+        drop = PARAMS.push_drop * lying if name in {"clear_rear", "push_near", "push", "retract"} else 0.0
+        np.testing.assert_allclose(offset - np.dot(offset, axis) * axis, drop * down, atol=1e-12)
         np.testing.assert_allclose(T[:3, 2 if pushing else 1], axis, atol=1e-12)
         if pushing:
             np.testing.assert_allclose(T[:3, 0], down, atol=1e-12)

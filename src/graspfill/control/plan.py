@@ -179,6 +179,9 @@ class CycleParams:
     target depth (at 0.01 m/s the 12 field cells' fills ended -0.32 to +0.01 mm from it, well inside the judge's
     2 mm, so session 7 went to 0.02 m/s: 0.5 s a cycle; the last 5 mm at 0.03 m/s wedged the cartridge under a
     finger at 171 N once)."""
+    push_drop: float = 0.5
+    """The push runs this share of the way from the hole's axis down to where a released cartridge lying on the
+    bore's lower wall has its axis ((hole diameter - cartridge diameter) / 2)."""
     charge_depth: float = 0.005
     """Target depth of the cartridge's rear face below the face surface (the push ends there)."""
     min_clearance: float = 0.002
@@ -792,15 +795,17 @@ def clearance_step(
     return _move("clearance_P3", tool_from_tcp(T, geometry), limits.max_tcp_speed, limits, transit=True)
 
 
-def push_tcp_frame(hole: BaseHole, s_tips: float, geometry: GripperGeometry, roll: float = 0.0) -> Matrix4:
+def push_tcp_frame(
+    hole: BaseHole, s_tips: float, geometry: GripperGeometry, roll: float = 0.0, drop: float = 0.0
+) -> Matrix4:
     """TCP pose for working along the hole axis with the fingertips: the approach axis (TCP z) along the hole axis,
-    the tips `s_tips` along it from the filling point (negative: in front of the face), the opening direction
-    (TCP x) rolled `roll` radians about the axis from straight down, so the fingers open above and below the
-    cartridge: closing on a cartridge lying on the bore's lower wall lifts it back onto the axis."""
+    the tips `s_tips` along it from the filling point (negative: in front of the face) and `drop` below it, the
+    opening direction (TCP x) rolled `roll` radians about the axis from straight down, so the fingers open above
+    and below the cartridge: closing on a cartridge lying on the bore's lower wall lifts it back onto the axis."""
     T_cart = cartridge_frame_on_hole(hole, 0.0)
     axis, down, side = T_cart[:3, 1], T_cart[:3, 2], T_cart[:3, 0]
     x = np.cos(roll) * down + np.sin(roll) * side
-    tips = hole.point + s_tips * axis
+    tips = hole.point + s_tips * axis + drop * down
     return make_transform(np.column_stack([x, np.cross(axis, x), axis]), tips - geometry.fingertip_below_tcp * axis)
 
 
@@ -906,8 +911,16 @@ def push_steps(
     release_width = min(geometry.max_opening, in_hand.diameter + params.release_margin)
     clear_width = min(geometry.max_opening, max(release_width, in_hand.diameter + params.rear_clear_margin))
 
-    def at(name: str, s_tips: float, speed: float, enters_hole: bool = False, transit: bool = False) -> Step:
-        T = tool_from_tcp(push_tcp_frame(hole, s_tips, geometry, roll), geometry)
+    # The released cartridge lies on the bore's lower wall: the closed fingertips push nearer its axis than the
+    # hole's. Pushed at the hole's axis, its rear face 8 mm out, a field cartridge jammed in the bore under the
+    # tips at 159 N (a protective stop, field seed 123).
+    lying = 0.0 if hole.diameter is None else max(0.0, (hole.diameter - in_hand.diameter) / 2.0)
+    drop = params.push_drop * lying
+
+    def at(
+        name: str, s_tips: float, speed: float, enters_hole: bool = False, transit: bool = False, low: bool = False
+    ) -> Step:
+        T = tool_from_tcp(push_tcp_frame(hole, s_tips, geometry, roll, drop if low else 0.0), geometry)
         return _move(name, T, speed, limits, enters_hole=enters_hole, transit=transit)
 
     return [
@@ -919,11 +932,11 @@ def push_steps(
         at("slide_in", s_slid, slow, enters_hole=True),
         Step(name="release_in_hole", action="open", width=release_width, speed=params.release_speed),
         Step(name="open_wide", action="open", width=clear_width),  # off it: no need to go slowly
-        at("clear_rear", s_clear, slow, enters_hole=True),
+        at("clear_rear", s_clear, slow, enters_hole=True, low=True),
         Step(name="close_for_push", action="close", width=0.0),
-        at("push_near", params.charge_depth - params.push_slow_distance, params.push_speed, enters_hole=True),
-        at("push", params.charge_depth, params.push_slow_speed, enters_hole=True),
-        at("retract", s_rear - params.turn_gap, fast * 0.6, enters_hole=True),
+        at("push_near", params.charge_depth - params.push_slow_distance, params.push_speed, True, low=True),
+        at("push", params.charge_depth, params.push_slow_speed, enters_hole=True, low=True),
+        at("retract", s_rear - params.turn_gap, fast * 0.6, enters_hole=True, low=True),
     ]
 
 
