@@ -146,9 +146,10 @@ class CycleParams:
     """Open this much wider than the cartridge to let it go in the hole (not wider: the fingers stay clear of the
     rim)."""
     rear_clear_margin: float = 0.025
-    """After the slide-in the fingers open this much wider than the cartridge to back off its rear end: 6 mm
-    clear of a field cartridge lying on the bore's lower wall. Not fully: the close before the push then starts
-    nearer (0.4 s less of finger travel a cycle)."""
+    """Letting go of the cartridge in the hole, and after the slide-in, the fingers open this much wider than the
+    cartridge (to back off it, to turn to its rear end and line up over it): 6 mm clear of a field cartridge
+    lying on the bore's lower wall. Not fully: each close after them then starts nearer (0.4 s less of finger
+    travel a cycle for the push, 0.37 s for the let-go and the rear end's take on field seeds 101-104)."""
     release_speed: float = 0.02
     """Finger speed when letting go of a cartridge in the hole, m/s (slowly: a fast finger kicks it)."""
     platform_clearance: float = 0.001
@@ -866,15 +867,16 @@ def insertion_steps(
     s_front = -max(params.standoff, in_hand.front_length + params.slow_distance)
     s_near = min(-(params.slow_distance + in_hand.front_length), s_insert)
     release_width = min(geometry.max_opening, in_hand.diameter + params.release_margin)
+    off_width = min(geometry.max_opening, max(release_width, in_hand.diameter + params.rear_clear_margin))
     fast = limits.max_tcp_speed
     return [
         _move("in_front_of_hole", fill_tool_pose(hole, in_hand, s_front, roll), fast, limits, transit=True),
         _move("near_hole", fill_tool_pose(hole, in_hand, s_near, roll), fast * 0.6, limits),
         _move("insert", fill_tool_pose(hole, in_hand, s_insert, roll), params.hole_speed, limits, held_may_touch=True),
         Step(name="release", action="open", width=release_width, speed=params.release_speed),
-        # Then wide: a released cartridge droops onto the lower finger, which dragged it back out of the hole
+        # Then wider: a released cartridge droops onto the lower finger, which dragged it back out of the hole
         # in the back-off (seen in 3 of 101 field cycles). The hand's reach counts the fingers fully open.
-        Step(name="let_go", action="open", width=geometry.max_opening),
+        Step(name="let_go", action="open", width=off_width),
         # Let go in the hole: the cartridge stays there (the plan checks the sequence as if it were still held).
         _move(
             "back_off",
@@ -924,7 +926,7 @@ def push_steps(
         return _move(name, T, speed, limits, enters_hole=enters_hole, transit=transit)
 
     return [
-        Step(name="open_for_rear", action="open", width=geometry.max_opening),
+        Step(name="open_for_rear", action="open", width=clear_width),
         at("turn_for_rear", s_rear - params.turn_gap, fast, transit=True),
         at("behind_rear", s_rear - params.rear_gap, out),
         at("take_rear", s_take, slow, enters_hole=True),
