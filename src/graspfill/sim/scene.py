@@ -45,6 +45,8 @@ FACE_PLATE = 0.015
 RING_PIECES = 16
 COLLISION_GROUP = 3
 """Geom group of collision-only geoms (MuJoCo renders groups 0-2 by default)."""
+BORE_SEAT = 0.001
+"""The face plate's openings are this much wider than the bores, whose walls are boxes of their own."""
 SKIN_OFFSET = 0.0002
 """The face's visual skin sits this far in front of the collision surface."""
 TEXTURE_TILE = 0.5
@@ -295,7 +297,8 @@ def _add_face(
     t = FACE_PLATE
     rows: dict[int, list[tuple[float, float, float]]] = {}
     for r, _c, x, y, d in layout:
-        rows.setdefault(r, []).append((x, y, d / 2.0))
+        # The openings a little wider than the bores: the bore's own boxes are its wall (see below).
+        rows.setdefault(r, []).append((x, y, d / 2.0 + BORE_SEAT))
     edges = [H]
     bands: list[tuple[float, float, list[tuple[float, float]] | None]] = []
     for r in sorted(rows):
@@ -332,13 +335,24 @@ def _add_face(
             (t, t + 0.4 * R, 0.006, "hole_rim"),
             (t + 0.4 * R, depth, 0.006, "hole_dark"),
         )
+        # What collides is one box per side of the 16-gon from the surface to the bottom (hidden): a cartridge
+        # slid along the seams between the visible layers' boxes caught on their ends, jamming under the
+        # pushing fingertips at 157-159 N (field seeds 104 and 123).
         for layer, (z0, z1, w, mat) in enumerate(layers):
             tangential = (R + w) * math.tan(math.pi / RING_PIECES) * 1.05
             for i in range(RING_PIECES):
                 a = 2.0 * math.pi * i / RING_PIECES
                 pos = [x + (R + w / 2) * math.cos(a), y + (R + w / 2) * math.sin(a), (z0 + z1) / 2]
-                quat = _quat(rot_z(a))
-                _static_box(face, f"hole_{k}_ring{layer}_{i}", pos, [w / 2, tangential, (z1 - z0) / 2], mat, quat)
+                half = [w / 2, tangential, (z1 - z0) / 2]
+                _static_box(face, f"hole_{k}_ring{layer}_{i}", pos, half, mat, _quat(rot_z(a)), collide=False)
+        tangential = (R + w_rim) * math.tan(math.pi / RING_PIECES) * 1.05
+        for i in range(RING_PIECES):
+            a = 2.0 * math.pi * i / RING_PIECES
+            pos = [x + (R + w_rim / 2) * math.cos(a), y + (R + w_rim / 2) * math.sin(a), depth / 2]
+            wall = _static_box(
+                face, f"hole_{k}_wall_{i}", pos, [w_rim / 2, tangential, depth / 2], "face", _quat(rot_z(a))
+            )
+            wall.group = COLLISION_GROUP
         _static_box(face, f"hole_{k}_bottom", [x, y, depth + 0.003], [R + 0.006, R + 0.006, 0.003], "hole_dark")
         T_face_hole = make_transform(None, [x, y, 0.0])
         holes.append(
