@@ -479,10 +479,12 @@ def test_the_fingers_open_for_the_pick_on_the_way_down_where_the_gripper_can() -
     gripper.start_open, gripper.wait = start_open, wait
     report = controller.run()
     assert report.outcomes[0].fill_done
-    # The opening before the pick is started, one move runs, then it is waited for; the other openings block.
-    i = log.index("start_open")
-    assert log[i + 1] == "move" and log[i + 2] == "wait"
-    assert log.count("start_open") == 1
+    # The openings before the pick and on the turn to the rear end are started, one move runs, then each is
+    # waited for; the other openings block.
+    starts = [i for i, entry in enumerate(log) if entry == "start_open"]
+    assert len(starts) == 2
+    for i in starts:
+        assert log[i + 1] == "move" and log[i + 2] == "wait"
 
 
 def test_straight_moves_along_one_line_run_as_one_path_where_the_robot_can() -> None:

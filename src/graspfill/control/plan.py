@@ -147,9 +147,9 @@ class CycleParams:
     rim)."""
     rear_clear_margin: float = 0.025
     """Letting go of the cartridge in the hole, and after the slide-in, the fingers open this much wider than the
-    cartridge (to back off it, to turn to its rear end and line up over it): 6 mm clear of a field cartridge
-    lying on the bore's lower wall. Not fully: each close after them then starts nearer (0.4 s less of finger
-    travel a cycle for the push, 0.37 s for the let-go and the rear end's take on field seeds 101-104)."""
+    cartridge to back off it: 6 mm clear of a field cartridge lying on the bore's lower wall. Not fully: the
+    close before the push then starts nearer (0.4 s less of finger travel a cycle), and the let-go ends sooner
+    (they open fully on the turn to the rear end)."""
     release_speed: float = 0.02
     """Finger speed when letting go of a cartridge in the hole, m/s (slowly: a fast finger kicks it)."""
     platform_clearance: float = 0.001
@@ -926,7 +926,8 @@ def push_steps(
         return _move(name, T, speed, limits, enters_hole=enters_hole, transit=transit)
 
     return [
-        Step(name="open_for_rear", action="open", width=clear_width),
+        # Fully open to take the rear end (a drooping one meets the tips otherwise), and on the way to it.
+        Step(name="open_for_rear", action="open", width=geometry.max_opening, overlap=True),
         at("turn_for_rear", s_rear - params.turn_gap, fast, transit=True),
         at("behind_rear", s_rear - params.rear_gap, out),
         at("take_rear", s_take, slow, enters_hole=True),
