@@ -508,3 +508,16 @@ def test_straight_moves_along_one_line_run_as_one_path_where_the_robot_can() -> 
     # The pick's approach and its slow last 3 cm, the insertion after the approach to the hole, taking the rear
     # end after lining up behind it, and the push's two speeds.
     assert len(paths) >= 4 and all(n == 2 for n in paths)
+
+
+def test_the_empty_hand_keeps_the_base_within_half_a_turn_of_its_centre() -> None:
+    # A base wound to 5.17 rad by the views sent each transfer from the platform the long way round (4.2 rad at
+    # the held joint rate instead of 2.1): the empty hand's joint moves take the equivalent nearest the centre.
+    controller, _, _ = build(make_world(1), base_centre=0.0)
+    q = np.array([5.17, -2.0, 1.0, -1.0, -1.57, 0.0])
+    unwound = controller._base_unwound(q)
+    assert unwound[0] == pytest.approx(5.17 - 2 * np.pi)
+    np.testing.assert_array_equal(unwound[1:], q[1:])
+    assert controller._base_unwound(np.array([-1.11, 0, 0, 0, 0, 0]))[0] == pytest.approx(-1.11)
+    off_centre, _, _ = build(make_world(1), base_centre=3.0)
+    assert off_centre._base_unwound(np.array([-1.11, 0, 0, 0, 0, 0]))[0] == pytest.approx(-1.11 + 2 * np.pi)

@@ -110,6 +110,14 @@ class ControllerConfig:
     the cell's joint acceleration cap (1 rad/s and 3.2 rad/s^2 by default: session 4 ran 0.5 and 1.6; doubled, 12
     field cells had no cartridge turned in the grip). 1.5 rad/s was tried in session 7: a field cartridge slid
     along the pads into a fingertip at 212 N on the way to P3 (a protective stop, seed 118)."""
+    base_centre: float | None = None
+    """With an angle (rad), the empty hand's joint moves turn the base to within half a turn of it where the
+    joint's range allows, not to the nearest whole-turn equivalent of the target (None, the default). In the
+    field cell the views wind the base a full turn one way (face, platform view, pick), so each transfer with a
+    cartridge goes the long way round: 4.2-4.7 rad at the held 1 rad/s instead of 2.1. With 0.0 the first
+    cycles of field seeds 101-108 ran 2-3 s shorter, but 6 of 23 failed: from a P3 on the short way the
+    in-hand estimate put a cartridge's rear end 30 mm out (seed 103: the fingers then closed on nothing behind
+    it), and three protective stops followed such misses. Off until the in-hand measurement there is fixed."""
     empty_rotation_scale: float = 3.0
     """With the hand empty, joint moves and the tool's rotation on straight moves may run this many times
     `CycleParams.max_rotation_rate` (joint moves within the cell's `max_joint_speed`, a UR3's 3.14 rad/s by
@@ -591,6 +599,8 @@ class TaskController:
         q1 = ik(step.target, q0)
         targets = [np.asarray(q1, dtype=float)] if q1 is not None and self._within_limits(np.asarray(q1)) else []
         targets += [b for b in self._branches(step.target, q0) if not targets or np.abs(b - targets[0]).max() > 1e-3]
+        if held is None and self.config.base_centre is not None:
+            targets = [self._base_unwound(q1) for q1 in targets]
         for q1 in targets:
             q_turn = q0.copy()
             q_turn[0] = q1[0]
@@ -601,6 +611,14 @@ class TaskController:
                 starts = [q0, *way[:-1]]
                 if all(self._joint_move_ok(step, a, b, held) for a, b in zip(starts, way, strict=True)):
                     yield way
+
+    def _base_unwound(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
+        """`q` with the base turned by whole turns to within half a turn of `ControllerConfig.base_centre`, where
+        the joint limits allow; else `q`."""
+        centre = float(self.config.base_centre or 0.0)
+        out = np.array(q, dtype=float)
+        out[0] = centre + (out[0] - centre + np.pi) % (2.0 * np.pi) - np.pi
+        return out if self._within_limits(out) else np.asarray(q, dtype=float)
 
     def _joint_transit(self, step: Step) -> bool:
         """Go to a transit's target with the first of `_joint_paths`. Returns False when there is none (no IK, no
