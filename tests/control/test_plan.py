@@ -31,6 +31,7 @@ from graspfill.control.plan import (
     plan_cycle,
     plan_pick,
     platform_view_pose,
+    push_drop,
     released_cartridge,
     suppress_duplicate_grasps,
     tcp_from_tool,
@@ -129,7 +130,8 @@ def test_fill_steps_put_the_cartridge_axis_on_the_hole_axis(tilt_deg: float) -> 
     by = {s.name: s for s in steps}
     tcp = {n: tcp_from_tool(by[n].target, GEOMETRY) for n in by if by[n].action == "move"}
     down = cartridge_frame_on_hole(h, 0.0)[:3, 2]
-    lying = (0.045 - 0.032) / 2.0  # how far below the hole's axis a released cartridge's axis lies
+    drop = push_drop(h, in_hand, GEOMETRY, PARAMS)
+    assert drop == pytest.approx(PARAMS.push_drop * (0.045 - 0.032) / 2.0)  # half way to the lying one's axis
     for name, T in tcp.items():
         # Holding the cartridge: its axis (TCP y) on the hole axis; taking its rear end: the fingertips (TCP z)
         # on it, the fingers opening up and down (TCP x) so closing lifts a drooping one; backing off it and
@@ -137,8 +139,8 @@ def test_fill_steps_put_the_cartridge_axis_on_the_hole_axis(tilt_deg: float) -> 
         pushing = name in PUSHING
         point = T[:3, 3] + (GEOMETRY.fingertip_below_tcp * T[:3, 2] if pushing else 0.0)
         offset = point - h.point
-        drop = PARAMS.push_drop * lying if name in {"clear_rear", "push_near", "push", "retract"} else 0.0
-        np.testing.assert_allclose(offset - np.dot(offset, axis) * axis, drop * down, atol=1e-12)
+        low = drop if name in {"clear_rear", "push_near", "push", "retract"} else 0.0
+        np.testing.assert_allclose(offset - np.dot(offset, axis) * axis, low * down, atol=1e-12)
         np.testing.assert_allclose(T[:3, 2 if pushing else 1], axis, atol=1e-12)
         if pushing:
             np.testing.assert_allclose(T[:3, 0], down, atol=1e-12)
@@ -382,3 +384,13 @@ def test_a_turning_straight_move_is_paced_to_the_rotation_rate_as_the_robot_reck
     # A move that turns slowly enough keeps its speed.
     (slow_turn,) = limit_rotation_rate([replace(move, speed=0.1)], np.eye(4), 1.0, rotation_radius=0.2)
     assert slow_turn.speed == pytest.approx(0.1)
+
+
+def test_the_push_drops_no_lower_than_the_fingertips_have_room_for() -> None:
+    # A lab bore (12 mm, a 7 mm cartridge) leaves closed 6 x 6 mm tips 1.8 mm round their corners: no drop.
+    lab = GripperGeometry(pad_half_length=0.003, finger_thickness=0.003)
+    in_hand = nominal_in_hand(0.007, 0.04, lab)
+    assert push_drop(hole(0.05, diameter=0.012), in_hand, lab, PARAMS) == 0.0
+    # A wide bore: half the lying cartridge's offset; no diameter known: none.
+    assert push_drop(hole(0.05, diameter=0.030), in_hand, lab, PARAMS) == pytest.approx(0.5 * 0.023 / 2)
+    assert push_drop(hole(0.05, diameter=None), in_hand, lab, PARAMS) == 0.0

@@ -182,7 +182,10 @@ class CycleParams:
     finger at 171 N once)."""
     push_drop: float = 0.5
     """The push runs this share of the way from the hole's axis down to where a released cartridge lying on the
-    bore's lower wall has its axis ((hole diameter - cartridge diameter) / 2)."""
+    bore's lower wall has its axis ((hole diameter - cartridge diameter) / 2)..."""
+    push_room: float = 0.004
+    """...as far as the closed fingertips' corners stay this far inside the bore (for the hole's localisation
+    error: with 1.25 mm lower in the lab's 12-14 mm bores, both pushes of lab seed 102 were refused)."""
     charge_depth: float = 0.005
     """Target depth of the cartridge's rear face below the face surface (the push ends there)."""
     min_clearance: float = 0.002
@@ -888,6 +891,17 @@ def insertion_steps(
     ]
 
 
+def push_drop(hole: BaseHole, in_hand: InHand, geometry: GripperGeometry, params: CycleParams) -> float:
+    """How far below the hole's axis the closed fingertips push: `push_drop` of the way down to a released
+    cartridge lying on the bore's lower wall, as far as the tips keep `push_room` of the bore to spare (a lab
+    bore leaves them 2-3 mm round their corners: none of it to give)."""
+    if hole.diameter is None:
+        return 0.0
+    lying = max(0.0, (hole.diameter - in_hand.diameter) / 2.0)
+    spare = hole.diameter / 2.0 - float(np.hypot(geometry.finger_thickness, geometry.pad_half_length))
+    return float(min(params.push_drop * lying, max(0.0, spare - params.push_room)))
+
+
 def push_steps(
     hole: BaseHole,
     in_hand: InHand,
@@ -916,8 +930,7 @@ def push_steps(
     # The released cartridge lies on the bore's lower wall: the closed fingertips push nearer its axis than the
     # hole's. Pushed at the hole's axis, its rear face 8 mm out, a field cartridge jammed in the bore under the
     # tips at 159 N (a protective stop, field seed 123).
-    lying = 0.0 if hole.diameter is None else max(0.0, (hole.diameter - in_hand.diameter) / 2.0)
-    drop = params.push_drop * lying
+    drop = push_drop(hole, in_hand, geometry, params)
 
     def at(
         name: str, s_tips: float, speed: float, enters_hole: bool = False, transit: bool = False, low: bool = False
