@@ -103,7 +103,11 @@ class ControllerConfig:
     """The width may change at most this much during the lift."""
     reaim_tolerance: float = 0.002
     """A cartridge front end seen this far from where it was believed to be, at the hole's standoff, re-plans the
-    fill from there."""
+    fill from there..."""
+    max_transfer_slide: float = 0.010
+    """...unless it is seen further than this from there: then the reading is taken for a misreading and P3's
+    stands. Seen: a reading at the standoff 29 mm short of P3's, where the cartridge had moved 1.6 mm in the
+    grip, after which the fingers closed on nothing behind its rear end (field seed 103, base unwound)."""
     held_joint_speed_scale: float = 1.0
     held_joint_accel_scale: float = 0.4
     """Joint moves with a cartridge in the hand run at these fractions of `CycleParams.max_rotation_rate` and of
@@ -114,10 +118,12 @@ class ControllerConfig:
     """With an angle (rad), the empty hand's joint moves turn the base to within half a turn of it where the
     joint's range allows, not to the nearest whole-turn equivalent of the target (None, the default). In the
     field cell the views wind the base a full turn one way (face, platform view, pick), so each transfer with a
-    cartridge goes the long way round: 4.2-4.7 rad at the held 1 rad/s instead of 2.1. With 0.0 the first
-    cycles of field seeds 101-108 ran 2-3 s shorter, but 6 of 23 failed: from a P3 on the short way the
-    in-hand estimate put a cartridge's rear end 30 mm out (seed 103: the fingers then closed on nothing behind
-    it), and three protective stops followed such misses. Off until the in-hand measurement there is fixed."""
+    cartridge goes the long way round: 4.2-4.7 rad at the held 1 rad/s instead of 2.1. With 0.0, field seeds
+    101-108 (3 cycles each) first failed 6 of 23: readings at the standoff 29-35 mm off P3's misplaced the rear
+    end (seed 103: the fingers then closed on nothing behind it), and protective stops followed such misses.
+    With those readings set aside (`max_transfer_slide`) 21 of 23 filled at 19.55 s a cycle, but one insertion
+    stopped the arm (seed 106, a cartridge the camera could not fit at P3), and seeds 101-104 ran 19.85 s
+    against 20.32 s wound: too little for a new kind of stop. Off."""
     empty_rotation_scale: float = 3.0
     """With the hand empty, joint moves and the tool's rotation on straight moves may run this many times
     `CycleParams.max_rotation_rate` (joint moves within the cell's `max_joint_speed`, a UR3's 3.14 rad/s by
@@ -1463,6 +1469,9 @@ class TaskController:
         moved = float(np.linalg.norm(held_ends(flange, measured)[0] - held_ends(flange, in_hand)[0]))
         outcome.in_hand = {**(outcome.in_hand or {}), "front_moved_in_transfer_mm": round(moved * 1000.0, 2)}
         if moved <= self.config.reaim_tolerance:
+            return rest, in_hand
+        if moved > self.config.max_transfer_slide:
+            outcome.in_hand["note"] = "standoff reading not used: its front end too far from P3's"
             return rest, in_hand
         outcome.in_hand = {**info, "reaimed_at": "standoff", "front_moved_in_transfer_mm": round(moved * 1000.0, 2)}
         self._held = measured
