@@ -109,11 +109,12 @@ class ControllerConfig:
     stands. Seen: a reading at the standoff 29 mm short of P3's, where the cartridge had moved 1.6 mm in the
     grip, after which the fingers closed on nothing behind its rear end (field seed 103, base unwound)."""
     held_joint_speed_scale: float = 1.0
-    held_joint_accel_scale: float = 0.4
-    """Joint moves with a cartridge in the hand run at these fractions of `CycleParams.max_rotation_rate` and of
-    the cell's joint acceleration cap (1 rad/s and 3.2 rad/s^2 by default: session 4 ran 0.5 and 1.6; doubled, 12
-    field cells had no cartridge turned in the grip). 1.5 rad/s was tried in session 7: a field cartridge slid
-    along the pads into a fingertip at 212 N on the way to P3 (a protective stop, seed 118)."""
+    held_joint_acceleration: float = 3.2
+    """Joint moves with a cartridge in the hand run at this fraction of `CycleParams.max_rotation_rate` and at
+    most this acceleration, rad/s^2, whatever the cell's cap (1 rad/s and 3.2 rad/s^2 by default: session 4 ran
+    0.5 and 1.6; doubled, 12 field cells had no cartridge turned in the grip). 1.5 rad/s was tried in session
+    7: a field cartridge slid along the pads into a fingertip at 212 N on the way to P3 (a protective stop,
+    seed 118)."""
     base_centre: float | None = None
     """With an angle (rad), the empty hand's joint moves turn the base to within half a turn of it where the
     joint's range allows, not to the nearest whole-turn equivalent of the target (None, the default). In the
@@ -581,7 +582,7 @@ class TaskController:
         rate = self.params.max_rotation_rate
         if self._holding:
             speed = min(limits.max_joint_speed, rate) * self.config.held_joint_speed_scale
-            return speed, limits.max_joint_acceleration * self.config.held_joint_accel_scale
+            return speed, min(limits.max_joint_acceleration, self.config.held_joint_acceleration)
         return min(limits.max_joint_speed, rate * self.config.empty_rotation_scale), limits.max_joint_acceleration
 
     def _linear_rates(self, step: Step) -> tuple[float, float]:
