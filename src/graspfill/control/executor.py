@@ -123,7 +123,7 @@ class ControllerConfig:
     101-108 (3 cycles each) first failed 6 of 23: readings at the standoff 29-35 mm off P3's misplaced the rear
     end (seed 103: the fingers then closed on nothing behind it), and protective stops followed such misses.
     With those readings set aside (`max_transfer_slide`) 21 of 23 filled at 19.55 s a cycle, but one insertion
-    stopped the arm (seed 106, a cartridge the camera could not fit at P3), and seeds 101-104 ran 19.85 s
+    stopped the arm (seed 106, whose in-hand reading was not usable), and seeds 101-104 ran 19.85 s
     against 20.32 s wound: too little for a new kind of stop. Off."""
     empty_rotation_scale: float = 3.0
     """With the hand empty, joint moves and the tool's rotation on straight moves may run this many times
