@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -162,3 +163,21 @@ def test_sim_view_bad_scenario_is_one_line_naming_the_key(tmp_path: Path) -> Non
     assert len(lines) == 1 and "Traceback" not in out.stderr
     assert "bad.yaml" in lines[0] and ("face.tilt_deg" in lines[0] or "lightning" in lines[0])
     assert not (tmp_path / "v").exists()
+
+
+def test_a_bore_collides_as_one_seamless_wall_per_side() -> None:
+    # Seams between the visible layers' boxes caught a cartridge sliding in (a jam under the pushing tips): the
+    # bore's walls run from the surface to the bottom in one hidden box a side, the visible layers collide with
+    # nothing.
+    cell = build_cell(SCENARIOS["field"], seed=1, with_arm=False)
+    m = cell.model
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or "" for g in range(m.ngeom)]
+    walls = [g for g, n in enumerate(names) if n.startswith("hole_0_wall_")]
+    rings = [g for g, n in enumerate(names) if n.startswith("hole_0_ring")]
+    assert len(walls) == 16 and len(rings) == 3 * 16
+    depth = SCENARIOS["field"].face.holes.depth_mm / 1000.0
+    for g in walls:
+        assert m.geom_contype[g] or m.geom_conaffinity[g]
+        assert m.geom_group[g] >= 3  # not rendered
+        assert 2 * m.geom_size[g][2] == pytest.approx(depth)
+    assert all(m.geom_contype[g] == 0 and m.geom_conaffinity[g] == 0 for g in rings)

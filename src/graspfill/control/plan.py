@@ -869,8 +869,7 @@ def insertion_steps(
     # The paper's (P_fill, 0, -0.2, 0): the end effector 0.2 m in front, and the tip clear of the face.
     s_front = -max(params.standoff, in_hand.front_length + params.slow_distance)
     s_near = min(-(params.slow_distance + in_hand.front_length), s_insert)
-    release_width = min(geometry.max_opening, in_hand.diameter + params.release_margin)
-    off_width = min(geometry.max_opening, max(release_width, in_hand.diameter + params.rear_clear_margin))
+    release_width, off_width = _release_widths(in_hand, geometry, params)
     fast = limits.max_tcp_speed
     return [
         _move("in_front_of_hole", fill_tool_pose(hole, in_hand, s_front, roll), fast, limits, transit=True),
@@ -889,6 +888,13 @@ def insertion_steps(
             held_may_touch=True,
         ),
     ]
+
+
+def _release_widths(in_hand: InHand, geometry: GripperGeometry, params: CycleParams) -> tuple[float, float]:
+    """The fingers' opening to let a cartridge go in the hole (slowly, just clear of it), and to be off it
+    (`rear_clear_margin` wider than it)."""
+    release = min(geometry.max_opening, in_hand.diameter + params.release_margin)
+    return release, min(geometry.max_opening, max(release, in_hand.diameter + params.rear_clear_margin))
 
 
 def push_drop(hole: BaseHole, in_hand: InHand, geometry: GripperGeometry, params: CycleParams) -> float:
@@ -924,12 +930,11 @@ def push_steps(
     s_take = min(s_rear + 2.0 * pad, -params.face_clearance)
     s_slid = -params.face_clearance
     s_clear = s_slid - (2.0 * pad + 0.01)
-    release_width = min(geometry.max_opening, in_hand.diameter + params.release_margin)
-    clear_width = min(geometry.max_opening, max(release_width, in_hand.diameter + params.rear_clear_margin))
+    release_width, clear_width = _release_widths(in_hand, geometry, params)
 
     # The released cartridge lies on the bore's lower wall: the closed fingertips push nearer its axis than the
-    # hole's. Pushed at the hole's axis, its rear face 8 mm out, a field cartridge jammed in the bore under the
-    # tips at 159 N (a protective stop, field seed 123).
+    # hole's (a field cartridge pushed at the hole's axis jammed at 159 N, field seed 123, on the bore's seams
+    # that the simulated cell has since lost: see docs/control.md).
     drop = push_drop(hole, in_hand, geometry, params)
 
     def at(
