@@ -585,7 +585,7 @@ class SimRobot:
             held_body = body.id
         # Probes: (geom id, half extents, base-frame pose, what they must not touch).
         robot = st.robot_geom
-        arm = robot_arm = robot & ~st.finger_geom
+        arm = robot & ~st.finger_geom  # the arm other than the fingers
         upper = np.isin(m.geom_bodyid, [m.body(n).id for n in UPPER_ARM_BODIES])
         probes: list[tuple[int, NDArray[np.float64], Matrix4, NDArray[np.bool_]]] = []
 
@@ -596,13 +596,13 @@ class SimRobot:
 
         if held_cylinder is not None:
             r, h, T_tool_cyl = held_cylinder
-            against = robot_arm | st.static_geom if held_vs_cell else robot_arm
+            against = arm | st.static_geom if held_vs_cell else arm
             probes.append((self._probe_id(HELD_PROBE), cylinder(r, h), T_tool @ np.asarray(T_tool_cyl, float), against))
         seen = list(obstacles or ())
         if len(seen) > OBSTACLE_PROBES:
             raise InputError(f"at most {OBSTACLE_PROBES} obstacles per collision query, got {len(seen)}")
         for k, (r, h, T_base_cyl) in enumerate(seen):
-            against_seen = robot_arm | st.finger_geom if obstacles_vs_fingers else arm
+            against_seen = robot if obstacles_vs_fingers else arm
             T_seen = np.asarray(T_base_cyl, float)
             probes.append((self._probe_id(obstacle_probe(k)), cylinder(r, h), T_seen, against_seen))
         if upper_arm_keep_out is not None:
