@@ -23,7 +23,10 @@ camera: {depth_noise: d435i}  # none | d435i
 cell:
   face_center: [0.30, 0.24, 0.03]
   cartridge_gap_mm: 25       # the tray leaves a finger's room beside each cartridge (see config.CellSpec)
-  # Empty-hand straight moves up to 0.8 m/s and 2.5 m/s^2 (a UR3 allows 1 m/s; its moveL default is 1.2 m/s^2);
-  # with a cartridge in the hand the controller keeps 0.4 m/s and 1.2 m/s^2 (ControllerConfig.held_tcp_speed).
-  # The pick's last 3 cm at 0.1 m/s. At 0.5 m/s and 1.2 m/s^2 field seeds 101-104 ran 21.36 s a cycle, 20.30 s so.
-  limits: {max_tcp_speed: 0.8, max_tcp_acceleration: 2.5, approach_speed: 0.1}
+  # Empty-hand straight moves up to 0.8 m/s and 3.5 m/s^2, joint moves up to 12 rad/s^2 (a UR3 allows 1 m/s; its
+  # moveL/moveJ defaults are 1.2 m/s^2 and 1.4 rad/s^2, its controller accepts far more); with a cartridge in the
+  # hand the controller keeps 0.4 m/s, 1.2 m/s^2 and 3.2 rad/s^2 (ControllerConfig.held_tcp_speed, held_joint_*).
+  # The pick's last 3 cm at 0.1 m/s. Field seeds 101-104 ran 21.36 s a cycle at 0.5 m/s and 1.2 m/s^2, 20.30 s at
+  # 0.8 m/s and 2.5 m/s^2; seeds 101-108 (the base unwound, ControllerConfig.base_centre) 20.10 s so, 19.66 s at
+  # 3.5 m/s^2 and 12 rad/s^2.
+  limits: {max_tcp_speed: 0.8, max_tcp_acceleration: 3.5, max_joint_acceleration: 12.0, approach_speed: 0.1}

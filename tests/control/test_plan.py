@@ -27,6 +27,7 @@ from graspfill.control.plan import (
     limit_rotation_rate,
     match_grasps_to_holes,
     nominal_in_hand,
+    pick_shifts,
     pick_steps,
     plan_cycle,
     plan_pick,
@@ -394,3 +395,12 @@ def test_the_push_drops_no_lower_than_the_fingertips_have_room_for() -> None:
     # A wide bore: half the lying cartridge's offset; no diameter known: none.
     assert push_drop(hole(0.05, diameter=0.030), in_hand, lab, PARAMS) == pytest.approx(0.5 * 0.023 / 2)
     assert push_drop(hole(0.05, diameter=None), in_hand, lab, PARAMS) == 0.0
+
+
+def test_pick_shifts_stop_short_of_the_rear_end_and_behind_the_middle() -> None:
+    # Field: planned 41 mm behind the middle, the pads' edge may come to 15 mm from the rear end (70 mm back):
+    # the 4 cm slide is cut to 29 mm; the -2 cm one stays; one that would pass the middle is dropped.
+    assert pick_shifts(0.041, (0.02, -0.02, 0.04), rear_most=0.07) == pytest.approx([0.041, 0.061, 0.021, 0.07])
+    assert pick_shifts(0.01, (0.02, -0.02), rear_most=0.07) == pytest.approx([0.01, 0.03])
+    # A short cartridge planned at its rear-most grip already: slides back go nowhere, each shift is tried once.
+    assert pick_shifts(0.02, (0.02, -0.02, 0.04), rear_most=0.012) == pytest.approx([0.02, 0.0])

@@ -50,6 +50,7 @@ from graspfill.control.plan import (
     held_cylinder,
     limit_rotation_rate,
     match_grasps_to_holes,
+    pick_shifts,
     plan_cycle,
     plan_pick,
     platform_view_pose,
@@ -115,16 +116,16 @@ class ControllerConfig:
     0.5 and 1.6; doubled, 12 field cells had no cartridge turned in the grip). 1.5 rad/s was tried in session
     7: a field cartridge slid along the pads into a fingertip at 212 N on the way to P3 (a protective stop,
     seed 118)."""
-    base_centre: float | None = None
+    base_centre: float | None = 0.0
     """With an angle (rad), the empty hand's joint moves turn the base to within half a turn of it where the
-    joint's range allows, not to the nearest whole-turn equivalent of the target (None, the default). In the
-    field cell the views wind the base a full turn one way (face, platform view, pick), so each transfer with a
-    cartridge goes the long way round: 4.2-4.7 rad at the held 1 rad/s instead of 2.1. With 0.0, field seeds
-    101-108 (3 cycles each) first failed 6 of 23: readings at the standoff 29-35 mm off P3's misplaced the rear
-    end (seed 103: the fingers then closed on nothing behind it), and protective stops followed such misses.
-    With those readings set aside (`max_transfer_slide`) 21 of 23 filled at 19.55 s a cycle, but one insertion
-    stopped the arm (seed 106, whose in-hand reading was not usable), and seeds 101-104 ran 19.85 s
-    against 20.32 s wound: too little for a new kind of stop. Off."""
+    joint's range allows, not to the nearest whole-turn equivalent of the target (None). In the field cell the
+    nearest-equivalent views wind the base a full turn one way (face, platform view, pick) towards the joint's
+    +2 pi limit, so each transfer with a cartridge went the long way round: 4.2-4.7 rad as a held joint move at
+    1 rad/s, 5 s of a 20 s cycle. Unwound, the transfer is a straight move (field seed 101: 17.3 s a cycle
+    against 20.5 s). It first failed 6 of 23 cycles on field seeds 101-108: readings at the standoff 29-35 mm
+    off P3's (a finger hiding the cartridge's far end) misplaced the rear end; `max_transfer_slide` sets those
+    aside. One insertion then stopped the arm (seed 106): a cartridge slid to the pads' end of its range had
+    turned in the grip (`slide_end_margin`)."""
     empty_rotation_scale: float = 3.0
     """With the hand empty, joint moves and the tool's rotation on straight moves may run this many times
     `CycleParams.max_rotation_rate` (joint moves within the cell's `max_joint_speed`, a UR3's 3.14 rad/s by
@@ -174,6 +175,10 @@ class ControllerConfig:
     """Where the fingers have no room at the planned pick, these shifts (metres, + towards the rear end) of the
     pick along the cartridge are tried, in order. Not more than 2 cm towards the middle: a field cartridge
     held 4 cm nearer its middle went in 87 mm before the release and tipped out of line when let go."""
+    slide_end_margin: float = 0.015
+    """A shift towards the rear end keeps the pads at least this far from it (the planned pick itself keeps
+    `CycleParams.end_margin`): a field cartridge gripped with the pads 4 mm from its rear end turned 9.5 deg in
+    the grip, too far off square for the wrist camera's fit, and its insertion stopped the arm (seed 106)."""
     hole_match_distance: float = 0.03
     """A re-detected hole within this distance of the old estimate replaces it."""
     max_cycles: int | None = None
@@ -1122,7 +1127,8 @@ class TaskController:
             base = grasp_shift(length, self.geometry, self.params)
             # The planned place along the cartridge first, then nearer its middle and further back: a neighbour
             # lying at an angle may leave the fingers room a few centimetres along.
-            for shift in [base, *(base + d for d in self.config.pick_slides if base + d >= 0.0)]:
+            rear_most = length / 2.0 - self.geometry.pad_half_length - self.config.slide_end_margin
+            for shift in pick_shifts(base, self.config.pick_slides, rear_most):
                 try:
                     planned, hand = self._plan_pick(match, length, shift, self.params.approach_height)
                 except InfeasiblePlan as exc:

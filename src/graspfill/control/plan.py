@@ -433,6 +433,15 @@ def grasp_shift(length: float, geometry: GripperGeometry, params: CycleParams) -
     return float(np.clip(need, 0.0, most))
 
 
+def pick_shifts(base: float, slides: Sequence[float], rear_most: float) -> list[float]:
+    """The grasp shifts to try in turn (metres behind the cartridge's middle): `base`, then `base` plus each of
+    `slides` that stays behind the middle, none further back than `rear_most` (or `base`, if that is further),
+    each once."""
+    furthest = max(base, rear_most)
+    shifts = [base, *(min(base + d, furthest) for d in slides if base + d >= 0.0)]
+    return list(dict.fromkeys(shifts))
+
+
 def grasp_pitch(length: float, diameter: float, geometry: GripperGeometry, params: CycleParams) -> float:
     """The least pitch of the grip (radians, from `CycleParams.grasp_pitches_deg`) that puts `insert_fraction`
     of a cartridge held `grasp_shift` behind its middle into the hole before the hand meets the face; the
