@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 from graspfill.config import load_scenario  # noqa: E402
 from graspfill.interfaces import RGBDFrame  # noqa: E402
-from graspfill.wiring import DEFAULT_GRASP_MODEL, DEFAULT_HOLE_MODEL, perception  # noqa: E402
+from graspfill.wiring import perception, scenario_models  # noqa: E402
 
 
 def _frames(scenario_path: Path, seed: int) -> tuple[RGBDFrame, RGBDFrame]:
@@ -65,11 +65,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenario", type=Path, default=Path("scenarios/field.yaml"))
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--grasp-model", default=str(DEFAULT_GRASP_MODEL))
-    parser.add_argument("--hole-model", default=str(DEFAULT_HOLE_MODEL))
+    parser.add_argument("--grasp-model", default=None, help="default: the scenario's, else the shipped model")
+    parser.add_argument("--hole-model", default=None, help="default: the scenario's, else the shipped model")
     args = parser.parse_args(argv)
     # The networks load before the first render (see graspfill._runtime.preload_triton).
-    senses = perception(args.grasp_model, args.hole_model)
+    senses = perception(*scenario_models(load_scenario(args.scenario), args.grasp_model, args.hole_model))
     rows = []
     try:
         for seed in args.seeds:

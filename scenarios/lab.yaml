@@ -18,11 +18,14 @@ camera: {depth_noise: d435i}
 cell:
   face_center: [0.30, 0.24, 0.03]
   cartridge_gap_mm: 25       # the tray leaves a finger's room beside each cartridge (see config.CellSpec)
-  # Empty-hand straight moves up to 0.8 m/s and 2.5 m/s^2 (a UR3 allows 1 m/s), as in the field cell; with a
-  # cartridge in the hand the controller keeps 0.4 m/s and 1.2 m/s^2 (ControllerConfig.held_tcp_speed).
-  limits: {max_tcp_speed: 0.8, max_tcp_acceleration: 2.5}
+  # Empty-hand straight moves up to 0.8 m/s and 3.5 m/s^2, joint moves up to 12 rad/s^2 (a UR3 allows 1 m/s), as
+  # in the field cell; with a cartridge in the hand the controller keeps 0.4 m/s, 1.2 m/s^2 and 3.2 rad/s^2.
+  limits: {max_tcp_speed: 0.8, max_tcp_acceleration: 3.5, max_joint_acceleration: 12.0}
   # The bench's lower holes take the TCP down to z = -0.05 m and a little below on the push (the floor is at
   # -0.45 m; the face, platform and floor are checked as obstacles on every move). With the default box's floor
   # at -0.05 m, 6 of 104 lab fills were refused by the box; with it here, the collision check refuses those
   # pushes instead (the arm would strike the cell): the box no longer hides the real reason.
   workspace: {min: [-0.55, -0.55, -0.10], max: [0.60, 0.55, 0.75]}
+# The networks for this bench (docs/results.md): of the three grasp networks GRCNN detects the Ø7-9 mm cartridges
+# best (rectangle metric 0.92 against SimAM-GRCNN's 0.18, Table 6).
+models: {grasp: explosive-grcnn}

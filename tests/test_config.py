@@ -77,3 +77,23 @@ def test_one_or_many_cartridge_kinds() -> None:
         }
     )
     assert len(one.cartridges) == 1
+
+
+def test_a_scenario_names_its_models_and_the_run_s_choice_wins(tmp_path: Path) -> None:
+    from graspfill.wiring import DEFAULT_GRASP_MODEL, DEFAULT_HOLE_MODEL, MODELS_DIR, scenario_models
+
+    plain = load_scenario(write(tmp_path, GOOD))
+    assert scenario_models(plain) == (DEFAULT_GRASP_MODEL, DEFAULT_HOLE_MODEL)
+    named = load_scenario(write(tmp_path, GOOD + "models: {holes: holes-bench}\n"))
+    assert scenario_models(named) == (DEFAULT_GRASP_MODEL, MODELS_DIR / "holes-bench")
+    assert scenario_models(named, "g", "h") == ("g", "h")
+    with pytest.raises(ConfigError, match="holes"):
+        load_scenario(write(tmp_path, GOOD + "models: {holes: ../elsewhere}\n"))
+
+
+def test_the_lab_scenario_s_models_are_shipped() -> None:
+    from graspfill.wiring import scenario_models
+
+    lab = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "lab.yaml")
+    for model in scenario_models(lab):
+        assert (Path(model) / "model.json").is_file(), model

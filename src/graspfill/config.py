@@ -164,6 +164,14 @@ class CameraSpec(StrictModel):
     pose_jitter_deg: Annotated[float, Field(ge=0, le=10)] = 1.0
 
 
+class ModelsSpec(StrictModel):
+    """The networks a scenario is charged with by default: folder names in the project's `models/` (the run's
+    `--grasp-model` / `--hole-model` still win). None: the shipped defaults (`graspfill.wiring`)."""
+
+    grasp: Annotated[str, Field(pattern=r"^[A-Za-z0-9._-]+$")] | None = None
+    holes: Annotated[str, Field(pattern=r"^[A-Za-z0-9._-]+$")] | None = None
+
+
 class Box(StrictModel):
     """An axis-aligned box in the robot base frame, metres."""
 
@@ -254,6 +262,7 @@ class Scenario(StrictModel):
     lighting: LightingSpec = LightingSpec()
     camera: CameraSpec = CameraSpec()
     cell: CellSpec = CellSpec()
+    models: ModelsSpec = ModelsSpec()
 
     @field_validator("cartridges", mode="before")
     @classmethod

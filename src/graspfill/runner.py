@@ -25,7 +25,7 @@ from graspfill.campaign import is_attempt  # noqa: E402
 from graspfill.config import CalibrationResult, Scenario, load_model, load_scenario, save_model  # noqa: E402
 from graspfill.errors import SimulationError  # noqa: E402
 from graspfill.interfaces import RGBDFrame  # noqa: E402
-from graspfill.wiring import DEFAULT_GRASP_MODEL, DEFAULT_HOLE_MODEL, Devices, perception, simulated_devices  # noqa: E402
+from graspfill.wiring import Devices, perception, scenario_models, simulated_devices  # noqa: E402
 
 Progress = Callable[[str], None]
 
@@ -147,8 +147,8 @@ def run_job(
     calib: str | Path | None = None,
     remote: str | None = None,
     token: str | None = None,
-    grasp_model: str | Path = DEFAULT_GRASP_MODEL,
-    hole_model: str | Path = DEFAULT_HOLE_MODEL,
+    grasp_model: str | Path | None = None,
+    hole_model: str | Path | None = None,
     video: bool = False,
     max_cycles: int | None = None,
     calib_views: int = 15,
@@ -165,6 +165,7 @@ def run_job(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     scenario = load_scenario(scenario_path)
+    grasp_model, hole_model = scenario_models(scenario, grasp_model, hole_model)
     # Load the networks before the cell's first render: torch's lazily imported triton crashes the process
     # when its bundled LLVM loads after Mesa's (which the EGL/OSMesa renderer brings in).
     senses = perception(grasp_model, hole_model, remote=remote, token=token)
@@ -329,8 +330,8 @@ def dry_run_job(
     calib: str | Path | None = None,
     remote: str | None = None,
     token: str | None = None,
-    grasp_model: str | Path = DEFAULT_GRASP_MODEL,
-    hole_model: str | Path = DEFAULT_HOLE_MODEL,
+    grasp_model: str | Path | None = None,
+    hole_model: str | Path | None = None,
     calib_views: int = 15,
     calib_method: str = "park",
 ) -> Any:
@@ -341,6 +342,7 @@ def dry_run_job(
     runs in a separate copy of the same cell, so the planned cell itself never moves.
     """
     scenario = load_scenario(scenario_path)
+    grasp_model, hole_model = scenario_models(scenario, grasp_model, hole_model)
     senses = perception(grasp_model, hole_model, remote=remote, token=token)  # before any render: see run_job
     if calib is not None:
         calibration = load_model(calib, CalibrationResult)

@@ -107,6 +107,17 @@ def hardware_devices(
     return devices
 
 
+def scenario_models(
+    scenario: Scenario, grasp_model: Path | str | None = None, hole_model: Path | str | None = None
+) -> tuple[Path | str, Path | str]:
+    """The grasp and hole model to charge `scenario` with: those given, else the scenario's `models`, else the
+    shipped defaults."""
+    named = scenario.models
+    grasp = grasp_model or (MODELS_DIR / named.grasp if named.grasp else DEFAULT_GRASP_MODEL)
+    holes = hole_model or (MODELS_DIR / named.holes if named.holes else DEFAULT_HOLE_MODEL)
+    return grasp, holes
+
+
 def perception(
     grasp_model: Path | str = DEFAULT_GRASP_MODEL,
     hole_model: Path | str = DEFAULT_HOLE_MODEL,

@@ -74,6 +74,22 @@ def test_train_eval_detect_offline(no_network: None, hole_dataset: Path, tmp_pat
     assert all(0 <= h.center[0] <= 128 for h in holes)
 
 
+def test_fine_tune_starts_from_a_trained_model(no_network: None, hole_dataset: Path, tmp_path: Path) -> None:
+    base = train(TrainConfig(data=hole_dataset, epochs=1, imgsz=64, batch=16, workers=0, out=tmp_path / "base"))
+    lines: list[str] = []
+    tuned = train(
+        TrainConfig(data=hole_dataset, epochs=1, imgsz=64, batch=16, workers=0, out=tmp_path / "tuned",
+                    init=Path(base["model_dir"])),
+        emit=lines.append,
+    )  # fmt: skip
+    assert lines[0].startswith(f"fine-tuning {base['weights']}")
+    card = json.loads((Path(tuned["model_dir"]) / "model.json").read_text())
+    assert card["arch"] == "yolov8n.yaml"  # the started-from model's, not its weights file's name
+    assert card["training"]["init"].endswith("base/model")
+    with pytest.raises(ModelError, match="no hole model there"):
+        train(TrainConfig(data=hole_dataset, epochs=1, imgsz=64, workers=0, out=tmp_path / "x", init=tmp_path))
+
+
 class _StopAfterFirstEpoch(Exception):
     pass
 

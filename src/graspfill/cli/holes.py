@@ -34,9 +34,13 @@ def train(
     workers: int = typer.Option(2, "--workers", min=0, help="Data-loader worker processes."),
     patience: int = typer.Option(100, "--patience", min=1, help="Stop after this many epochs without improvement."),
     device: str = typer.Option("cpu", "--device", help="torch device: cpu, 0 (first CUDA GPU), mps."),
+    init: Path | None = typer.Option(
+        None, "--init", help="Fine-tune this trained hole model (folder or .pt) instead of starting from --model."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON on stdout."),
 ) -> None:
-    """Train a hole detector from a model yaml (no pretrained weights) and export a model folder."""
+    """Train a hole detector from a model yaml (no pretrained weights), or fine-tune one (--init); export a model
+    folder."""
     from graspfill.holes.train import TrainConfig
     from graspfill.holes.train import train as run_training
 
@@ -52,6 +56,7 @@ def train(
         patience=patience,
         resume=resume,
         device=device,
+        init=init,
     )
     result = run_training(config, emit=_progress)
     if as_json:

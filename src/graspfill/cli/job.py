@@ -37,8 +37,6 @@ def run(
     json_out: bool = typer.Option(False, "--json", help="Print run.json on stdout."),
 ) -> None:
     """Charge every detected hole: calibrate, detect holes and grasps, pick, insert, push, retract; score each."""
-    from graspfill.wiring import DEFAULT_GRASP_MODEL, DEFAULT_HOLE_MODEL
-
     token = token_file.read_text(encoding="utf-8").strip() if token_file else None
     if robot != "sim":
         _run_hardware(robot, robot_host, camera, execute, calib, grasp_model, hole_model, remote, token, scenario)
@@ -53,8 +51,8 @@ def run(
             calib=calib,
             remote=remote,
             token=token,
-            grasp_model=grasp_model or DEFAULT_GRASP_MODEL,
-            hole_model=hole_model or DEFAULT_HOLE_MODEL,
+            grasp_model=grasp_model,
+            hole_model=hole_model,
         )
         if json_out:
             emit_json(plan.to_dict())
@@ -72,8 +70,8 @@ def run(
         calib=calib,
         remote=remote,
         token=token,
-        grasp_model=grasp_model or DEFAULT_GRASP_MODEL,
-        hole_model=hole_model or DEFAULT_HOLE_MODEL,
+        grasp_model=grasp_model,
+        hole_model=hole_model,
         video=video,
         max_cycles=max_cycles,
         progress=lambda msg: console.print(f"[dim]·[/] {msg}", highlight=False),
@@ -101,7 +99,7 @@ def _run_hardware(
     from graspfill.config import CalibrationResult, load_model, load_scenario
     from graspfill.control.plan import GripperGeometry
     from graspfill.runner import build_controller
-    from graspfill.wiring import DEFAULT_GRASP_MODEL, DEFAULT_HOLE_MODEL, hardware_devices, perception
+    from graspfill.wiring import hardware_devices, perception, scenario_models
 
     # A 2F-85 on the UR flange through its coupling: fingers open along tool y, pads ~163 mm out along tool z.
     ROBOTIQ_2F85_ON_UR = GripperGeometry.with_opening_along("y", 0.163)
@@ -117,9 +115,7 @@ def _run_hardware(
     spec = load_scenario(scenario)
     calibration = load_model(calib, CalibrationResult)
     devices = hardware_devices(robot_host, camera, execute=execute, limits=spec.cell.limits)
-    senses = perception(
-        grasp_model or DEFAULT_GRASP_MODEL, hole_model or DEFAULT_HOLE_MODEL, remote=remote, token=token
-    )
+    senses = perception(*scenario_models(spec, grasp_model, hole_model), remote=remote, token=token)
     try:
         controller = build_controller(devices, senses, calibration, spec, geometry=ROBOTIQ_2F85_ON_UR)
         if not execute:

@@ -1,4 +1,5 @@
-"""Train a YOLO blast-hole detector from a model yaml (no pretrained weights) and export a model folder.
+"""Train a YOLO blast-hole detector from a model yaml (no pretrained weights), or fine-tune one of this project's
+trained models (`init`), and export a model folder.
 
 Layout of `out/`:
 - `ultralytics/`: the ultralytics run (args.yaml, results.csv, weights/last.pt and best.pt);
@@ -53,6 +54,9 @@ class TrainConfig:
     resume: bool = False
     device: str = "cpu"
     plots: bool = False
+    init: Path | None = None
+    """A trained hole model (folder or .pt) to start from instead of `model`'s random weights: a detector for a
+    new scale of hole (the lab bench's) is fine-tuned from the shipped one."""
 
 
 def _read_yaml(path: Path) -> dict[str, Any]:
@@ -160,15 +164,24 @@ def train(config: TrainConfig, emit: Callable[[str], None] | None = None, verbos
     else:
         if last.exists():
             raise ModelError(f"{run_dir} already holds a run: pass --resume to continue it or choose another --out")
-        if not str(config.model).endswith((".yaml", ".yml")):
-            raise ModelError(f"--model must be an ultralytics model yaml such as yolov8n.yaml, got {config.model}")
-        try:
-            model = ultralytics.YOLO(config.model)
-        except Exception as exc:
-            raise ModelError(f"cannot build model {config.model}: {_one_line(exc)}") from exc
+        if config.init is not None:
+            start = _init_weights(Path(config.init))
+            try:
+                model = ultralytics.YOLO(str(start))
+            except Exception as exc:
+                raise ModelError(f"cannot load {start} to start from: {_one_line(exc)}") from exc
+            what = f"fine-tuning {start}"
+        else:
+            if not str(config.model).endswith((".yaml", ".yml")):
+                raise ModelError(f"--model must be an ultralytics model yaml such as yolov8n.yaml, got {config.model}")
+            try:
+                model = ultralytics.YOLO(config.model)
+            except Exception as exc:
+                raise ModelError(f"cannot build model {config.model}: {_one_line(exc)}") from exc
+            what = f"training {config.model} from scratch"
         if model.task != "detect":
-            raise ModelError(f"{config.model} is a '{model.task}' model; the hole detector needs a detection yaml")
-        emit(f"training {config.model} from scratch on {root} ({config.epochs} epochs, {config.imgsz} px)")
+            raise ModelError(f"{config.init or config.model} is a '{model.task}' model; the hole detector is 'detect'")
+        emit(f"{what} on {root} ({config.epochs} epochs, {config.imgsz} px)")
 
     out.mkdir(parents=True, exist_ok=True)
     model.add_callback("on_fit_epoch_end", _epoch_logger(out / "train.log", emit))
@@ -208,12 +221,13 @@ def train(config: TrainConfig, emit: Callable[[str], None] | None = None, verbos
     info = export_model_folder(
         best,
         out / MODEL_DIR,
-        arch=str(trainer.args.model if not config.resume else _arch_from_run(run_dir, config.model)),
+        arch=_arch_of(config, trainer, run_dir),
         imgsz=int(trainer.args.imgsz),
         names=class_names(desc),
         parameters=parameters,
         training={
             "data": portable_path(root, Path.cwd()),  # as the user named it, not this machine's absolute path
+            "init": None if config.init is None else portable_path(Path(config.init).resolve(), Path.cwd()),
             "epochs": int(trainer.args.epochs),
             "batch": int(trainer.args.batch),
             "seed": int(trainer.args.seed),
@@ -232,6 +246,26 @@ def train(config: TrainConfig, emit: Callable[[str], None] | None = None, verbos
     )
     emit(f"exported {info['weights']} (best of {trainer.args.epochs} epochs, {train_s:.0f} s)")
     return {"out": str(out), "run_dir": str(run_dir), **info, "train_seconds": train_s}
+
+
+def _init_weights(path: Path) -> Path:
+    """The weights file of a model folder (or the .pt itself) to fine-tune from."""
+    weights = path / WEIGHTS_FILE if path.is_dir() else path
+    if not weights.is_file() or weights.suffix != ".pt":
+        raise ModelError(f"--init {path}: no hole model there (expected a model folder with {WEIGHTS_FILE} or a .pt)")
+    return weights
+
+
+def _arch_of(config: TrainConfig, trainer: Any, run_dir: Path) -> str:
+    """The architecture's yaml name: the run's, or for a fine-tune the started-from model card's."""
+    if config.resume:
+        return _arch_from_run(run_dir, config.model)
+    if config.init is not None:
+        card = _init_weights(Path(config.init)).parent / MODEL_FILE
+        if card.is_file():
+            return str(json.loads(card.read_text(encoding="utf-8")).get("arch", config.model))
+        return config.model
+    return str(trainer.args.model)
 
 
 def _arch_from_run(run_dir: Path, default: str) -> str:
