@@ -161,32 +161,41 @@ def ship_grasp(arch: str, data: Path, runs: Path, models: Path) -> dict[str, Any
     return card
 
 
-def ship_holes(data: Path, runs: Path, models: Path) -> dict[str, Any]:
-    run = runs / "holes-yolov8n"
-    folder = models / "holes-yolov8n"
+HOLE_MODELS = {
+    "holes-yolov8n": ("holes_field", "holes_test_field"),
+    "holes-yolov8n-lab": ("holes_lab", "holes_test_lab"),
+}
+"""Shipped hole detectors: (training set, held-out set) under --data."""
+
+
+def ship_holes(data: Path, runs: Path, models: Path, name: str = "holes-yolov8n") -> dict[str, Any]:
+    train_dir, test_dir = HOLE_MODELS[name]
+    run = runs / name
+    folder = models / name
     folder.mkdir(parents=True, exist_ok=True)
     for f in ("weights.pt", "model.json"):
         shutil.copyfile(run / "model" / f, folder / f)
     model_json = json.loads((folder / "model.json").read_text())
-    test = data / "holes_test_field"
+    test = data / test_dir
     eval_cmd = [*GRASPFILL, "holes", "eval", "--data", str(test), "--weights", str(folder), "--split", "all", "--json"]
     metrics = run_json(eval_cmd)
-    train_sets = datasets_under(data / "holes_field")
+    train_sets = datasets_under(data / train_dir)
     test_sets = datasets_under(test)
     results = run / "ultralytics" / "results.csv"
     rows = list(csv.DictReader(results.open())) if results.is_file() else []
     tr = model_json.get("training", {})
     card = {
-        "name": "holes-yolov8n",
+        "name": name,
         "task": "blast-hole detection",
         "arch": model_json.get("arch"),
         "parameters": model_json.get("parameters"),
         "weights_bytes": (folder / "weights.pt").stat().st_size,
         "commands": [dataset_command("holes", s, p) for p, s in train_sets + test_sets]
         + [
-            f"graspfill holes train --data {tr.get('data')} --model {model_json.get('arch')} --epochs "
-            f"{tr.get('epochs')} --imgsz {model_json.get('imgsz')} --batch {tr.get('batch')} --seed {tr.get('seed')} "
-            f"--out {run}",
+            f"graspfill holes train --data {tr.get('data')} "
+            + (f"--init {tr['init']} " if tr.get("init") else f"--model {model_json.get('arch')} ")
+            + f"--epochs {tr.get('epochs')} --imgsz {model_json.get('imgsz')} --batch {tr.get('batch')} "
+            f"--seed {tr.get('seed')} --out {run}",
             as_cli(eval_cmd),
         ],
         "data": {
@@ -207,13 +216,14 @@ def main() -> None:
     parser.add_argument("--models", type=Path, default=ROOT / "models")
     parser.add_argument("--archs", nargs="*", default=["simam-grcnn", "grcnn", "cbam-grcnn"])
     parser.add_argument("--no-holes", action="store_true")
+    parser.add_argument("--holes", nargs="*", default=["holes-yolov8n"], choices=sorted(HOLE_MODELS))
     args = parser.parse_args()
     for arch in args.archs:
         card = ship_grasp(arch, args.data, args.runs, args.models)
         print(f"{card['name']}: {json.dumps(card['metrics'])}")
-    if not args.no_holes:
-        card = ship_holes(args.data, args.runs, args.models)
-        print(f"holes-yolov8n: map50={card['metrics'].get('map50')}")
+    for name in [] if args.no_holes else args.holes:
+        card = ship_holes(args.data, args.runs, args.models, name)
+        print(f"{name}: map50={card['metrics'].get('map50')}")
 
 
 if __name__ == "__main__":

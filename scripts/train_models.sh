@@ -7,6 +7,7 @@
 #   bash scripts/train_models.sh            # all of it (hours on 2 CPU cores: see docs/results.md)
 #   STEPS="data holes" bash scripts/train_models.sh
 #   STEPS="holes-compare" bash scripts/train_models.sh   # yolov8s and yolo11n for the Table 3 comparison
+#   STEPS="holes-lab" bash scripts/train_models.sh       # the lab bench's detector, fine-tuned from holes-yolov8n
 set -euo pipefail
 cd "$(dirname "$0")/.."
 G=.venv/bin/graspfill
@@ -55,6 +56,15 @@ if has holes-compare; then
     if [ -f "$out/ultralytics/weights/last.pt" ]; then resume=(--resume); else resume=(); fi
     [ -f "$out/model/weights.pt" ] || step $G holes train --data "$DATA/holes_field" --model "$model.yaml" --epochs 12 --imgsz 320 --batch 16 --seed 0 --workers 1 --out "$out" "${resume[@]}" --json
   done
+fi
+
+if has holes-lab; then
+  [ -d "$DATA/holes_lab" ]      || step $G data holes --scenario scenarios/lab.yaml --count 400 --seed 400 --out "$DATA/holes_lab" --json
+  [ -d "$DATA/holes_test_lab" ] || step $G data holes --scenario scenarios/lab.yaml --count 100 --seed 9400 --out "$DATA/holes_test_lab" --json
+  out="$RUNS/holes-yolov8n-lab"
+  if [ -f "$out/ultralytics/weights/last.pt" ]; then resume=(--resume); else resume=(); fi
+  [ -f "$out/model/weights.pt" ] || step $G holes train --data "$DATA/holes_lab" --init models/holes-yolov8n --epochs 5 --imgsz 480 --batch 16 --seed 0 --workers 1 --out "$out" "${resume[@]}" --json
+  step .venv/bin/python scripts/ship_models.py --data "$DATA" --runs "$RUNS" --archs --holes holes-yolov8n-lab
 fi
 
 if has ship; then

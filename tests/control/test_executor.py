@@ -19,7 +19,7 @@ from fakes import (
 )
 
 from graspfill.config import Box
-from graspfill.control.executor import ControllerConfig, CycleEvent, Hooks, TaskController
+from graspfill.control.executor import ControllerConfig, CycleEvent, Hooks, TaskController, shorter_than_any_kind
 from graspfill.control.safety import interpolate_poses
 from graspfill.errors import UnreachableError
 from graspfill.frames import make_transform, pose_to_transform, transform_to_pose
@@ -521,3 +521,12 @@ def test_the_empty_hand_keeps_the_base_within_half_a_turn_of_its_centre() -> Non
     assert controller._base_unwound(np.array([-1.11, 0, 0, 0, 0, 0]))[0] == pytest.approx(-1.11)
     off_centre, _, _ = build(make_world(1), base_centre=3.0)
     assert off_centre._base_unwound(np.array([-1.11, 0, 0, 0, 0, 0]))[0] == pytest.approx(-1.11 + 2 * np.pi)
+
+
+def test_a_grasp_across_a_cartridge_measures_too_short_for_any_kind() -> None:
+    field = ((0.032, 0.20),)
+    assert shorter_than_any_kind((0.008, 0.012), field)  # about a diameter end to end: across, not along
+    assert not shorter_than_any_kind((0.146, 0.05), field)
+    assert not shorter_than_any_kind((0.06, 0.05), field)  # 110 mm: a cartridge partly hidden still counts
+    assert not shorter_than_any_kind(None, field) and not shorter_than_any_kind((0.008, 0.012), ())
+    assert shorter_than_any_kind((0.01, 0.02), ((0.007, 0.08), (0.009, 0.08)))  # lab: 30 mm of an 80 mm kind

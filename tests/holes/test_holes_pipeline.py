@@ -9,6 +9,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+import yaml
 from holes_synth import INTRINSICS
 from typer.testing import CliRunner
 
@@ -86,6 +87,8 @@ def test_fine_tune_starts_from_a_trained_model(no_network: None, hole_dataset: P
     card = json.loads((Path(tuned["model_dir"]) / "model.json").read_text())
     assert card["arch"] == "yolov8n.yaml"  # the started-from model's, not its weights file's name
     assert card["training"]["init"].endswith("base/model")
+    args = yaml.safe_load((tmp_path / "tuned" / "ultralytics" / "args.yaml").read_text())
+    assert args["pretrained"] == base["weights"]  # else ultralytics trains the yaml's fresh weights
     with pytest.raises(ModelError, match="no hole model there"):
         train(TrainConfig(data=hole_dataset, epochs=1, imgsz=64, workers=0, out=tmp_path / "x", init=tmp_path))
 

@@ -359,6 +359,17 @@ class _ProtectiveStop(Exception):
         self.step = step
 
 
+def shorter_than_any_kind(
+    extent: tuple[float, float] | None, sizes: Sequence[tuple[float, float]], fraction: float = 0.5
+) -> bool:
+    """Whether an object measured from end to end (`extent`: back and forward of the grasp, metres) is shorter
+    than `fraction` of the shortest cartridge kind's length (`sizes`: (diameter, length)); False when either is
+    unknown."""
+    if extent is None or not sizes:
+        return False
+    return sum(extent) < fraction * min(length for _, length in sizes)
+
+
 class _Blocked(Exception):
     """A move ended short of its target."""
 
@@ -769,6 +780,10 @@ class TaskController:
                 )
                 for b in placed
             ]
+            # Both ends seen closer together than any kind is long: the grasp's axis runs across a cartridge (its
+            # extent measured is about a diameter; seen: a 20 mm "cartridge" at a field cartridge's end, picked
+            # three times on nothing, field seed 112) or over something else.
+            placed = [b for b in placed if not shorter_than_any_kind(b.extent, self.config.cartridge_sizes)]
             kept = suppress_duplicate_grasps(placed, axis_reach=max(s[1] for s in self._sizes()) / 2 + 0.02)
             self._last_grasps = kept
             return kept

@@ -198,7 +198,8 @@ def train(config: TrainConfig, emit: Callable[[str], None] | None = None, verbos
         "project": str(out),
         "name": RUN_DIR,
         "exist_ok": True,
-        "pretrained": False,
+        # ultralytics rebuilds the model from its yaml unless told which weights to start from.
+        "pretrained": False if config.init is None else str(_init_weights(Path(config.init))),
         "plots": config.plots,
         "verbose": verbose,
         "amp": False,
