@@ -26,6 +26,8 @@ cell:
   # at -0.05 m, 6 of 104 lab fills were refused by the box; with it here, the collision check refuses those
   # pushes instead (the arm would strike the cell): the box no longer hides the real reason.
   workspace: {min: [-0.55, -0.55, -0.10], max: [0.60, 0.55, 0.75]}
-# The networks for this bench (docs/results.md): of the three grasp networks GRCNN detects the Ø7-9 mm cartridges
-# best (rectangle metric 0.92 against SimAM-GRCNN's 0.18, Table 6).
-models: {grasp: explosive-grcnn}
+# The networks for this bench (docs/results.md): the field's hole detector finds 19 % of the lab's Ø12-14 mm
+# holes (recall at confidence 0.6 on 100 held-out lab images), holes-yolov8n-lab (fine-tuned from it on 400 lab
+# images, operating at 0.4) 93 % at precision 0.98; of the three grasp networks GRCNN detects the Ø7-9 mm
+# cartridges best (rectangle metric 0.92 against SimAM-GRCNN's 0.18, Table 6).
+models: {grasp: explosive-grcnn, holes: holes-yolov8n-lab}

@@ -162,20 +162,25 @@ def ship_grasp(arch: str, data: Path, runs: Path, models: Path) -> dict[str, Any
 
 
 HOLE_MODELS = {
-    "holes-yolov8n": ("holes_field", "holes_test_field"),
-    "holes-yolov8n-lab": ("holes_lab", "holes_test_lab"),
+    "holes-yolov8n": ("holes_field", "holes_test_field", None),
+    "holes-yolov8n-lab": ("holes_lab", "holes_test_lab", 0.4),
 }
-"""Shipped hole detectors: (training set, held-out set) under --data."""
+"""Shipped hole detectors: (training set, held-out set) under --data, and the operating confidence where it is not
+the paper's 0.6. The lab detector's, chosen on its training set's val split (80 images): recall 0.92 and precision
+0.995 at 0.4, 0.86 and 1.0 at 0.5, against the paper's 0.6 where it finds 72 % of the held-out set's holes."""
 
 
 def ship_holes(data: Path, runs: Path, models: Path, name: str = "holes-yolov8n") -> dict[str, Any]:
-    train_dir, test_dir = HOLE_MODELS[name]
+    train_dir, test_dir, conf = HOLE_MODELS[name]
     run = runs / name
     folder = models / name
     folder.mkdir(parents=True, exist_ok=True)
     for f in ("weights.pt", "model.json"):
         shutil.copyfile(run / "model" / f, folder / f)
     model_json = json.loads((folder / "model.json").read_text())
+    if conf is not None:
+        model_json["thresholds"]["conf"] = conf
+        (folder / "model.json").write_text(json.dumps(model_json, indent=2) + "\n")
     test = data / test_dir
     eval_cmd = [*GRASPFILL, "holes", "eval", "--data", str(test), "--weights", str(folder), "--split", "all", "--json"]
     metrics = run_json(eval_cmd)
