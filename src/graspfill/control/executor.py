@@ -416,7 +416,6 @@ class TaskController:
         self.P2 = platform_view_pose(cell, self.T_tool_camera)
         self._compute = 0.0
         self._last_clearance: Matrix4 | None = None
-        self._q_lifted: NDArray[np.float64] | None = None  # the arm configuration this cycle's lift ended in
         self._obstacles: list[tuple[float, float, Matrix4]] = []
         """The other cartridges seen on the platform (for the arm's collision check at the pick)."""
         self._obstacles_vs_fingers = False
@@ -974,7 +973,6 @@ class TaskController:
         cfg = self.config
         failures: list[str] = []
         for attempt in range(cfg.max_grasp_attempts):
-            self._q_lifted = None
             outcome.grasp_retries = attempt
             choice, why = self._find_pick(holes, unavailable)
             if choice is None:
@@ -990,7 +988,6 @@ class TaskController:
             problem = self._check_width(width, match.grasp.opening)
             if problem is None:
                 self._execute(pick[close_at + 1 :])
-                self._q_lifted = self._joints()
                 after = self.gripper.state().width
                 if abs(after - (width or 0.0)) > cfg.slip_tolerance or after < cfg.min_grasp_width:
                     before_mm = (width or 0.0) * 1000
@@ -1196,34 +1193,16 @@ class TaskController:
         # The pick's moves as planned, not as they were checked from P2: an arm configuration chosen then for a
         # joint move is no good from here (seen: a joint move from P3 to it swung the wrist into the face).
         by_name = {s.name: replace(s, joint_move=False, joint_target=None) for s in pick}
-        # Set down, the cartridge meets the platform: the last move may bring it there (checked with the cartridge
-        # clear of the cell, every put-back after a lift was refused at it and the run stopped with it in the hand).
+        # Set down, the cartridge meets the platform: the last move may bring it there. (Still refused on the way
+        # down from P3 after a refused fill in field seeds 114 and 122, the run stopping with it in the hand: open.)
         by_name["pick"] = replace(by_name["pick"], held_may_touch=True)
         current = self.robot.tool_pose()
         low = by_name["pick"].target
         if float(np.linalg.norm(current[:3, 3] - low[:3, 3])) > 0.01:
-            try:
-                self._go([by_name["above_pick"], by_name["near_pick"], by_name["pick"]])
-            except SafetyViolation:
-                # From where a refused fill left the arm the straight way back may not be followable on one branch
-                # (seen from P3: field seed 114): a joint move to the configuration the lift ended in, and straight
-                # down the way the lift came up.
-                self._back_to_lift(by_name["lift"])
-                self._go([by_name["pick"]])
+            self._go([by_name["above_pick"], by_name["near_pick"], by_name["pick"]])
         self._execute([Step(name="open_to_put_back", action="open", width=by_name["open_for_pick"].width)])
         self._holding, self._held = False, None
         self._go([by_name["lift"]])
-
-    def _back_to_lift(self, lift: Step) -> None:
-        """A checked joint move to the arm configuration this cycle's lift ended in; SafetyViolation if none."""
-        q_lift, q0 = self._q_lifted, self._joints()
-        if q_lift is None or q0 is None:
-            raise SafetyViolation(f"step '{lift.name}': no arm configuration of the lift to go back to")
-        if not self._joint_move_ok(lift, q0, q_lift, self._held):
-            raise SafetyViolation(f"step '{lift.name}': the joint move back to the lift's configuration is refused")
-        self.robot.move_joints(q_lift, *self._joint_rates())
-        if self.robot.is_protective_stopped():
-            raise _ProtectiveStop(lift.name, self._stop_reason())
 
     def _hook(self, hook: Hook | None, outcome: CartridgeOutcome, match: Match, width: float | None) -> dict[str, Any]:
         if hook is None:
