@@ -8,6 +8,7 @@ from fakes import (
     CELL,
     FACE_X,
     GEOMETRY,
+    INTRINSICS,
     T_TOOL_CAMERA,
     FakeCamera,
     FakeGraspDetector,
@@ -19,11 +20,18 @@ from fakes import (
 )
 
 from graspfill.config import Box
-from graspfill.control.executor import ControllerConfig, CycleEvent, Hooks, TaskController, shorter_than_any_kind
+from graspfill.control.executor import (
+    ControllerConfig,
+    CycleEvent,
+    Hooks,
+    TaskController,
+    on_the_fingers,
+    shorter_than_any_kind,
+)
 from graspfill.control.safety import interpolate_poses
 from graspfill.errors import UnreachableError
 from graspfill.frames import make_transform, pose_to_transform, transform_to_pose
-from graspfill.interfaces import Camera, Gripper, Robot
+from graspfill.interfaces import Camera, Gripper, RGBDFrame, Robot
 
 
 def build(world, robot=None, fail_closes=0, hooks=None, cell=CELL, **config):
@@ -530,3 +538,11 @@ def test_a_grasp_across_a_cartridge_measures_too_short_for_any_kind() -> None:
     assert not shorter_than_any_kind((0.06, 0.05), field)  # 110 mm: a cartridge partly hidden still counts
     assert not shorter_than_any_kind(None, field) and not shorter_than_any_kind((0.008, 0.012), ())
     assert shorter_than_any_kind((0.01, 0.02), ((0.007, 0.08), (0.009, 0.08)))  # lab: 30 mm of an 80 mm kind
+
+
+def test_a_hole_box_on_the_hand_s_own_fingers_is_not_a_hole() -> None:
+    # The fake camera looks past the fingers (image column 79.5); opened to 32 mm, one fingertip projects to
+    # about (79.5, 75) px. The lab detector took the fingers at the bottom of the face view for holes.
+    frame = RGBDFrame(np.zeros((120, 160, 3), np.uint8), np.full((120, 160), 0.3, np.float32), INTRINSICS, np.eye(4))
+    assert on_the_fingers((72.0, 68.0, 88.0, 84.0), frame, T_TOOL_CAMERA, GEOMETRY, 0.032)
+    assert not on_the_fingers((5.0, 5.0, 25.0, 25.0), frame, T_TOOL_CAMERA, GEOMETRY, 0.032)
