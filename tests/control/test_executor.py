@@ -25,7 +25,8 @@ from graspfill.control.executor import (
     CycleEvent,
     Hooks,
     TaskController,
-    on_the_fingers,
+    covers_any,
+    finger_pixels,
     shorter_than_any_kind,
 )
 from graspfill.control.safety import interpolate_poses
@@ -544,5 +545,6 @@ def test_a_hole_box_on_the_hand_s_own_fingers_is_not_a_hole() -> None:
     # The fake camera looks past the fingers (image column 79.5); opened to 32 mm, one fingertip projects to
     # about (79.5, 75) px. The lab detector took the fingers at the bottom of the face view for holes.
     frame = RGBDFrame(np.zeros((120, 160, 3), np.uint8), np.full((120, 160), 0.3, np.float32), INTRINSICS, np.eye(4))
-    assert on_the_fingers((72.0, 68.0, 88.0, 84.0), frame, T_TOOL_CAMERA, GEOMETRY, 0.032)
-    assert not on_the_fingers((5.0, 5.0, 25.0, 25.0), frame, T_TOOL_CAMERA, GEOMETRY, 0.032)
+    fingers = finger_pixels(frame, T_TOOL_CAMERA, GEOMETRY, 0.032)
+    assert covers_any((72.0, 68.0, 88.0, 84.0), fingers)
+    assert not covers_any((5.0, 5.0, 25.0, 25.0), fingers)

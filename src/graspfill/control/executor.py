@@ -73,7 +73,7 @@ from graspfill.control.safety import (
     route,
 )
 from graspfill.errors import GraspfillError, InputError, LocalizationError, SafetyViolation, UnreachableError
-from graspfill.frames import Matrix4, invert, make_transform, rotation_angle_between
+from graspfill.frames import Matrix4, invert, make_transform, rotation_angle_between, transform_points
 from graspfill.interfaces import (
     Camera,
     GraspDetector,
@@ -359,28 +359,24 @@ class _ProtectiveStop(Exception):
         self.step = step
 
 
-def on_the_fingers(
-    box: tuple[float, float, float, float],
-    frame: RGBDFrame,
-    T_tool_camera: Matrix4,
-    geometry: GripperGeometry,
-    width: float,
-    margin_px: float = 10.0,
-) -> bool:
-    """Whether an image box (x1, y1, x2, y2) covers the hand's own fingers as the wrist camera sees them, opened
-    to `width` (points along each finger from 4 cm above the TCP to its tip, projected)."""
+def finger_pixels(
+    frame: RGBDFrame, T_tool_camera: Matrix4, geometry: GripperGeometry, width: float
+) -> NDArray[np.float64]:
+    """Where the wrist camera sees the hand's own fingers opened to `width`: pixels (N, 2) of points along each
+    finger from 4 cm above the TCP to its tip (those in front of the camera)."""
     T_camera_tcp = invert(np.asarray(T_tool_camera, dtype=float)) @ np.asarray(geometry.T_tool_tcp, dtype=float)
     side = width / 2.0 + geometry.finger_thickness / 2.0
     along = np.linspace(-0.04, geometry.fingertip_below_tcp, 9)
-    pts = np.array([[x, 0.0, z, 1.0] for x in (-side, side) for z in along])
-    cam = (T_camera_tcp @ pts.T).T[:, :3]
+    cam = transform_points(T_camera_tcp, np.array([[x, 0.0, z] for x in (-side, side) for z in along]))
     cam = cam[cam[:, 2] > 1e-3]
-    if len(cam) == 0:
-        return False
-    uv = frame.intrinsics.project(cam).reshape(-1, 2)
+    return frame.intrinsics.project(cam).reshape(-1, 2)
+
+
+def covers_any(box: tuple[float, float, float, float], pixels: NDArray[np.float64], margin_px: float = 10.0) -> bool:
+    """Whether an image box (x1, y1, x2, y2), `margin_px` larger all round, holds any of `pixels` (N, 2)."""
     x1, y1, x2, y2 = box
-    inside = (uv[:, 0] >= x1 - margin_px) & (uv[:, 0] <= x2 + margin_px)
-    inside &= (uv[:, 1] >= y1 - margin_px) & (uv[:, 1] <= y2 + margin_px)
+    inside = (pixels[:, 0] >= x1 - margin_px) & (pixels[:, 0] <= x2 + margin_px)
+    inside &= (pixels[:, 1] >= y1 - margin_px) & (pixels[:, 1] <= y2 + margin_px)
     return bool(inside.any())
 
 
@@ -762,10 +758,8 @@ class TaskController:
                 self.hooks.on_detections("holes", frame, list(detections))
             # The wrist camera sees the hand's own fingers at the bottom of the face view, and the lab's detector
             # takes them for holes (two of eight "holes" in lab cells, session 9; their depth is the face's).
-            width = self.gripper.state().width
-            detections = [
-                d for d in detections if not on_the_fingers(d.box, frame, self.T_tool_camera, self.geometry, width)
-            ]
+            fingers = finger_pixels(frame, self.T_tool_camera, self.geometry, self.gripper.state().width)
+            detections = [d for d in detections if not covers_any(d.box, fingers)]
             holes = []
             for det in detections:
                 try:

@@ -152,6 +152,7 @@ def train(config: TrainConfig, emit: Callable[[str], None] | None = None, verbos
     run_dir = out / RUN_DIR
     last = run_dir / "weights" / "last.pt"
     root, desc = resolve_dataset(config.data)
+    start = _init_weights(Path(config.init)) if config.init is not None and not config.resume else None
     data_yaml = write_data_yaml(desc, out / "data.yaml")
     if config.resume:
         if not last.is_file():
@@ -164,8 +165,7 @@ def train(config: TrainConfig, emit: Callable[[str], None] | None = None, verbos
     else:
         if last.exists():
             raise ModelError(f"{run_dir} already holds a run: pass --resume to continue it or choose another --out")
-        if config.init is not None:
-            start = _init_weights(Path(config.init))
+        if start is not None:
             try:
                 model = ultralytics.YOLO(str(start))
             except Exception as exc:
@@ -199,7 +199,7 @@ def train(config: TrainConfig, emit: Callable[[str], None] | None = None, verbos
         "name": RUN_DIR,
         "exist_ok": True,
         # ultralytics rebuilds the model from its yaml unless told which weights to start from.
-        "pretrained": False if config.init is None else str(_init_weights(Path(config.init))),
+        "pretrained": False if start is None else str(start),
         "plots": config.plots,
         "verbose": verbose,
         "amp": False,
@@ -222,7 +222,7 @@ def train(config: TrainConfig, emit: Callable[[str], None] | None = None, verbos
     info = export_model_folder(
         best,
         out / MODEL_DIR,
-        arch=_arch_of(config, trainer, run_dir),
+        arch=_arch_of(config, start, trainer, run_dir),
         imgsz=int(trainer.args.imgsz),
         names=class_names(desc),
         parameters=parameters,
@@ -257,12 +257,12 @@ def _init_weights(path: Path) -> Path:
     return weights
 
 
-def _arch_of(config: TrainConfig, trainer: Any, run_dir: Path) -> str:
+def _arch_of(config: TrainConfig, start: Path | None, trainer: Any, run_dir: Path) -> str:
     """The architecture's yaml name: the run's, or for a fine-tune the started-from model card's."""
     if config.resume:
         return _arch_from_run(run_dir, config.model)
-    if config.init is not None:
-        card = _init_weights(Path(config.init)).parent / MODEL_FILE
+    if start is not None:
+        card = start.parent / MODEL_FILE
         if card.is_file():
             return str(json.loads(card.read_text(encoding="utf-8")).get("arch", config.model))
         return config.model
