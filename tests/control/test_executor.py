@@ -20,6 +20,7 @@ from fakes import (
 )
 
 from graspfill.config import Box
+from graspfill.control.chain import BaseGrasp, BaseHole
 from graspfill.control.executor import (
     ControllerConfig,
     CycleEvent,
@@ -548,3 +549,30 @@ def test_a_hole_box_on_the_hand_s_own_fingers_is_not_a_hole() -> None:
     fingers = finger_pixels(frame, T_TOOL_CAMERA, GEOMETRY, 0.032)
     assert covers_any((72.0, 68.0, 88.0, 84.0), fingers)
     assert not covers_any((5.0, 5.0, 25.0, 25.0), fingers)
+
+
+def test_one_end_seen_from_p2_is_picked_when_no_closer_look_finds_the_cartridge() -> None:
+    # Lab cells' last cartridges: P2 saw one end of it, the look straight over it and every other view found no
+    # grasp at all; the pick goes ahead from P2's frame with the kind's length rather than giving up.
+    controller, _, _ = build(make_world(1))
+    hole = BaseHole(point=np.array([0.42, 0.0, 0.20]), axis=np.array([1.0, 0.0, 0.0]), diameter=0.045)
+    grasp = BaseGrasp(np.array([0.1, -0.3, 0.032]), 0.0, 0.032, 0.9, 0.3)
+    p2_frame = object()
+    seen: list[object] = []
+
+    def detect(view=None):
+        seen.append(view)
+        controller._platform_frame = p2_frame if len(seen) == 1 else None
+        return [grasp] if len(seen) == 1 else []
+
+    def choose(matches):
+        assert controller._platform_frame is p2_frame  # planned on what P2 saw
+        return ("picked", matches[0].grasp.extent) if matches[0].grasp.extent is not None else "no end"
+
+    controller.detect_grasps = detect
+    controller._view_over = lambda point, along=None: controller.P2
+    controller._one_end_extent = lambda g: (0.02, 0.10) if controller._platform_frame is p2_frame else None
+    controller._choose_pick = choose
+    choice, reason = controller._find_pick([hole], set())
+    assert choice == ("picked", (0.02, 0.10)) and reason == ""
+    assert len(seen) == 6  # P2, the look over it (which found nothing), the four quarters

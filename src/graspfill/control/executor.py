@@ -1058,6 +1058,10 @@ class TaskController:
         reasons: list[str] = []
         views = self.platform_views()
         closer_looks = 0
+        # The first view's matches with one end seen at most, and what it saw: the fallback when no closer look
+        # or other view finds better (seen in the lab: the look straight over a cell's last cartridge found no
+        # grasp on it at all, 15 of 94 attempts with nothing picked).
+        one_end_only: tuple[list[Match], RGBDFrame | None, list[BaseGrasp]] | None = None
         k = -1
         while k + 1 < len(views):
             k += 1
@@ -1084,6 +1088,8 @@ class TaskController:
                     # Not both ends of any of them in view: look again from straight over the best one's middle
                     # as far as one end seen tells it (else over the grasp), next.
                     closer_looks += 1
+                    if one_end_only is None:
+                        one_end_only = (matches, self._platform_frame, self._last_grasps)
                     best = matches[0].grasp
                     views.insert(k + 1, self._view_over(self._middle_guess(best), best.axis_direction))
                     reasons.append("not both ends of a fitting cartridge in view")
@@ -1091,7 +1097,7 @@ class TaskController:
                 # Looked closer and still not: one end seen and the kind's length will do (a walk that ran on
                 # into a neighbour misplaces the middle, which a put-back costs; cluttered late in a run, most
                 # cartridges lie so).
-                matches = [replace(m, grasp=replace(m.grasp, extent=self._one_end_extent(m.grasp))) for m in matches]
+                matches = self._with_one_end(matches)
             choice = self._choose_pick(matches)
             if choice is None:
                 reasons.append("no detected cartridge leaves room for the fingers beside it")
@@ -1099,12 +1105,22 @@ class TaskController:
                 reasons.append(f"pick refused before moving: {choice}")
             else:
                 return choice, ""
+        if one_end_only is not None:
+            matches, self._platform_frame, self._last_grasps = one_end_only
+            choice = self._choose_pick(self._with_one_end(matches))
+            if isinstance(choice, tuple):
+                return choice, ""
+            reasons.append(f"one end seen: {choice or 'no room for the fingers'}")
         if not reasons:
             return None, "no platform view"
         if len(reasons) == 1:
             return None, reasons[0]
         distinct = list(dict.fromkeys(reasons[1:]))
         return None, f"{reasons[0]} (in {len(reasons) - 1} other views: {'; '.join(distinct)})"
+
+    def _with_one_end(self, matches: Sequence[Match]) -> list[Match]:
+        """The matches with their extents measured from the last platform frame, one end seen being enough."""
+        return [replace(m, grasp=replace(m.grasp, extent=self._one_end_extent(m.grasp))) for m in matches]
 
     def _one_end_extent(self, grasp: BaseGrasp) -> tuple[float, float] | None:
         """The grasp's extent along the cartridge in the last platform frame, one end seen being enough."""
@@ -1878,9 +1894,11 @@ class TaskController:
             kw.update(held_cylinder=held_cylinder(held, self.config.held_margin), held_vs_cell=held_vs_cell)
         if self._obstacles:
             kw["obstacles"] = self._obstacles
-            # Holding one, the fingers have no business with the other cartridges either (seen: a fingertip
-            # swept into a neighbour on the platform at 212 N on the way to P3, field seed 118).
-            if self._obstacles_vs_fingers or held is not None:
+            # Carrying one, the fingers have no business with the other cartridges either (seen: a fingertip
+            # swept into a neighbour on the platform at 212 N on the way to P3, field seed 118). Setting it
+            # down where it was picked they go, closed on it, where they went open to pick it (seen: put-backs
+            # refused at the pick over a neighbour, field seeds 114, 122).
+            if self._obstacles_vs_fingers or (held is not None and held_vs_cell):
                 kw["obstacles_vs_fingers"] = True
         kw["upper_arm_keep_out"] = self._platform_slab()
         if held is not None and held_vs_cell:
