@@ -152,8 +152,12 @@ class CycleParams:
     (they open fully on the turn to the rear end)."""
     release_speed: float = 0.02
     """Finger speed when letting go of a cartridge in the hole, m/s (slowly: a fast finger kicks it)."""
-    platform_clearance: float = 0.001
-    """Fingertips stay this far above the platform."""
+    platform_clearance: float = 0.0003
+    """Fingertips stay this far above the platform (whose height is the cell's, not measured). A thin cartridge's
+    equator is only its radius up, and the pads end 1 mm short of the fingertips: at 1 mm the pads closed on a
+    7 mm cartridge 1.5 mm above their lower edge and it slid out of them on the way to the hole (lab seeds 110,
+    112, 114; at 0.3 mm, 2.2 mm up, it held in all three). A UR3 repeats to 0.03 mm. The field's 32 mm
+    cartridges are gripped at their axis, far above this."""
     face_clearance: float = 0.003
     """Insertion and the slide-in stop with the hand (or the fingertips) this far in front of the face surface."""
     back_off: float = 0.12
