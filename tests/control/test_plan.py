@@ -239,6 +239,15 @@ def test_the_pick_moves_to_the_cartridge_middle_and_back_from_it() -> None:
     np.testing.assert_allclose(moved, -shift * front, atol=1e-12)  # towards the rear end
     # ... never so far that the pads would slip off the end.
     assert grasp_shift(0.05, GEOMETRY, PARAMS) == pytest.approx(0.025 - 0.01 - PARAMS.end_margin)
+    # Measured shorter than its kind (an end hidden): the pads stay on the stretch surely seen, which a pick
+    # as far back as the kind's length allows would leave (0.08 of a 0.12 m kind: 4 cm each way of the middle).
+    short = BaseGrasp(g.position, g.yaw, g.opening, g.quality, g.depth, extent=(0.0, 0.08))
+    long_back = CycleParams(grasp_shift=0.045)
+    steps, in_hand = plan_pick(short, 0.12, GEOMETRY, long_back)
+    middle = g.position + np.array([0.0, 0.04, 0.0])
+    along = float((tcp_from_tool(steps[3].target, GEOMETRY)[:3, 3] - middle) @ np.array([0.0, 1.0, 0.0]))
+    assert abs(along) == pytest.approx(0.04 - 0.01 - PARAMS.end_margin)  # pads end end_margin short of it
+    assert in_hand.rear_length == pytest.approx(0.06 - abs(along))
 
 
 def test_a_cartridge_held_at_its_end_cannot_be_inserted() -> None:

@@ -615,6 +615,12 @@ def plan_pick(
         back, forward = grasp.extent
         T_pick[:3, 3] += grasp.axis_direction * (forward - back) / 2.0
     shift = grasp_shift(length, geometry, params)
+    if grasp.extent is not None:
+        # Only the stretch measured is surely cartridge: seen shorter than its kind (an end hidden or the walk
+        # stopped short), the middle is a guess, and the pads go no further back than that stretch allows (seen:
+        # 60 of 80 mm measured, the pads planned 7 mm from the rear end closed 2 mm past it, lab seed 100).
+        seen = float(sum(grasp.extent))
+        shift = min(shift, max(0.0, seen / 2.0 - geometry.pad_half_length - params.end_margin))
     front = geometry.short_side * T_pick[:3, 1]  # the end that goes in first: where the hand is shortest
     T_pick[:3, 3] -= shift * np.array([front[0], front[1], 0.0]) / max(np.linalg.norm(front[:2]), 1e-9)
     # The pitch of the place the cartridge kind is planned to be held at: a pick slid nearer the middle (a
