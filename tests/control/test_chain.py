@@ -117,6 +117,37 @@ def test_extent_along_the_axis_finds_the_cartridge_ends_in_the_depth_image() -> 
     assert extent_along_axis(g, RGBDFrame(frame.rgb, long_depth, K_small, T_BASE_TOOL_DOWN), T_TOOL_CAMERA) is None
 
 
+def test_pixels_without_depth_are_no_end_of_the_cartridge() -> None:
+    K_small = Intrinsics.from_fovy(np.deg2rad(42.5), 320, 240)
+    T_camera_base = invert(T_BASE_TOOL_DOWN @ T_TOOL_CAMERA)
+    centre = T_camera_base @ np.array([0.1, -0.3 + 0.02, 0.016, 1.0])  # from y = -0.04 to 0.08 as above
+    axis = T_camera_base[:3, :3] @ np.array([0.0, 1.0, 0.0])
+    depth = raycast_cylinders(K_small, [(centre[:3], axis, 0.016, 0.06)], (T_camera_base[:3, 3], T_camera_base[:3, 2]))
+    u, v = K_small.project((T_camera_base @ np.array([0.1, -0.3, 0.032, 1.0]))[:3])
+    g = grasp_to_base(ImageGrasp(u, v, 0.0, 20.0, 0.9), depth, K_small, T_BASE_TOOL_DOWN, T_TOOL_CAMERA)
+
+    def blind(y0: float, y1: float) -> np.ndarray:
+        out = depth.copy()
+        for y in np.arange(y0, y1, 0.001):
+            pu, pv = np.rint(K_small.project((T_camera_base @ np.array([0.1, -0.3 + y, 0.032, 1.0]))[:3])).astype(int)
+            out[pv - 1 : pv + 2, pu - 1 : pu + 2] = 0.0
+        return out
+
+    def extent(d: np.ndarray, **kw):
+        return extent_along_axis(g, RGBDFrame(np.zeros((240, 320, 3), np.uint8), d, K_small, T_BASE_TOOL_DOWN),
+                                 T_TOOL_CAMERA, **kw)  # fmt: skip
+
+    # A shadow 2 cm long over the cartridge ahead of the grasp: that side is unknown, not ended there (it was
+    # taken for the end: 66 mm of a 200 mm cartridge, field seed 101); with the length known the end behind
+    # places it.
+    assert extent(blind(0.03, 0.05)) is None
+    back, forward = extent(blind(0.03, 0.05), length=0.12)
+    assert back == pytest.approx(0.04, abs=0.004) and forward == pytest.approx(0.08, abs=0.004)
+    # A few lost pixels on the way (about 5 mm) are passed over.
+    back, forward = extent(blind(0.03, 0.032))
+    assert back == pytest.approx(0.04, abs=0.004) and forward == pytest.approx(0.08, abs=0.004)
+
+
 def test_extent_with_a_known_length_needs_one_end_in_view() -> None:
     K_small = Intrinsics.from_fovy(np.deg2rad(42.5), 320, 240)
     T_camera_base = invert(T_BASE_TOOL_DOWN @ T_TOOL_CAMERA)

@@ -148,6 +148,7 @@ def extent_along_axis(
     length: float | None = None,
     length_tolerance: float = 0.03,
     one_end_enough: bool = True,
+    max_gap: float = 0.008,
 ) -> tuple[float, float] | None:
     """Where the object under a grasp ends, each way along its axis (the direction across the jaws).
 
@@ -155,7 +156,10 @@ def extent_along_axis(
     depth image; the object goes on while the measured depth matches the ridge's expected depth within
     `tolerance` (default: a third of the opening, at least 4 mm). Two misses in a row end it. Where the line
     leaves the image, or passes under something nearer the camera than the ridge (nothing lying on the platform
-    is higher than a cartridge's top: it is the robot's own fingers), that side is unknown.
+    is higher than a cartridge's top: it is the robot's own fingers), that side is unknown. Pixels without depth
+    tell neither way: passed over where few (a stereo camera loses some at every edge), and a run of them longer
+    than `max_gap` makes the side unknown (seen: a shadow over a field cartridge's middle, taken for its end, the
+    cartridge then 66 mm "long" and never picked, field seed 101).
 
     With the object's `length` known (the controller knows the cartridge kinds it loads), one end seen is enough:
     the other is `length` away. Ends that disagree with `length` by more than `length_tolerance` (the walk ran on
@@ -179,13 +183,7 @@ def extent_along_axis(
         measured[inside] = frame.depth[uv[inside, 1], uv[inside, 0]]
         on = (measured > 0) & (np.abs(measured - cam[:, 2]) < tol)
         hidden = ~inside | ((measured > 0) & (measured < cam[:, 2] - tol))
-        off = ~on & ~hidden
-        misses = np.flatnonzero(off[:-1] & off[1:])
-        first_hidden = np.flatnonzero(hidden)
-        if misses.size == 0 or (first_hidden.size and first_hidden[0] < misses[0]):
-            ends.append(None)
-        else:
-            ends.append(float(ts[misses[0]] - step))
+        ends.append(_walk_end(ts, on, hidden, measured > 0, max_gap))
     back, forward = ends
     if back is not None and forward is not None:
         if length is not None and abs(back + forward - length) > length_tolerance:
@@ -199,6 +197,30 @@ def extent_along_axis(
         return None
     other = max(0.0, length - seen)
     return (seen, other) if back is not None else (other, seen)
+
+
+def _walk_end(
+    ts: NDArray[np.float64], on: NDArray[np.bool_], hidden: NDArray[np.bool_], valid: NDArray[np.bool_], max_gap: float
+) -> float | None:
+    """Where a walk along the ridge ends (the last sample on it before two valid misses in a row), or None where
+    it is hidden or blind for longer than `max_gap` first, or runs on to the end of the samples."""
+    last_on, misses, blind_from = 0.0, 0, None
+    for t, is_on, is_hidden, is_valid in zip(ts, on, hidden, valid, strict=True):
+        if is_hidden:
+            return None
+        if not is_valid:
+            blind_from = t if blind_from is None else blind_from
+            if t - blind_from >= max_gap:
+                return None
+            continue
+        blind_from = None
+        if is_on:
+            last_on, misses = float(t), 0
+            continue
+        misses += 1
+        if misses == 2:
+            return last_on
+    return None
 
 
 def window_points(

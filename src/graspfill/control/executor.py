@@ -190,6 +190,9 @@ class ControllerConfig:
     approach_fallbacks: tuple[float, ...] = (0.12, 0.07)
     """Lower approach (and lift) heights above a pick, metres, tried in turn where the paper's 0.2 m
     (`CycleParams.approach_height`) is out of reach or refused."""
+    blinded_view_shift: float = 0.05
+    """A platform view whose frame has no valid depth (near the base the arm's own upper link fills it) is tried
+    once more this far further out from the base axis, metres."""
     closer_looks: int = 2
     """Where not both ends of any fitting cartridge are in a platform view, look again from straight over the best
     one (at most this many times a cycle); then one end seen will do (with the kind's length)."""
@@ -1062,6 +1065,7 @@ class TaskController:
         # or other view finds better (seen in the lab: the look straight over a cell's last cartridge found no
         # grasp on it at all, 15 of 94 attempts with nothing picked).
         one_end_only: tuple[list[Match], RGBDFrame | None, list[BaseGrasp]] | None = None
+        moved_out: list[Matrix4] = []  # views tried again further from the base after a blinded frame
         k = -1
         while k + 1 < len(views):
             k += 1
@@ -1073,6 +1077,11 @@ class TaskController:
                 continue
             except InputError as exc:  # a blinded frame (no valid depth): look from the next view
                 reasons.append(f"no usable frame at view {k}: {exc}")
+                if not any(view is v for v in moved_out):
+                    # Near the base the arm's own upper link fills the view; the quarter is looked at from a
+                    # little further out instead (field seed 101: the last cartridge lay in it, never seen).
+                    moved_out.append(self._moved_out(view, self.config.blinded_view_shift))
+                    views.insert(k + 1, moved_out[-1])
                 continue
             if not grasps:
                 reasons.append("no grasp detected on the platform")
@@ -1137,6 +1146,14 @@ class TaskController:
             return np.asarray(grasp.position, dtype=float)
         back, forward = one_end
         return np.asarray(grasp.position, dtype=float) + np.asarray(grasp.axis_direction) * (forward - back) / 2.0
+
+    @staticmethod
+    def _moved_out(view: Matrix4, distance: float) -> Matrix4:
+        """The view moved level by `distance` away from the base axis."""
+        V = np.array(view, dtype=float)
+        out = np.array([V[0, 3], V[1, 3], 0.0])
+        V[:3, 3] += distance * out / max(float(np.linalg.norm(out)), 1e-9)
+        return V
 
     def _view_over(self, point: NDArray[np.float64], along: NDArray[np.float64] | None = None) -> Matrix4:
         """P2 moved level so that the wrist camera's optical axis meets the platform at `point`. Where the arm
