@@ -1428,6 +1428,12 @@ class TaskController:
                         except (SafetyViolation, InfeasiblePlan):
                             alternative = self._other_hole(in_hand, T_lift, others, match.hole.point)
                 if alternative is None:
+                    moved = self._from_another_p3(in_hand, T_lift, [(match.hole_index, hole), *others])
+                    if moved is not None:
+                        move, alternative = moved
+                        self._execute(move)
+                        self._p3 = move[-1].target
+                if alternative is None:
                     outcome.reason = f"fill refused before moving: {exc}"
                     self._put_back(pick)
                     return
@@ -1582,19 +1588,63 @@ class TaskController:
                 continue
         return None
 
+    def _from_another_p3(
+        self, in_hand: InHand, T_lift: Matrix4, holes: Sequence[tuple[int, BaseHole]]
+    ) -> tuple[list[Step], tuple[int, BaseHole, list[Step]]] | None:
+        """Where no fill can be planned from this P3: the checked move to the other P3 (`clearance_on_arc`
+        toggled: round the base at the middle azimuth instead of over the chord's midpoint, or back) and the
+        first of the holes the held cartridge fits, in turn, with a fill planned from there; None when none is.
+        (Seen: P3 chosen over the chord for its insertion, the push from the hole refused for every roll, field
+        seed 107, three cartridges put back.)"""
+        here, q_here = self.robot.tool_pose(), self._joints()
+        params = replace(self.params, clearance_on_arc=not self.params.clearance_on_arc)
+        hint = [self._roll_hint] if self._roll_hint is not None else []
+        rolls = [*hint, *(r for r in self.params.rolls_deg if r not in hint)] or [0.0]
+        for index, hole in holes:
+            if not fits(in_hand.diameter, hole, self.params):
+                continue
+            for roll_deg in rolls:  # the first roll whose P3 the arm can go to with the cartridge
+                _, planned = self._timed(
+                    lambda h=hole, r=float(np.deg2rad(roll_deg)): transfer_and_fill_steps(
+                        h, in_hand, T_lift, self.geometry, params, self.cell.limits, insert_roll=r
+                    )
+                )
+                if float(np.linalg.norm(planned[0].target[:3, 3] - here[:3, 3])) < 0.02:
+                    break  # the same P3 as this one
+                try:
+                    move = self._checked([planned[0]])
+                    if any("_via" in m.name for m in move):
+                        continue
+                    move, q_p3 = self._followed(move, here, q_here, self._held)
+                except SafetyViolation:
+                    continue
+                try:
+                    fill = self._plan_fill(hole, in_hand, T_lift, allow_detour=False, start=(move[-1].target, q_p3))
+                except (SafetyViolation, InfeasiblePlan):
+                    break  # every roll is tried from there: the next hole
+                return move, (index, hole, fill)
+        return None
+
     def _plan_fill(
-        self, hole: BaseHole, in_hand: InHand, T_lift: Matrix4, allow_detour: bool = True, joint_way_in: bool = True
+        self,
+        hole: BaseHole,
+        in_hand: InHand,
+        T_lift: Matrix4,
+        allow_detour: bool = True,
+        joint_way_in: bool = True,
+        start: tuple[Matrix4, NDArray[np.float64] | None] | None = None,
     ) -> list[Step]:
         """The checked fill steps from P3: the paper's 0.2 m standoff, or a shorter one where the arm cannot reach
         that far out in front of the hole; the first roll about the hole axis whose insertion passes the checks
         and can be followed by the arm, then the first roll whose push to depth can, from where the insertion
-        ends. `joint_way_in` False: no joint path to the standoff (planning from the standoff itself)."""
+        ends. `joint_way_in` False: no joint path to the standoff (planning from the standoff itself). `start`:
+        (flange pose, arm configuration) to plan from instead of where the arm is."""
         error: SafetyViolation | None = None
         limits = self.cell.limits
         standoffs = [self.params.standoff, *(s for s in self.params.standoff_fallbacks if s < self.params.standoff)]
         hint = [self._roll_hint] if self._roll_hint is not None else []
         rolls = [float(np.deg2rad(r)) for r in [*hint, *(r for r in self.params.rolls_deg if r not in hint)]] or [0.0]
-        q_now = self._joints()
+        T_now, q_now = start if start is not None else (self.robot.tool_pose(), self._joints())
         push_failures = 0
         fallback: list[Step] | None = None
         for standoff in standoffs:
@@ -1608,9 +1658,7 @@ class TaskController:
                     )
                 )
                 n_insert = next(i for i, s in enumerate(planned) if s.name == "back_off") + 1
-                insertion, q_end, exc = self._insertion_from(
-                    planned[1:n_insert], self.robot.tool_pose(), q_now, joint_way_in
-                )
+                insertion, q_end, exc = self._insertion_from(planned[1:n_insert], T_now, q_now, joint_way_in)
                 error = error or exc
                 if not insertion:
                     continue
