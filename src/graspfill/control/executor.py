@@ -383,6 +383,16 @@ def covers_any(box: tuple[float, float, float, float], pixels: NDArray[np.float6
     return bool(inside.any())
 
 
+def in_view(frame: RGBDFrame, T_tool_camera: Matrix4, point: NDArray[np.float64], margin_px: float = 20.0) -> bool:
+    """Whether a base-frame point projects into the frame, `margin_px` inside its edges, in front of the camera."""
+    cam = transform_points(invert(np.asarray(frame.T_base_tool) @ np.asarray(T_tool_camera)), np.asarray(point)[None])
+    if cam[0, 2] <= 0:
+        return False
+    u, v = frame.intrinsics.project(cam)[0]
+    h, w = frame.depth.shape
+    return bool(margin_px <= u <= w - 1 - margin_px and margin_px <= v <= h - 1 - margin_px)
+
+
 def shorter_than_any_kind(
     extent: tuple[float, float] | None, sizes: Sequence[tuple[float, float]], fraction: float = 0.5
 ) -> bool:
@@ -453,6 +463,8 @@ class TaskController:
         # A joint move sweeps the hand along a curve nobody checked against a held cartridge: only when empty.
         self._holding = False
         self._platform_frame: RGBDFrame | None = None
+        # The first pick of a cycle refused because its fingers' place was off the frame (matches, TCP position).
+        self._blind_pick: tuple[list[Match], NDArray[np.float64]] | None = None
         self._held: InHand | None = None
         """How the held cartridge sits, once known (the safety check keeps its ends off the robot's base)."""
         # The face as the cell describes it (its inward normal before tilt) until the holes have been seen.
@@ -1066,6 +1078,7 @@ class TaskController:
         # grasp on it at all, 15 of 94 attempts with nothing picked).
         one_end_only: tuple[list[Match], RGBDFrame | None, list[BaseGrasp]] | None = None
         moved_out: list[Matrix4] = []  # views tried again further from the base after a blinded frame
+        self._blind_pick = None
         k = -1
         while k + 1 < len(views):
             k += 1
@@ -1120,6 +1133,19 @@ class TaskController:
             if isinstance(choice, tuple):
                 return choice, ""
             reasons.append(f"one end seen: {choice or 'no room for the fingers'}")
+        if self._blind_pick is not None:
+            # A pick whose fingers' place was off the frame it was planned in (one end of a cartridge seen, the
+            # pads planned near the other, lab seed 107): look over that place and check the room there.
+            matches, point = self._blind_pick
+            try:
+                self.detect_grasps(self._view_over(point))
+            except (SafetyViolation, InputError) as exc:
+                reasons.append(f"the look over the pick refused: {exc}")
+            else:
+                choice = self._choose_pick(matches)
+                if isinstance(choice, tuple):
+                    return choice, ""
+                reasons.append(f"looked over the pick: {choice or 'no room for the fingers'}")
         if not reasons:
             return None, "no platform view"
         if len(reasons) == 1:
@@ -1214,6 +1240,8 @@ class TaskController:
                 if frame is not None and not fingers_have_room(
                     T_pick_tcp, match.grasp.opening, width, frame, self.T_tool_camera, self.geometry
                 ):
+                    if self._blind_pick is None and not in_view(frame, self.T_tool_camera, T_pick_tcp[:3, 3]):
+                        self._blind_pick = (list(matches), T_pick_tcp[:3, 3].copy())
                     continue
                 # Lower approaches where the paper's 0.2 m above the pick is out of reach (a cartridge at the
                 # platform's far corners, 0.47 m out from the base axis).
