@@ -28,6 +28,7 @@ from graspfill.control.executor import (
     TaskController,
     covers_any,
     finger_pixels,
+    in_view,
     shorter_than_any_kind,
 )
 from graspfill.control.safety import interpolate_poses
@@ -576,3 +577,13 @@ def test_one_end_seen_from_p2_is_picked_when_no_closer_look_finds_the_cartridge(
     choice, reason = controller._find_pick([hole], set())
     assert choice == ("picked", (0.02, 0.10)) and reason == ""
     assert len(seen) == 6  # P2, the look over it (which found nothing), the four quarters
+
+
+def test_a_point_is_in_view_only_inside_the_frame_s_edges_and_in_front_of_the_camera() -> None:
+    frame = RGBDFrame(np.zeros((120, 160, 3), np.uint8), np.full((120, 160), 0.3, np.float32), INTRINSICS, np.eye(4))
+    T_base_camera = T_TOOL_CAMERA  # the flange at the base origin
+    ahead = T_base_camera[:3, 3] + 0.3 * T_base_camera[:3, 2]
+    assert in_view(frame, T_TOOL_CAMERA, ahead)
+    assert not in_view(frame, T_TOOL_CAMERA, T_base_camera[:3, 3] - 0.3 * T_base_camera[:3, 2])  # behind
+    aside = ahead + 1.0 * T_base_camera[:3, 0]  # far off to the side at 0.3 m
+    assert not in_view(frame, T_TOOL_CAMERA, aside)
