@@ -82,10 +82,20 @@ def test_depth_normalisation_fills_invalid_pixels_and_scales() -> None:
     depth[2, 2] = 0.5 - DEPTH_SCALE_M / 2
     depth[0, 0] = 0.0
     out = normalise_depth(depth)
-    mean = depth[depth > 0].mean()
+    mean = depth[depth > 0].mean()  # all within DEPTH_SCALE_M of the median: the plain mean
     assert out[0, 0] == pytest.approx(0.0)
     assert out[2, 2] == pytest.approx((depth[2, 2] - mean) / DEPTH_SCALE_M)
     assert out.dtype == np.float32
+
+
+def test_depth_normalisation_is_not_moved_by_a_far_floor() -> None:
+    # A view taking in the floor beyond the platform's edge: the platform must still read 0, as in training, not
+    # sit below the mean that the floor pulls down (the floor lies further than DEPTH_SCALE_M from the median).
+    depth = np.full((10, 10), 0.30, np.float32)
+    depth[:3] = 0.75
+    out = normalise_depth(depth)
+    assert out[5, 5] == pytest.approx(0.0, abs=1e-5)
+    assert out[0, 0] == pytest.approx(1.0)
 
 
 def test_view_is_the_centred_square_and_maps_back() -> None:

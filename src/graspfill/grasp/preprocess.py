@@ -6,8 +6,12 @@ normalises width with one constant in training and another at inference, and cro
 the ground-truth grasps; neither happens here).
 
 - View: the largest centred square of the image, resized to the network's input size. Never derived from labels.
-- Depth: invalid pixels (0, negative, non-finite) take the mean of the valid ones; then
-  `clip((d - mean) / DEPTH_SCALE_M, -1, 1)`.
+- Depth: the centre is the mean of the valid pixels (not 0, negative or non-finite) within DEPTH_SCALE_M of their
+  median; invalid pixels take it; then `clip((d - centre) / DEPTH_SCALE_M, -1, 1)`. Where a view takes in the floor
+  beyond the platform's edge, the floor's depth moved the plain mean by centimetres and the platform no longer
+  looked like the platforms trained on (a lone cartridge at the lab platform's edge went undetected in every view);
+  where all lies within DEPTH_SCALE_M, as in the training images, the centre is the plain mean (the median itself
+  cost GRCNN 10 points of held-out field accuracy: its Ø32 mm cartridges pull the mean off the platform).
 - RGB: `rgb / 255 - mean` (per image, over all pixels and channels).
 - Width: `width_px / input_size`, clipped to [0, 1] (a fraction of the input side, so it does not depend on the
   resolution the network runs at). `decode_width` is the exact inverse.
@@ -29,6 +33,9 @@ from graspfill.grasp.rectangles import GraspRectangle
 DEPTH_SCALE_M = 0.2
 """Depth deviation from the image mean (metres) that maps to +-1 at the network input."""
 
+DEPTH_CENTRE = "mean-within-scale-of-median"
+"""The depth value subtracted before scaling (see the module's docstring)."""
+
 WIDTH_NORMALISATION = "fraction-of-input-side"
 """How the width map is encoded: width in input pixels divided by the input side (stored in model.json)."""
 
@@ -38,7 +45,12 @@ QUALITY_REGION_FRACTION = 1.0 / 3.0
 
 def normalisation_constants() -> dict[str, float | str]:
     """What a saved model records so that a mismatching loader can be refused."""
-    return {"depth_scale_m": DEPTH_SCALE_M, "width": WIDTH_NORMALISATION, "rgb": "x/255-mean"}
+    return {
+        "depth_scale_m": DEPTH_SCALE_M,
+        "depth_centre": DEPTH_CENTRE,
+        "width": WIDTH_NORMALISATION,
+        "rgb": "x/255-mean",
+    }
 
 
 @dataclass(frozen=True)
@@ -94,9 +106,11 @@ def normalise_depth(depth: NDArray[np.floating]) -> NDArray[np.float32]:
     valid = np.isfinite(d) & (d > 0)
     if not valid.any():
         raise InputError("depth has no valid pixel (all zero, negative or non-finite)")
-    mean = float(d[valid].mean())
-    filled = np.where(valid, d, mean)
-    return np.clip((filled - mean) / DEPTH_SCALE_M, -1.0, 1.0).astype(np.float32)
+    values = d[valid]
+    median = float(np.median(values))
+    centre = float(values[np.abs(values - median) <= DEPTH_SCALE_M].mean())
+    filled = np.where(valid, d, centre)
+    return np.clip((filled - centre) / DEPTH_SCALE_M, -1.0, 1.0).astype(np.float32)
 
 
 def normalise_rgb(rgb: NDArray[np.uint8]) -> NDArray[np.float32]:
