@@ -60,6 +60,9 @@ class World:
     """A cartridge let go of in a hole falls out of it (as one with too little of it inside does)."""
     drops_in_transfer: bool = False
     """A held cartridge has left the hand by the time the controller asks the gripper near the face."""
+    rear_found_within: float | None = None
+    """The rear end of a cartridge let go of in a hole lies deeper than the controller believes: a close finds
+    it only with the TCP within this distance of the face."""
 
 
 class FakeRobot:
@@ -120,6 +123,8 @@ class FakeGripper:
         self.width = self.max_width
         self.fail_closes = fail_closes
         self.actions: list[str] = []
+        self.closes_at_face: list[float] = []
+        """The TCP's distance from the face at each close near it (on the rear of a cartridge let go of in a hole)."""
 
     def _tcp(self) -> Matrix4:
         return self.robot.tool_pose() @ GEOMETRY.T_tool_tcp
@@ -155,7 +160,12 @@ class FakeGripper:
             self.width = 0.0
             return self.width
         tcp = self._tcp()
+        if tcp[0, 3] > FACE_X - 0.2:
+            self.closes_at_face.append(float(FACE_X - tcp[0, 3]))
         if tcp[0, 3] > FACE_X - 0.2 and any(c.state == "inserted" for c in self.world.cartridges):
+            if self.world.rear_found_within is not None and FACE_X - tcp[0, 3] > self.world.rear_found_within:
+                self.width = 0.0
+                return self.width
             self.width = min(c.diameter for c in self.world.cartridges if c.state == "inserted")
             return self.width  # on the rear end of the one let go of in the hole (taking it, not moving it)
         for c in self.world.cartridges:

@@ -133,8 +133,32 @@ def test_a_cartridge_that_falls_out_of_the_hole_is_a_recorded_failure_not_a_push
     first = report.outcomes[0]
     assert first.grasp_ok and not first.fill_done
     assert first.reason == "fill failed: nothing between the fingers at the hole mouth after the release"
-    assert gripper.actions.count("close") == 2  # on the cartridge, on (nothing at) its rear end: no push
+    # On the cartridge, on (nothing at) its rear end, then on nothing a pad's length further in each time up to
+    # where the slide would end: no push.
+    assert len(gripper.closes_at_face) >= 2 and np.all(np.diff(gripper.closes_at_face) < 0)
+    assert gripper.actions.count("close") == 1 + len(gripper.closes_at_face)
     assert world.cartridges[0].state == "fallen"
+    assert first.in_hand["rear_taken_further_in"] is False
+
+
+def test_a_rear_end_deeper_than_believed_is_taken_further_in_and_pushed() -> None:
+    world = make_world(1)
+    world.rear_found_within = 0.0
+    probe, _, probe_gripper = build(world, max_cycles=1)
+    assert (
+        probe.run().outcomes[0].reason == "fill failed: nothing between the fingers at the hole mouth after the release"
+    )
+    # The take at the believed rear end, then further in each time.
+    believed, *further_in = probe_gripper.closes_at_face
+    assert further_in and further_in[0] < believed - 0.005
+    world = make_world(1)
+    world.rear_found_within = believed - 0.005  # the rear end lies 5 mm deeper than that
+    controller, _, gripper = build(world, max_cycles=1)
+    first = controller.run().outcomes[0]
+    assert first.fill_done and first.reason is None, first.reason
+    assert first.in_hand["rear_taken_further_in"] is True
+    # The take at the believed rear end, the take further in (then the close for the push).
+    assert gripper.closes_at_face[0] == pytest.approx(believed) and gripper.closes_at_face[1] < believed - 0.005
 
 
 def test_a_cartridge_dropped_on_the_way_is_found_at_the_standoff_and_nothing_goes_into_the_hole() -> None:

@@ -1510,19 +1510,70 @@ class TaskController:
             self._holding, self._held = False, None
             take = next((i for i, s in enumerate(steps) if s.name == "close_on_rear"), len(steps) - 1)
             width = self._execute(steps[after_release : take + 1])
+            rest = steps[take + 1 :]
             if steps[take].name == "close_on_rear" and width is not None and width < cfg.min_grasp_width / 2.0:
-                # The fingers met where the rear end should have been: the cartridge left the hole after the
-                # release (seen at lab scale: a 7 mm cartridge held 33 mm off its middle, too little of it inside,
-                # fell to the floor, and the push went on against nothing).
-                outcome.reason = "fill failed: nothing between the fingers at the hole mouth after the release"
-                retract = next(s for s in steps if s.name == "retract")
-                self._go([Step(name="open_after_miss", action="open", width=self.geometry.max_opening), retract])
-                return
-            self._execute(steps[take + 1 :])
+                # The fingers met where the rear end should have been. Either the cartridge sat further in the
+                # hand than believed, so its rear end lies deeper (lab seed 108: held 8 mm from its rear end, the
+                # in-hand view unusable, the plan's 21 mm taken), or it left the hole after the release (a 7 mm
+                # cartridge held 33 mm off its middle fell to the floor, and the push went on against nothing).
+                rest = self._take_further_in(hole, in_hand, steps[take - 1], steps[take + 1 :])
+                outcome.in_hand = {**(outcome.in_hand or {}), "rear_taken_further_in": rest is not None}
+                if rest is None:
+                    outcome.reason = "fill failed: nothing between the fingers at the hole mouth after the release"
+                    retract = next(s for s in steps if s.name == "retract")
+                    self._go([Step(name="open_after_miss", action="open", width=self.geometry.max_opening), retract])
+                    return
+            self._execute(rest)
             outcome.fill_done = True
             event_match = Match(match.grasp, hole, match.grasp_index, match.hole_index)
             outcome.scores.update(self._hook(self.hooks.after_push, outcome, event_match, None))
             return
+
+    def _take_further_in(
+        self, hole: BaseHole, in_hand: InHand, take: Step, after_take: list[Step]
+    ) -> list[Step] | None:
+        """After the fingers closed on nothing behind a released cartridge: open and close again a pad's length
+        further in each time, up to where the slide would take the tips (`face_clearance` short of the face); a
+        rear end deeper than believed lies between the pads on one of them. Returns the steps still to run from
+        the slide on (it pushes the cartridge in as far as a take where planned would have), or None: nothing
+        between the fingers at any, or the moves are refused (the caller gives the fill up)."""
+        slid = next((i for i, s in enumerate(after_take) if s.name == "slide_in"), None)
+        if slid is None or take.T_base_tool is None:
+            return None
+        T_take, T_slid = np.asarray(take.target), np.asarray(after_take[slid].target)
+        distance = float(np.linalg.norm(T_slid[:3, 3] - T_take[:3, 3]))
+        # Bands a little shorter than the pads so that each overlaps the one before.
+        band = 0.75 * 2.0 * self.geometry.pad_reach
+        fractions = [min(1.0, k * band / distance) for k in range(1, int(np.ceil(distance / band)) + 1)]
+        moves = []
+        for k, f in enumerate(fractions):
+            T = T_take.copy()
+            T[:3, 3] = T_take[:3, 3] + f * (T_slid[:3, 3] - T_take[:3, 3])
+            moves.append(replace(after_take[slid], name=f"take_further_in_{k + 1}", T_base_tool=T))
+        platform = self._obstacles
+        try:
+            # As the first take: the arm keeps off the released cartridge, the open fingers may touch it.
+            self._obstacles = [released_cartridge(hole, in_hand, self.geometry, self.params), *platform][:8]
+            moves = self._checked(moves, held=None, allow_joint_moves=False)
+            moves, _ = self._followed(moves, self.robot.tool_pose(), self._joints(), None)
+        except SafetyViolation:
+            return None
+        finally:
+            self._obstacles = platform
+        for move in moves:
+            if move.action != "move":
+                continue
+            width = self._execute(
+                [
+                    Step(name="open_to_take_further_in", action="open", width=self.geometry.max_opening),
+                    move,
+                    Step(name="close_further_in", action="close", width=in_hand.diameter),
+                ]
+            )
+            if width is not None and width >= self.config.min_grasp_width / 2.0:
+                # The slide pushes it in from here (nothing left to slide when taken where the slide ends).
+                return after_take[slid + 1 :] if move is moves[-1] else after_take[slid:]
+        return None
 
     def _checked_push(
         self,
