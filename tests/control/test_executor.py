@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from fakes import (
@@ -344,6 +346,19 @@ def test_a_predicted_opening_becomes_a_cartridge_diameter_snapped_to_a_known_kin
     # The top's height above the platform is the diameter of a lying cylinder; it wins over the network's opening.
     assert cfg.diameter_for(0.0188, height=0.0093) == 0.009
     assert abs(cfg.diameter_for(0.0188, height=0.020) - 0.020) < 1e-9
+
+
+def test_a_localised_hole_diameter_is_snapped_to_the_nearest_drilled_size() -> None:
+    from graspfill.config import load_scenario
+    from graspfill.control.executor import ControllerConfig
+
+    cfg = ControllerConfig.for_scenario(load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "lab.yaml"))
+    assert cfg.hole_diameters == (0.012, 0.014)
+    assert cfg.hole_diameter_for(0.0109) == 0.012  # read 1.1 mm small (lab seed 114): a Ø9 mm cartridge fits again
+    assert cfg.hole_diameter_for(0.0135) == 0.014
+    assert cfg.hole_diameter_for(0.0185) == pytest.approx(0.0185)  # no drilled size near: kept as read
+    assert cfg.hole_diameter_for(None) is None
+    assert ControllerConfig().hole_diameter_for(0.0109) == pytest.approx(0.0109)  # no drilling plan given
 
 
 def test_the_platform_is_surveyed_from_p2_and_over_its_four_quarters() -> None:

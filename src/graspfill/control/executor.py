@@ -151,6 +151,12 @@ class ControllerConfig:
     margin (`graspfill data grasp` labels openings so). Subtracted to estimate the diameter."""
     snap_tolerance: float = 0.004
     """An estimated diameter within this of a known cartridge kind is taken as that kind."""
+    hole_diameters: tuple[float, ...] = ()
+    """The drilled holes' diameters, metres (the drilling plan's bits: the scenario's face.holes.diameter_mm). A
+    localised hole's diameter within `hole_snap_tolerance` of one is taken as it: the localiser reads the lab's
+    Ø12 and Ø14 mm holes 0.3-1.1 mm small, and a Ø12 read 10.9 mm refused the cell's last Ø9 mm cartridge (2 mm of
+    clearance needed, lab seed 114)."""
+    hole_snap_tolerance: float = 0.002
     measure_in_hand: bool = True
     max_in_hand_tilt_deg: float = 10.0
     trusted_in_hand_tilt_deg: float = 8.0
@@ -214,7 +220,15 @@ class ControllerConfig:
         depth_mm = scenario.face.holes.charge_depth_mm
         if depth_mm is not None:
             params = replace(params, charge_depth=depth_mm / 1000.0)
-        return cls(cartridge_sizes=sizes, params=params, **overrides)
+        holes = tuple(d / 1000.0 for d in scenario.face.holes.diameters_mm)
+        return cls(cartridge_sizes=sizes, hole_diameters=holes, params=params, **overrides)
+
+    def hole_diameter_for(self, estimate: float | None) -> float | None:
+        """A localised hole's diameter, snapped to the nearest drilled size when within `hole_snap_tolerance`."""
+        if estimate is None or not self.hole_diameters:
+            return estimate
+        nearest = min(self.hole_diameters, key=lambda d: abs(d - estimate))
+        return nearest if abs(nearest - estimate) <= self.hole_snap_tolerance else estimate
 
     def diameter_for(self, opening: float, height: float | None = None) -> float:
         """The cartridge diameter a predicted grasp opening stands for, snapped to a known kind when close.
@@ -779,7 +793,8 @@ class TaskController:
             for det in detections:
                 try:
                     estimate = self.localiser(det, frame)
-                    holes.append(hole_to_base(estimate, frame.T_base_tool, self.T_tool_camera))
+                    hole = hole_to_base(estimate, frame.T_base_tool, self.T_tool_camera)
+                    holes.append(replace(hole, diameter=self.config.hole_diameter_for(hole.diameter)))
                 except LocalizationError:
                     continue
             return holes
