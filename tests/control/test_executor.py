@@ -361,17 +361,25 @@ def test_a_localised_hole_diameter_is_snapped_to_the_nearest_drilled_size() -> N
     assert ControllerConfig().hole_diameter_for(0.0109) == pytest.approx(0.0109)  # no drilling plan given
 
 
-def test_the_platform_is_surveyed_from_p2_and_over_its_four_quarters() -> None:
+def test_the_platform_is_surveyed_from_p2_over_its_four_quarters_and_from_p2_turned() -> None:
     controller, _, _ = build(make_world(1))
     views = controller.platform_views()
-    assert len(views) == 5
+    assert len(views) == 7
     np.testing.assert_allclose(views[0], controller.P2)
     hx, hy = (v / 2.0 for v in CELL.platform_half)
-    offsets = sorted(tuple(np.round(V[:2, 3] - controller.P2[:2, 3], 6)) for V in views[1:])
+    offsets = sorted(tuple(np.round(V[:2, 3] - controller.P2[:2, 3], 6)) for V in views[1:5])
     assert offsets == sorted([(-hx, -hy), (hx, -hy), (-hx, hy), (hx, hy)])
-    for V in views[1:]:
+    for V in views[1:5]:
         np.testing.assert_allclose(V[:3, :3], controller.P2[:3, :3])  # same height and orientation
         assert V[2, 3] == pytest.approx(controller.P2[2, 3])
+    # Last, P2's camera turned a quarter turn either way about its own axis: the same point, another roll.
+    cam = controller.P2 @ T_TOOL_CAMERA
+    for V, turn in zip(views[5:], (-90.0, 90.0), strict=True):
+        turned = V @ T_TOOL_CAMERA
+        np.testing.assert_allclose(turned[:3, 3], cam[:3, 3], atol=1e-9)
+        np.testing.assert_allclose(turned[:3, 2], cam[:3, 2], atol=1e-9)
+        angle = np.degrees(np.arctan2(cam[:3, 1] @ turned[:3, 0], cam[:3, 0] @ turned[:3, 0]))
+        assert angle == pytest.approx(turn)
 
 
 def test_a_closer_look_puts_the_camera_axis_over_the_cartridge() -> None:
@@ -615,7 +623,7 @@ def test_one_end_seen_from_p2_is_picked_when_no_closer_look_finds_the_cartridge(
     controller._choose_pick = choose
     choice, reason = controller._find_pick([hole], set())
     assert choice == ("picked", (0.02, 0.10)) and reason == ""
-    assert len(seen) == 6  # P2, the look over it (which found nothing), the four quarters
+    assert len(seen) == 8  # P2, the look over it (which found nothing), the four quarters, P2 turned either way
 
 
 def test_a_point_is_in_view_only_inside_the_frame_s_edges_and_in_front_of_the_camera() -> None:

@@ -73,7 +73,7 @@ from graspfill.control.safety import (
     route,
 )
 from graspfill.errors import GraspfillError, InputError, LocalizationError, SafetyViolation, UnreachableError
-from graspfill.frames import Matrix4, invert, make_transform, rotation_angle_between, transform_points
+from graspfill.frames import Matrix4, invert, make_transform, rot_z, rotation_angle_between, transform_points
 from graspfill.interfaces import (
     Camera,
     GraspDetector,
@@ -1070,13 +1070,22 @@ class TaskController:
         outcome.reason = f"grasp failed {cfg.max_grasp_attempts} times: " + "; ".join(failures)
 
     def platform_views(self) -> list[Matrix4]:
-        """P2, then views over the platform's four quarters (the 0.3 m view covers part of the platform only)."""
+        """P2, then views over the platform's four quarters (the 0.3 m view covers part of the platform only),
+        then P2 with the camera turned a quarter turn either way about its axis.
+
+        The turned views come last, for a cartridge none of the others showed: the arm reaches them in another
+        configuration, which keeps its own forearm out of the view (lab seed 113: the last cartridge lay under
+        it at P2, between the quarters' views), and the strips of the frame that the grasp network's square crop
+        leaves out then run the other way over the platform. The network was trained on views at every roll."""
         hx, hy = (float(v) / 2.0 for v in self.cell.platform_half)
         views = [self.P2]
         for dx, dy in ((-hx, -hy), (hx, -hy), (-hx, hy), (hx, hy)):
             V = self.P2.copy()
             V[:2, 3] += (dx, dy)
             views.append(V)
+        T_camera = self.P2 @ self.T_tool_camera
+        for turn in (-np.pi / 2.0, np.pi / 2.0):
+            views.append(T_camera @ make_transform(rot_z(turn)) @ invert(self.T_tool_camera))
         return views
 
     def _find_pick(
