@@ -33,8 +33,9 @@ from graspfill.control.executor import (
     in_view,
     shorter_than_any_kind,
 )
+from graspfill.control.plan import InHand
 from graspfill.control.safety import interpolate_poses
-from graspfill.errors import UnreachableError
+from graspfill.errors import SafetyViolation, UnreachableError
 from graspfill.frames import make_transform, pose_to_transform, transform_to_pose
 from graspfill.interfaces import Camera, Gripper, RGBDFrame, Robot
 
@@ -318,7 +319,6 @@ def test_a_straight_move_the_arm_cannot_follow_becomes_a_joint_move_or_is_refuse
     from dataclasses import replace
 
     from graspfill.control.plan import Step
-    from graspfill.errors import SafetyViolation
 
     robot = KinematicRobot()
     controller, _, _ = build(make_world(1), robot=robot)
@@ -449,7 +449,6 @@ class PolarArm(FakeRobot):
 def test_a_held_cartridge_goes_round_the_base_to_the_standoff_by_a_joint_path_not_a_detour() -> None:
     from graspfill.control.chain import BaseHole
     from graspfill.control.plan import nominal_in_hand
-    from graspfill.errors import SafetyViolation
 
     robot = PolarArm()
     # Something over the base's left, halfway up: a joint move straight from P3 (high, behind the base) down to
@@ -634,3 +633,31 @@ def test_a_point_is_in_view_only_inside_the_frame_s_edges_and_in_front_of_the_ca
     assert not in_view(frame, T_TOOL_CAMERA, T_base_camera[:3, 3] - 0.3 * T_base_camera[:3, 2])  # behind
     aside = ahead + 1.0 * T_base_camera[:3, 0]  # far off to the side at 0.3 m
     assert not in_view(frame, T_TOOL_CAMERA, aside)
+
+
+def test_a_fill_refused_from_both_p3s_is_planned_from_this_p3_in_another_arm_configuration() -> None:
+    controller, _, _ = build(make_world(1))
+    q_other = np.array([0.5, -1.0, 1.0, 0.0, 1.2, 0.0])
+    wide = BaseHole(point=np.array([0.42, 0.0, 0.20]), axis=np.array([1.0, 0.0, 0.0]), diameter=0.045)
+    narrow = BaseHole(point=np.array([0.42, 0.1, 0.20]), axis=np.array([1.0, 0.0, 0.0]), diameter=0.030)
+    in_hand = InHand(T_tool_cartridge=np.eye(4), front_length=0.06, rear_length=0.06, diameter=0.032)
+    planned_from = []
+
+    def plan(hole, held, T_lift, allow_detour=True, joint_way_in=True, start=None):
+        planned_from.append((hole.diameter, None if start is None else start[1]))
+        if start is None or not np.allclose(start[1], q_other):
+            raise SafetyViolation("not followable on this branch")
+        return ["the fill"]
+
+    controller._plan_fill = plan
+    controller._branches = lambda T, q: [np.zeros(6), q_other]  # the arm's own configuration first
+    controller._joint_move_ok = lambda step, q_a, q_b, held: True
+    controller._problem_at = lambda step, q, held: None
+    move, (index, hole, fill) = controller._from_another_configuration(in_hand, np.eye(4), [(0, narrow), (1, wide)])
+    assert fill == ["the fill"] and index == 1 and hole is wide  # the Ø30 mm hole is too tight: never planned
+    (step,) = move
+    assert step.joint_move and np.allclose(step.joint_target, q_other)
+    np.testing.assert_allclose(step.target, controller.robot.tool_pose())  # the same P3
+    assert [d for d, _ in planned_from] == [0.045]
+    controller._joint_move_ok = lambda step, q_a, q_b, held: False  # no clear joint path to it: nothing
+    assert controller._from_another_configuration(in_hand, np.eye(4), [(1, wide)]) is None
