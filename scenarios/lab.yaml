@@ -29,5 +29,5 @@ cell:
 # The networks for this bench (docs/results.md): the field's hole detector finds 19 % of the lab's Ø12-14 mm
 # holes (recall at confidence 0.6 on 100 held-out lab images), holes-yolov8n-lab (fine-tuned from it on 400 lab
 # images, operating at 0.4) 93 % at precision 0.98; of the three grasp networks GRCNN detects the Ø7-9 mm
-# cartridges best (rectangle metric 0.92 against SimAM-GRCNN's 0.18, Table 6).
+# cartridges best (rectangle metric 0.90 against SimAM-GRCNN's 0.18 and CBAM-GRCNN's 0.52, Table 6).
 models: {grasp: explosive-grcnn, holes: holes-yolov8n-lab}

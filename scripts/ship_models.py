@@ -5,6 +5,9 @@ dataset.json and the run's config.json, so they are what really ran), the traini
 metrics on held-out sets generated with other seeds (measured here by running `graspfill ... eval`).
 
     .venv/bin/python scripts/ship_models.py --data data --runs runs --archs simam-grcnn grcnn cbam-grcnn
+
+After a change to the code around the weights (preprocessing, post-processing), `--reevaluate WHY` only measures
+the shipped grasp models again and updates their cards.
 """
 
 from __future__ import annotations
@@ -82,15 +85,11 @@ def grasp_train_command(config: dict[str, Any]) -> str:
     )
 
 
-def ship_grasp(arch: str, data: Path, runs: Path, models: Path) -> dict[str, Any]:
-    run = runs / f"explosive-{arch}"
-    config = json.loads((run / "config.json").read_text())
-    rows = list(csv.DictReader((run / "log.csv").open()))
-    name = f"explosive-{arch}"
-    folder = models / name
-    export = [*GRASPFILL, "grasp", "export", "--weights", str(run / "best.pt"), "--out", str(folder)]
-    subprocess.run(export, cwd=ROOT, check=True, capture_output=True)
-    test_root = data / "grasp_test"
+GRASP_KEYS = ("iou_accuracy", "accuracy", "precision", "recall", "f1", "ms_per_image", "n_images")
+
+
+def evaluate_grasp(folder: Path, test_root: Path) -> tuple[list[str], dict[str, Any], dict[str, Any]]:
+    """The eval command, its metrics on the whole held-out set and per scenario sub-folder."""
     eval_cmd = [
         *GRASPFILL,
         "grasp",
@@ -108,11 +107,36 @@ def ship_grasp(arch: str, data: Path, runs: Path, models: Path) -> dict[str, Any
         "--json",
     ]
     metrics = run_json(eval_cmd)
-    keys = ("iou_accuracy", "accuracy", "precision", "recall", "f1", "ms_per_image", "n_images")
     by_scenario = {}
     for sub in sorted(p for p in test_root.iterdir() if p.is_dir()):
         sub_metrics = run_json([*eval_cmd[:6], str(sub), *eval_cmd[7:]])
-        by_scenario[sub.name] = {k: sub_metrics[k] for k in keys if k in sub_metrics}
+        by_scenario[sub.name] = {k: sub_metrics[k] for k in GRASP_KEYS if k in sub_metrics}
+    return eval_cmd, {k: metrics[k] for k in GRASP_KEYS if k in metrics}, by_scenario
+
+
+def reevaluate_grasp(arch: str, data: Path, models: Path, why: str) -> dict[str, Any]:
+    """Measure a shipped grasp model again (weights unchanged, the code around them changed): the card's
+    metrics are replaced and the earlier ones kept under `earlier_metrics` with `why`."""
+    folder = models / f"explosive-{arch}"
+    card = json.loads((folder / "card.json").read_text())
+    _, metrics, by_scenario = evaluate_grasp(folder, data / "grasp_test")
+    earlier = {"why_replaced": why, "metrics": card["metrics"], "metrics_by_scenario": card["metrics_by_scenario"]}
+    card["earlier_metrics"] = [*card.get("earlier_metrics", []), earlier]
+    card["metrics"], card["metrics_by_scenario"] = metrics, by_scenario
+    write_card(folder, card)
+    return card
+
+
+def ship_grasp(arch: str, data: Path, runs: Path, models: Path) -> dict[str, Any]:
+    run = runs / f"explosive-{arch}"
+    config = json.loads((run / "config.json").read_text())
+    rows = list(csv.DictReader((run / "log.csv").open()))
+    name = f"explosive-{arch}"
+    folder = models / name
+    export = [*GRASPFILL, "grasp", "export", "--weights", str(run / "best.pt"), "--out", str(folder)]
+    subprocess.run(export, cwd=ROOT, check=True, capture_output=True)
+    test_root = data / "grasp_test"
+    eval_cmd, metrics, by_scenario = evaluate_grasp(folder, test_root)
     info = run_json(
         [
             *GRASPFILL,
@@ -154,7 +178,7 @@ def ship_grasp(arch: str, data: Path, runs: Path, models: Path) -> dict[str, Any
             "machine": machine(),
             "log": [{k: float(v) for k, v in r.items()} for r in rows],
         },
-        "metrics": {k: metrics[k] for k in keys if k in metrics},
+        "metrics": metrics,
         "metrics_by_scenario": by_scenario,
     }
     write_card(folder, card)
@@ -222,7 +246,18 @@ def main() -> None:
     parser.add_argument("--archs", nargs="*", default=["simam-grcnn", "grcnn", "cbam-grcnn"])
     parser.add_argument("--no-holes", action="store_true")
     parser.add_argument("--holes", nargs="*", default=["holes-yolov8n"], choices=sorted(HOLE_MODELS))
+    parser.add_argument(
+        "--reevaluate",
+        metavar="WHY",
+        help="only measure the shipped grasp models again on --data's grasp_test (their weights unchanged) and "
+        "update their cards, keeping the earlier metrics with WHY",
+    )
     args = parser.parse_args()
+    if args.reevaluate:
+        for arch in args.archs:
+            card = reevaluate_grasp(arch, args.data, args.models, args.reevaluate)
+            print(f"{card['name']}: {json.dumps(card['metrics'])}")
+        return
     for arch in args.archs:
         card = ship_grasp(arch, args.data, args.runs, args.models)
         print(f"{card['name']}: {json.dumps(card['metrics'])}")
