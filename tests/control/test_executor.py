@@ -661,3 +661,31 @@ def test_a_fill_refused_from_both_p3s_is_planned_from_this_p3_in_another_arm_con
     assert [d for d, _ in planned_from] == [0.045]
     controller._joint_move_ok = lambda step, q_a, q_b, held: False  # no clear joint path to it: nothing
     assert controller._from_another_configuration(in_hand, np.eye(4), [(1, wide)]) is None
+
+
+def test_home_is_reached_by_a_checked_joint_move_when_both_straight_ways_are_refused() -> None:
+    from graspfill.control.executor import RunReport
+
+    controller, robot, _ = build(make_world(1))
+    controller.T_home = robot.tool_pose()
+    controller._q_home = np.array([0.1, -1.2, 1.1, -1.5, -1.6, 0.0])
+
+    def refused(name, T):
+        raise SafetyViolation("step 'clearance_P3': not reachable")
+
+    ran = []
+    controller._route_to = refused
+    controller._problem_at = lambda step, q, held: None
+    controller._branches = lambda T, q: []
+    controller._execute = lambda steps, check_reached=(): ran.extend(steps)
+    controller._joints = lambda: np.zeros(6)
+    controller._joint_move_ok = lambda step, q_a, q_b, held: True
+    report = controller._finish(RunReport(), 0.0)
+    assert report.stopped is None
+    (step,) = ran
+    assert step.joint_move and np.allclose(step.joint_target, controller._q_home)
+    # No joint path clear either: recorded, without a stray separator when nothing else stopped the run.
+    ran.clear()
+    controller._joint_move_ok = lambda step, q_a, q_b, held: False
+    report = controller._finish(RunReport(), 0.0)
+    assert not ran and report.stopped == "could not return home: step 'clearance_P3': not reachable"

@@ -458,6 +458,8 @@ class TaskController:
         self.config = config or ControllerConfig()
         self.hooks = hooks or Hooks()
         self.T_home = None if T_home is None else np.asarray(T_home, dtype=float)
+        self._q_home: NDArray[np.float64] | None = None
+        """The arm configuration the run started in, when home is where it started."""
         self.geometry = self.config.geometry
         self.params = self.config.params
         self.P1 = face_view_pose(cell, self.T_tool_camera)
@@ -952,6 +954,7 @@ class TaskController:
         try:
             if self.T_home is None:
                 self.T_home = self.robot.tool_pose()
+                self._q_home = self._joints()
             report.holes = self.detect_holes()
         except _ProtectiveStop as exc:
             report.stopped, report.protective_stop = str(exc), True
@@ -996,14 +999,35 @@ class TaskController:
     def _finish(self, report: RunReport, robot_t0: float, go_home: bool = True) -> RunReport:
         if go_home and self.T_home is not None:
             try:
-                self._route_to("home", self.T_home)
+                self._go_home(self.T_home)
             except _ProtectiveStop as exc:
                 report.stopped, report.protective_stop = str(exc), True
             except GraspfillError as exc:
-                report.stopped = (report.stopped or "") + f"; could not return home: {exc}"
+                note = f"could not return home: {exc}"
+                report.stopped = f"{report.stopped}; {note}" if report.stopped else note
         report.robot_s = self.robot.elapsed() - robot_t0
         report.compute_s = self._compute
         return report
+
+    def _go_home(self, T_home: Matrix4) -> None:
+        """Back to where the run started: as to a viewing pose (`_route_to`), else by a checked joint move to the
+        arm configuration the run started in, or another that reaches the home pose (seen: lab seeds 105 and 113,
+        the arm left at the face after the last fill, the straight way and the way through P3 both refused)."""
+        try:
+            self._route_to("home", T_home)
+            return
+        except SafetyViolation as exc:
+            refused = exc
+        q_now = self._joints()
+        if q_now is None:
+            raise refused
+        step = replace(self._move_step("home", T_home), joint_move=True)
+        started = [self._q_home] if self._q_home is not None else []
+        for q in [*started, *self._branches(T_home, q_now)]:
+            if self._problem_at(step, q, None) is None and self._joint_move_ok(step, q_now, q, None):
+                self._execute([replace(step, joint_target=q)])
+                return
+        raise refused
 
     def _cycle(self, index: int, holes: list[BaseHole], unavailable: set[int]) -> CartridgeOutcome:
         outcome = CartridgeOutcome(index=index)
