@@ -291,6 +291,7 @@ def _record(
                 "fill_judgement": fill.get("reason"),
                 "retries": outcome.grasp_retries + outcome.insert_retries,
                 "reason": outcome.reason,
+                "recoveries": list(outcome.recoveries),
                 "cycle_s": outcome.cycle_robot_s,
                 "compute_s": outcome.compute_s,
             }

@@ -33,7 +33,6 @@ from graspfill.control.executor import (
     in_view,
     shorter_than_any_kind,
 )
-from graspfill.control.plan import InHand
 from graspfill.control.safety import interpolate_poses
 from graspfill.errors import SafetyViolation, UnreachableError
 from graspfill.frames import make_transform, pose_to_transform, transform_to_pose
@@ -141,7 +140,7 @@ def test_a_cartridge_that_falls_out_of_the_hole_is_a_recorded_failure_not_a_push
     assert len(gripper.closes_at_face) >= 2 and np.all(np.diff(gripper.closes_at_face) < 0)
     assert gripper.actions.count("close") == 1 + len(gripper.closes_at_face)
     assert world.cartridges[0].state == "fallen"
-    assert first.in_hand["rear_taken_further_in"] is False
+    assert first.recoveries == []
 
 
 def test_a_rear_end_deeper_than_believed_is_taken_further_in_and_pushed() -> None:
@@ -159,7 +158,7 @@ def test_a_rear_end_deeper_than_believed_is_taken_further_in_and_pushed() -> Non
     controller, _, gripper = build(world, max_cycles=1)
     first = controller.run().outcomes[0]
     assert first.fill_done and first.reason is None, first.reason
-    assert first.in_hand["rear_taken_further_in"] is True
+    assert first.recoveries == ["rear end taken further in"]
     # The take at the believed rear end, the take further in (then the close for the push).
     assert gripper.closes_at_face[0] == pytest.approx(believed) and gripper.closes_at_face[1] < believed - 0.005
 
@@ -633,34 +632,6 @@ def test_a_point_is_in_view_only_inside_the_frame_s_edges_and_in_front_of_the_ca
     assert not in_view(frame, T_TOOL_CAMERA, T_base_camera[:3, 3] - 0.3 * T_base_camera[:3, 2])  # behind
     aside = ahead + 1.0 * T_base_camera[:3, 0]  # far off to the side at 0.3 m
     assert not in_view(frame, T_TOOL_CAMERA, aside)
-
-
-def test_a_fill_refused_from_both_p3s_is_planned_from_this_p3_in_another_arm_configuration() -> None:
-    controller, _, _ = build(make_world(1))
-    q_other = np.array([0.5, -1.0, 1.0, 0.0, 1.2, 0.0])
-    wide = BaseHole(point=np.array([0.42, 0.0, 0.20]), axis=np.array([1.0, 0.0, 0.0]), diameter=0.045)
-    narrow = BaseHole(point=np.array([0.42, 0.1, 0.20]), axis=np.array([1.0, 0.0, 0.0]), diameter=0.030)
-    in_hand = InHand(T_tool_cartridge=np.eye(4), front_length=0.06, rear_length=0.06, diameter=0.032)
-    planned_from = []
-
-    def plan(hole, held, T_lift, allow_detour=True, joint_way_in=True, start=None):
-        planned_from.append((hole.diameter, None if start is None else start[1]))
-        if start is None or not np.allclose(start[1], q_other):
-            raise SafetyViolation("not followable on this branch")
-        return ["the fill"]
-
-    controller._plan_fill = plan
-    controller._branches = lambda T, q: [np.zeros(6), q_other]  # the arm's own configuration first
-    controller._joint_move_ok = lambda step, q_a, q_b, held: True
-    controller._problem_at = lambda step, q, held: None
-    move, (index, hole, fill) = controller._from_another_configuration(in_hand, np.eye(4), [(0, narrow), (1, wide)])
-    assert fill == ["the fill"] and index == 1 and hole is wide  # the Ø30 mm hole is too tight: never planned
-    (step,) = move
-    assert step.joint_move and np.allclose(step.joint_target, q_other)
-    np.testing.assert_allclose(step.target, controller.robot.tool_pose())  # the same P3
-    assert [d for d, _ in planned_from] == [0.045]
-    controller._joint_move_ok = lambda step, q_a, q_b, held: False  # no clear joint path to it: nothing
-    assert controller._from_another_configuration(in_hand, np.eye(4), [(1, wide)]) is None
 
 
 def test_home_is_reached_by_a_checked_joint_move_when_both_straight_ways_are_refused() -> None:

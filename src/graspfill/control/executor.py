@@ -300,6 +300,8 @@ class CartridgeOutcome:
     hole: dict[str, Any] | None = None
     in_hand: dict[str, Any] | None = None
     scores: dict[str, Any] = field(default_factory=dict)
+    recoveries: list[str] = field(default_factory=list)
+    """The recoveries this cycle needed and that worked, in order (e.g. "rear end taken further in")."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -1504,13 +1506,12 @@ class TaskController:
                         except (SafetyViolation, InfeasiblePlan):
                             alternative = self._other_hole(in_hand, T_lift, others, match.hole.point)
                 if alternative is None:
-                    candidates = [(match.hole_index, hole), *others]
-                    moved = self._from_another_p3(in_hand, T_lift, candidates)
-                    moved = moved or self._from_another_configuration(in_hand, T_lift, candidates)
+                    moved = self._from_another_p3(in_hand, T_lift, [(match.hole_index, hole), *others])
                     if moved is not None:
                         move, alternative = moved
                         self._execute(move)
                         self._p3 = move[-1].target
+                        outcome.recoveries.append("another P3")
                 if alternative is None:
                     outcome.reason = f"fill refused before moving: {exc}"
                     self._put_back(pick)
@@ -1567,7 +1568,8 @@ class TaskController:
                 # in-hand view unusable, the plan's 21 mm taken), or it left the hole after the release (a 7 mm
                 # cartridge held 33 mm off its middle fell to the floor, and the push went on against nothing).
                 rest = self._take_further_in(hole, in_hand, steps[take - 1], steps[take + 1 :])
-                outcome.in_hand = {**(outcome.in_hand or {}), "rear_taken_further_in": rest is not None}
+                if rest is not None:
+                    outcome.recoveries.append("rear end taken further in")
                 if rest is None:
                     outcome.reason = "fill failed: nothing between the fingers at the hole mouth after the release"
                     retract = next(s for s in steps if s.name == "retract")
@@ -1752,35 +1754,6 @@ class TaskController:
                 except (SafetyViolation, InfeasiblePlan):
                     break  # every roll is tried from there: the next hole
                 return move, (index, hole, fill)
-        return None
-
-    def _from_another_configuration(
-        self, in_hand: InHand, T_lift: Matrix4, holes: Sequence[tuple[int, BaseHole]]
-    ) -> tuple[list[Step], tuple[int, BaseHole, list[Step]]] | None:
-        """Where no fill can be planned from either P3: this P3 with the arm in another configuration (a checked
-        joint move to another IK branch, the cartridge held) and the first hole the cartridge fits with a fill
-        planned from there; None when none is. (Seen: field seeds 107 and 114, fills refused from both P3s,
-        every roll's push or way to the standoff not followable on the arm's branch, while the same holes'
-        fills planned from P2's arm configuration pass: benchmarks/cell_reach.py.)"""
-        here, q_here = self.robot.tool_pose(), self._joints()
-        if q_here is None:
-            return None
-        step = replace(self._move_step("clearance_P3_other_configuration", here), joint_move=True)
-        for q_branch in self._branches(here, q_here):
-            if float(np.abs(q_branch - q_here).max()) < 1e-3:
-                continue
-            if self._problem_at(step, q_branch, self._held) or not self._joint_move_ok(
-                step, q_here, q_branch, self._held
-            ):
-                continue
-            for index, hole in holes:
-                if not fits(in_hand.diameter, hole, self.params):
-                    continue
-                try:
-                    fill = self._plan_fill(hole, in_hand, T_lift, allow_detour=False, start=(here, q_branch))
-                except (SafetyViolation, InfeasiblePlan):
-                    continue
-                return [replace(step, joint_target=q_branch)], (index, hole, fill)
         return None
 
     def _plan_fill(
