@@ -1568,13 +1568,12 @@ class TaskController:
                 # in-hand view unusable, the plan's 21 mm taken), or it left the hole after the release (a 7 mm
                 # cartridge held 33 mm off its middle fell to the floor, and the push went on against nothing).
                 rest = self._take_further_in(hole, in_hand, steps[take - 1], steps[take + 1 :])
-                if rest is not None:
-                    outcome.recoveries.append("rear end taken further in")
                 if rest is None:
                     outcome.reason = "fill failed: nothing between the fingers at the hole mouth after the release"
                     retract = next(s for s in steps if s.name == "retract")
                     self._go([Step(name="open_after_miss", action="open", width=self.geometry.max_opening), retract])
                     return
+                outcome.recoveries.append("rear end taken further in")
             self._execute(rest)
             outcome.fill_done = True
             event_match = Match(match.grasp, hole, match.grasp_index, match.hole_index)

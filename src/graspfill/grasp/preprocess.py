@@ -31,7 +31,7 @@ from graspfill.errors import InputError
 from graspfill.grasp.rectangles import GraspRectangle
 
 DEPTH_SCALE_M = 0.2
-"""Depth deviation from the image mean (metres) that maps to +-1 at the network input."""
+"""Depth deviation from the depth centre (metres) that maps to +-1 at the network input."""
 
 DEPTH_CENTRE = "mean-within-scale-of-median"
 """The depth value subtracted before scaling (see the module's docstring)."""
