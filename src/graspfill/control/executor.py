@@ -1593,6 +1593,8 @@ class TaskController:
             return None
         T_take, T_slid = np.asarray(take.target), np.asarray(after_take[slid].target)
         distance = float(np.linalg.norm(T_slid[:3, 3] - T_take[:3, 3]))
+        if distance < 1e-4:  # the take was already where the slide ends: nowhere further in to look
+            return None
         # Bands a little shorter than the pads so that each overlaps the one before.
         band = 0.75 * 2.0 * self.geometry.pad_reach
         fractions = [min(1.0, k * band / distance) for k in range(1, int(np.ceil(distance / band)) + 1)]
