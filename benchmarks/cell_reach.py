@@ -29,9 +29,14 @@ configure()
 
 from graspfill.config import load_scenario  # noqa: E402
 from graspfill.control.chain import BaseGrasp, BaseHole  # noqa: E402
-from graspfill.control.executor import ControllerConfig, TaskController  # noqa: E402
+from graspfill.control.controller import TaskController  # noqa: E402
+from graspfill.control.feasibility import Scene  # noqa: E402
+from graspfill.control.phases.fill_plan import plan_fill  # noqa: E402
+from graspfill.control.phases.transfer import plan_clearance  # noqa: E402
 from graspfill.control.plan import InfeasiblePlan, plan_pick  # noqa: E402
 from graspfill.control.safety import FacePlane, SafetyViolation  # noqa: E402
+from graspfill.control.settings import ControllerConfig  # noqa: E402
+from graspfill.control.state import CycleState, Hand  # noqa: E402
 from graspfill.errors import GraspfillError  # noqa: E402
 from graspfill.wiring import simulated_devices  # noqa: E402
 
@@ -73,7 +78,8 @@ def reach_of_cell(scenario: Any, seed: int) -> dict[str, Any]:
             ControllerConfig.for_scenario(scenario, geometry=cell.arm),
         )
         holes = [BaseHole(h.rim_center, h.axis, h.diameter) for h in cell.truth.holes]
-        ctrl.face = FacePlane.from_holes([h.point for h in holes], [h.axis for h in holes])
+        rig = ctrl.rig
+        empty = CycleState(scene=Scene(face=FacePlane.from_holes([h.point for h in holes], [h.axis for h in holes])))
         length = scenario.cartridges[0].length_mm / 1000.0
         q_home = robot.joint_positions()
         views = {"P1": robot.is_reachable(ctrl.P1), "P2": robot.is_reachable(ctrl.P2)}
@@ -85,24 +91,20 @@ def reach_of_cell(scenario: Any, seed: int) -> dict[str, Any]:
                 # The arm's configuration at each stage is the one a run would arrive in: home, P2, the pick's
                 # moves followed from there, the move to P3 followed from the lift.
                 robot.set_joint_positions(q_home)
-                ctrl._holding, ctrl._held = False, None  # empty-handed at P2, whatever the last try left
                 try:
                     if not _place(robot, ctrl.P2):
                         reasons.append("P2 not reachable")
                         continue
                     pick, hand = plan_pick(
-                        grasp, length, ctrl.geometry, ctrl.params, scenario.cell.limits, ctrl.P2[:3, :3],
+                        grasp, length, rig.geometry, rig.params, scenario.cell.limits, ctrl.P2[:3, :3],
                         front_toward=hole.point,
                     )  # fmt: skip
                     T_lift = pick[-1].target
-                    _, q_lift = ctrl._followed(ctrl._checked(pick), ctrl.P2, robot.joint_positions(), None)
-                    robot.set_joint_positions(q_lift)
-                    ctrl._holding, ctrl._held = True, hand
-                    p3 = ctrl._plan_clearance(hole, hand, T_lift)
-                    _, q_p3 = ctrl._followed(p3, T_lift, q_lift, hand)
-                    robot.set_joint_positions(q_p3)
-                    ctrl._p3 = p3[-1].target
-                    ctrl._plan_fill(hole, hand, T_lift)
+                    checked = rig.feasibility.check(pick, ctrl.P2, None, empty.scene)
+                    _, q_lift = rig.feasibility.follow(checked, ctrl.P2, robot.joint_positions(), None, empty.scene)
+                    held = empty.with_hand(Hand.holding(hand))
+                    held, p3, q_p3 = plan_clearance(rig, held, hole, hand, T_lift, start=(T_lift, q_lift))
+                    plan_fill(rig, held, hole, hand, T_lift, start=(p3[-1].target, q_p3))
                     ok = True
                     break
                 except (SafetyViolation, InfeasiblePlan, GraspfillError) as exc:

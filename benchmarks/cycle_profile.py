@@ -26,7 +26,8 @@ from graspfill._runtime import configure
 configure()
 
 from graspfill import runner  # noqa: E402
-from graspfill.control.executor import TaskController  # noqa: E402
+from graspfill.control import cycle as cycle_module  # noqa: E402
+from graspfill.control.execute import StepRunner  # noqa: E402
 from graspfill.control.plan import Step  # noqa: E402
 
 
@@ -34,14 +35,14 @@ def profile(scenario: str, seeds: Sequence[int], cycles: int) -> dict[str, Any]:
     seconds: collections.Counter[str] = collections.Counter()
     counts: collections.Counter[str] = collections.Counter()
     in_cycle = {"on": False}
-    execute, cycle = TaskController._execute, TaskController._cycle
+    execute, cycle = StepRunner.run, cycle_module.run_cycle
 
-    def timed_execute(self: TaskController, steps: Sequence[Step], *args: Any, **kwargs: Any) -> float | None:
+    def timed_execute(self: StepRunner, steps: Sequence[Step], *args: Any, **kwargs: Any) -> float | None:
         if not in_cycle["on"]:
             return execute(self, steps, *args, **kwargs)
         width = None
         steps = list(steps)
-        check_reached = kwargs.get("check_reached", args[0] if args else ())
+        check_reached = kwargs.get("check_reached", args[2] if len(args) > 2 else ())
         i = 0
         while i < len(steps):  # one at a time, so that each step's time is its own, except what runs as one:
             n = 1  # an opening overlapped with the next move, or straight moves run without stopping between
@@ -59,16 +60,16 @@ def profile(scenario: str, seeds: Sequence[int], cycles: int) -> dict[str, Any]:
                 counts[name] += 1
         return width
 
-    def marked_cycle(self: TaskController, *args: Any, **kwargs: Any) -> Any:
+    def marked_cycle(*args: Any, **kwargs: Any) -> Any:
         in_cycle["on"] = True
         try:
-            return cycle(self, *args, **kwargs)
+            return cycle(*args, **kwargs)
         finally:
             in_cycle["on"] = False
 
     outcomes: list[dict[str, Any]] = []
-    TaskController._execute = timed_execute  # type: ignore[method-assign]
-    TaskController._cycle = marked_cycle  # type: ignore[method-assign]
+    StepRunner.run = timed_execute  # type: ignore[method-assign]
+    cycle_module.run_cycle = marked_cycle
     t_wall = time.perf_counter()
     try:
         for seed in seeds:
@@ -79,7 +80,7 @@ def profile(scenario: str, seeds: Sequence[int], cycles: int) -> dict[str, Any]:
                 for c in record["cartridges"]
             ]
     finally:
-        TaskController._execute, TaskController._cycle = execute, cycle  # type: ignore[method-assign]
+        StepRunner.run, cycle_module.run_cycle = execute, cycle  # type: ignore[method-assign]
     total = sum(o["cycle_s"] or 0.0 for o in outcomes)
     steps = [
         {"step": name, "seconds": round(s, 2), "count": counts[name], "share": round(s / total, 3) if total else None}

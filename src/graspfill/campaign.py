@@ -500,6 +500,9 @@ def summarize(records: list[Record]) -> dict[str, Any]:
     computes = [_number(c.get("compute_s")) for c in cartridges]
     calibrations = [r.get("calibration") or {} for r in records if "error" not in r]
     reasons = Counter(str(c["reason"]) for c in cartridges if c.get("reason"))
+    # Each attempt not filled, by the controller's failure kind (or the judge's verdict where the controller
+    # believed it done).
+    kinds = Counter(str(c.get("failure") or "judged_not_filled") for c in cartridges if not c.get("fill_ok"))
     errors = [{"trial": r.get("trial"), "seed": r.get("seed"), "error": r["error"]} for r in records if "error" in r]
     return {
         "n_trials": len(records),
@@ -527,6 +530,7 @@ def summarize(records: list[Record]) -> dict[str, Any]:
             "mean_translation_error_mm": _mean(_number(c.get("translation_error_mm")) for c in calibrations),
             "mean_rotation_error_deg": _mean(_number(c.get("rotation_error_deg")) for c in calibrations),
         },
+        "failure_kinds": dict(kinds.most_common()),
         "failure_reasons": dict(reasons.most_common()),
         "errors": errors,
         "breakdowns": {name: breakdown(records, name) for name in BREAKDOWNS},

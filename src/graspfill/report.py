@@ -340,8 +340,11 @@ def write_report(summary: dict[str, Any], records: list[dict[str, Any]], out_dir
     out.mkdir(parents=True, exist_ok=True)
     campaign = summary.get("campaign") or {}
     reasons = summary.get("failure_reasons") or {}
-    reason_html = (
-        _table(["Skip / failure reason", "Cartridges"], [[k, str(v)] for k, v in reasons.items()]) if reasons else ""
+    kinds = summary.get("failure_kinds") or {}
+    reason_html = "".join(
+        _table([title, "Cartridges"], [[k, str(v)] for k, v in rows.items()])
+        for title, rows in (("Failure kind", kinds), ("Skip / failure reason", reasons))
+        if rows
     )
     images = {
         "rates": plot_rates_by_condition(summary),

@@ -120,7 +120,8 @@ def build_controller(
 ) -> Any:
     """The task controller on a cell's devices with the calibrated (never the true) camera mount; `geometry` is
     the gripper's (default: the simulated cell's arm description)."""
-    from graspfill.control.executor import ControllerConfig, TaskController
+    from graspfill.control.controller import TaskController
+    from graspfill.control.settings import ControllerConfig
     from graspfill.synth.grasps import GRASP_MARGIN  # the shipped grasp models learned openings with this margin
 
     geometry = devices.sim_cell.arm if geometry is None else geometry
@@ -157,7 +158,7 @@ def run_job(
     progress: Progress | None = None,
 ) -> dict[str, Any]:
     """Run the whole job once and return (and write) the run record `run.json`."""
-    from graspfill.control.executor import Hooks
+    from graspfill.control.records import Hooks
     from graspfill.sim import judge
 
     wall0 = time.perf_counter()
@@ -290,6 +291,7 @@ def _record(
                 "centre_error_mm": _nan_to_none(fill.get("centre_error_mm")),
                 "fill_judgement": fill.get("reason"),
                 "retries": outcome.grasp_retries + outcome.insert_retries,
+                "failure": None if outcome.failure is None else outcome.failure.value,
                 "reason": outcome.reason,
                 "recoveries": list(outcome.recoveries),
                 "cycle_s": outcome.cycle_robot_s,
@@ -317,6 +319,7 @@ def _record(
             "robot_s": report.robot_s,
             "compute_s": report.compute_s,
             "stopped": report.stopped,
+            "stop_kind": None if report.stop_kind is None else report.stop_kind.value,
             "protective_stop": report.protective_stop,
         },
         "calibration": calib_info,

@@ -10,7 +10,6 @@ import pytest
 
 from graspfill.config import CartridgeSpec, CellSpec, FaceSpec, HoleGrid, Scenario
 from graspfill.control.chain import BaseGrasp, BaseHole
-from graspfill.control.executor import ControllerConfig
 from graspfill.control.plan import (
     CycleParams,
     GripperGeometry,
@@ -37,6 +36,7 @@ from graspfill.control.plan import (
     suppress_duplicate_grasps,
     tcp_from_tool,
 )
+from graspfill.control.settings import ControllerConfig
 from graspfill.errors import InputError
 from graspfill.frames import invert, look_at, make_transform, rot_y, rot_z
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -22,26 +23,31 @@ from fakes import (
 )
 
 from graspfill.config import Box
+from graspfill.control import cycle
+from graspfill.control.abilities import RobotAbilities
 from graspfill.control.chain import BaseGrasp, BaseHole
-from graspfill.control.executor import (
-    ControllerConfig,
-    CycleEvent,
-    Hooks,
-    TaskController,
-    covers_any,
-    finger_pixels,
-    in_view,
-    shorter_than_any_kind,
-)
+from graspfill.control.controller import TaskController
+from graspfill.control.execute import StepRunner
+from graspfill.control.feasibility import Feasibility
+from graspfill.control.perceive import covers_any, finger_pixels, in_view, shorter_than_any_kind
+from graspfill.control.phases import survey, views
+from graspfill.control.phases.fill_plan import plan_fill
+from graspfill.control.records import CycleEvent, Hooks, RunReport
 from graspfill.control.safety import interpolate_poses
+from graspfill.control.settings import ControllerConfig
+from graspfill.control.state import Hand
 from graspfill.errors import SafetyViolation, UnreachableError
 from graspfill.frames import make_transform, pose_to_transform, transform_to_pose
 from graspfill.interfaces import Camera, Gripper, RGBDFrame, Robot
 
 
-def build(world, robot=None, fail_closes=0, hooks=None, cell=CELL, **config):
+def build(world, robot=None, fail_closes=0, hooks=None, cell=CELL, prepare=None, **config):
+    """The controller on the fake cell; `prepare(robot, gripper)` gives them abilities before it is built (the
+    controller resolves a device's optional abilities once)."""
     robot = robot or FakeRobot()
     gripper = FakeGripper(world, robot, fail_closes=fail_closes)
+    if prepare is not None:
+        prepare(robot, gripper)
     camera = FakeCamera(world, robot)
     config.setdefault("trusted_in_hand_min_points", 200)  # the fake camera's image is coarse: ~800 points
     cfg = ControllerConfig(geometry=GEOMETRY, cartridge_sizes=((0.032, 0.12),), **config)
@@ -187,27 +193,50 @@ def test_a_protective_stop_ends_the_run_cleanly() -> None:
     assert len(robot.moves) == 6  # nothing moved after the stop, not even the way home
 
 
+def _follow(controller, steps, start, q):
+    return controller.rig.feasibility.follow(steps, start, q, None, controller.initial_state().scene)
+
+
+def _frames_from_p1_and_p2(world, controller):
+    """Frames captured at P1 and P2 by another robot instance: the one under test never moves."""
+    scout = FakeRobot()
+    camera = FakeCamera(world, scout)
+    scout.move_linear(controller.P1, 0.1, 1.0)
+    face = camera.capture()
+    scout.move_linear(controller.P2, 0.1, 1.0)
+    return face, camera.capture()
+
+
 def test_dry_run_moves_nothing_and_lists_the_cycle() -> None:
     world = make_world(2)
-    # Frames captured at P1 and P2 by another robot instance: the one under test never moves.
-    scout = FakeRobot()
     controller, robot, gripper = build(world)
-    scout_camera = FakeCamera(world, scout)
-    scout.move_linear(controller.P1, 0.1, 1.0)
-    face = scout_camera.capture()
-    scout.move_linear(controller.P2, 0.1, 1.0)
-    platform = scout_camera.capture()
-    plan = controller.dry_run(face, platform)
+    plan = controller.dry_run(*_frames_from_p1_and_p2(world, controller))
     assert robot.moves == [] and gripper.actions == []
     assert plan.ok, plan.violations
     assert len(plan.cycles) == 2
+    assert [s.name for s in plan.view_steps] == ["face_view_P1", "platform_view_P2"]
     names = [s.name for s in plan.cycles[0].steps]
-    assert names[:3] == ["face_view_P1", "platform_view_P2", "above_pick"]
+    assert names[0] == "above_pick"  # planned from P2, as the run plans it there
     for a, b in [("pick", "lift"), ("lift", "clearance_P3"), ("in_front_of_hole", "insert"), ("push", "retract")]:
         assert names.index(a) < names.index(b)
     text = plan.format()
     assert "insert" in text and "safety: all steps pass" in text
-    assert plan.to_dict()["cycles"][0]["steps"][0]["name"] == "face_view_P1"
+    assert plan.to_dict()["cycles"][0]["steps"][0]["name"] == "above_pick"
+
+
+def test_dry_run_plans_with_the_run_s_planners_and_agrees_with_the_run() -> None:
+    # The dry run's first cycle is the pick and the move to P3 that the run then carries out for that hole.
+    world = make_world(1)
+    controller, _, _ = build(world)
+    plan = controller.dry_run(*_frames_from_p1_and_p2(world, controller))
+    assert plan.ok, plan.violations
+    planned = {s.name: s.target for s in plan.cycles[0].steps if s.action == "move"}
+    ran, robot, _ = build(make_world(1))
+    report = ran.run()
+    assert report.outcomes[0].fill_done and report.outcomes[0].hole_index == plan.cycles[0].match.hole_index
+    executed = [T for _, T, *_ in robot.moves]
+    for name in ("above_pick", "pick", "lift", "clearance_P3"):
+        assert any(np.allclose(T, planned[name], atol=1e-9) for T in executed), name
 
 
 def test_dry_run_without_frames_checks_the_viewing_points() -> None:
@@ -315,7 +344,6 @@ class KinematicRobot(FakeRobot):
 
 
 def test_a_straight_move_the_arm_cannot_follow_becomes_a_joint_move_or_is_refused() -> None:
-    from dataclasses import replace
 
     from graspfill.control.plan import Step
 
@@ -327,16 +355,16 @@ def test_a_straight_move_the_arm_cannot_follow_becomes_a_joint_move_or_is_refuse
     across = start.copy()
     across[:3, 3] = (0.35, -0.15, 0.40)
     step = Step(name="over", action="move", T_base_tool=near, speed=0.1, acceleration=0.5, transit=True)
-    (kept,), _ = controller._followed([step], start, robot.joint_positions(), None)
+    (kept,), _ = _follow(controller, [step], start, robot.joint_positions())
     assert kept.joint_target is None  # followed on one branch: stays a straight move
-    steps, q_end = controller._followed([replace(step, T_base_tool=across)], start, robot.joint_positions(), None)
+    steps, q_end = _follow(controller, [replace(step, T_base_tool=across)], start, robot.joint_positions())
     assert steps[0].joint_move and steps[0].joint_target is not None and q_end[3] == pytest.approx(np.pi)
     with pytest.raises(SafetyViolation, match="cannot follow the straight move"):
-        controller._followed([replace(step, T_base_tool=across, transit=False)], start, robot.joint_positions(), None)
+        _follow(controller, [replace(step, T_base_tool=across, transit=False)], start, robot.joint_positions())
 
 
 def test_a_predicted_opening_becomes_a_cartridge_diameter_snapped_to_a_known_kind() -> None:
-    from graspfill.control.executor import ControllerConfig
+    from graspfill.control.settings import ControllerConfig
 
     cfg = ControllerConfig(cartridge_sizes=((0.007, 0.08), (0.009, 0.08)), grasp_opening_margin=0.012)
     assert cfg.diameter_for(0.0205) == 0.009  # 8.5 mm after the margin: the 9 mm kind
@@ -349,7 +377,7 @@ def test_a_predicted_opening_becomes_a_cartridge_diameter_snapped_to_a_known_kin
 
 def test_a_localised_hole_diameter_is_snapped_to_the_nearest_drilled_size() -> None:
     from graspfill.config import load_scenario
-    from graspfill.control.executor import ControllerConfig
+    from graspfill.control.settings import ControllerConfig
 
     cfg = ControllerConfig.for_scenario(load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "lab.yaml"))
     assert cfg.hole_diameters == (0.012, 0.014)
@@ -384,7 +412,7 @@ def test_the_platform_is_surveyed_from_p2_over_its_four_quarters_and_from_p2_tur
 def test_a_closer_look_puts_the_camera_axis_over_the_cartridge() -> None:
     controller, _, _ = build(make_world(1))
     point = np.array([0.08, -0.37, 0.016])
-    V = controller._view_over(point)
+    V = survey.view_over(controller.rig, point)
     T_cam = V @ T_TOOL_CAMERA
     ray = T_cam[:3, 2]
     hit = T_cam[:3, 3] + ray * (point[2] - T_cam[2, 3]) / ray[2]
@@ -397,10 +425,10 @@ def test_a_closer_look_the_arm_cannot_reach_moves_out_from_the_base() -> None:
     controller, robot, _ = build(make_world(1))
     point = np.array([0.0, -0.37, 0.016])
     along = np.array([1.0, 0.0, 0.0])
-    wanted = controller._view_over(point, along)
+    wanted = survey.view_over(controller.rig, point, along)
     reach_y = wanted[1, 3] - 0.04  # only views at least 4 cm further out than that are reachable
     robot.is_reachable = lambda T: bool(np.asarray(T)[1, 3] <= reach_y)
-    V = controller._view_over(point, along)
+    V = survey.view_over(controller.rig, point, along)
     assert V[1, 3] == pytest.approx(wanted[1, 3] - 0.06)  # the first step (3 cm) that reaches: out, square to it
     np.testing.assert_allclose(V[[0, 2], 3], wanted[[0, 2], 3])
     np.testing.assert_allclose(V[:3, :3], wanted[:3, :3])
@@ -460,9 +488,9 @@ def test_a_held_cartridge_goes_round_the_base_to_the_standoff_by_a_joint_path_no
     # (TCP 0.2 m in front of the hole) runs through the column over the base.
     T_tcp = make_transform(np.column_stack([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]), (-0.25, 0.0, 0.45))
     robot.pose = T_tcp @ np.linalg.inv(GEOMETRY.T_tool_tcp)
-    controller._holding, controller._held = True, in_hand
+    state = controller.initial_state().with_hand(Hand.holding(in_hand))
     T_lift = make_transform(np.diag([1.0, -1.0, -1.0]), (0.0, -0.30, 0.30))
-    steps = controller._plan_fill(hole, in_hand, T_lift)
+    steps = plan_fill(controller.rig, state, hole, in_hand, T_lift)
     assert not any("_via" in s.name for s in steps)
     moves = [s for s in steps if s.action == "move"]
     assert [m.name for m in moves[:2]] == ["in_front_of_hole_base", "in_front_of_hole"]
@@ -471,23 +499,23 @@ def test_a_held_cartridge_goes_round_the_base_to_the_standoff_by_a_joint_path_no
     assert q_standoff[0] == pytest.approx(q_turned[0])
     # Planned from the standoff itself (a re-aim there, `joint_way_in=False`): never a joint swing "to" it.
     try:
-        again = controller._plan_fill(hole, in_hand, T_lift, joint_way_in=False)
+        again = plan_fill(controller.rig, state, hole, in_hand, T_lift, joint_way_in=False)
     except SafetyViolation:
         again = []
     assert "in_front_of_hole_base" not in [s.name for s in again]
 
 
-def test_the_empty_hand_goes_back_to_the_platform_view_straight_not_through_p3() -> None:
+def test_the_empty_hand_goes_back_to_the_platform_view_straight_not_through_p3(monkeypatch) -> None:
     world = make_world(2)
     controller, _, _ = build(world)
     ways: list[list[str]] = []
-    go = controller._go
+    go = StepRunner.go
 
-    def recording_go(steps, *args, **kwargs):
+    def recording_go(self, steps, *args, **kwargs):
         ways.append([s.name for s in steps])
-        return go(steps, *args, **kwargs)
+        return go(self, steps, *args, **kwargs)
 
-    controller._go = recording_go  # type: ignore[method-assign]
+    monkeypatch.setattr(StepRunner, "go", recording_go)
     report = controller.run()
     assert sorted(report.filled_holes) == [0, 1]
     # After the first fill the hand is empty: the way back to P2 is the view alone (the arm checks it as any move).
@@ -508,31 +536,35 @@ def test_move_time_estimates_follow_the_trapezoid_the_robot_runs() -> None:
     end = start.copy()
     end[0, 3] += 0.3
     steps = [Step(name="there", action="move", T_base_tool=end, speed=0.2, acceleration=1.0)]
-    assert controller._estimated_seconds(steps, start, None) == pytest.approx(0.3 / 0.2 + 0.2 / 1.0)
+    estimate = controller.rig.feasibility.estimated_seconds(steps, start, None, holding=False)
+    assert estimate == pytest.approx(0.3 / 0.2 + 0.2 / 1.0)
 
 
 def test_the_fingers_open_for_the_pick_on_the_way_down_where_the_gripper_can() -> None:
     world = make_world(1)
-    controller, robot, gripper = build(world)
     log: list[str] = []
-    move_linear = robot.move_linear
 
-    def logged_move(T, speed, acceleration):
-        log.append("move")
-        move_linear(T, speed, acceleration)
+    def prepare(robot, gripper):
+        move_linear = robot.move_linear
 
-    def start_open(width=None, speed=None):
-        log.append("start_open")
-        gripper.pending = width
+        def logged_move(T, speed, acceleration):
+            log.append("move")
+            move_linear(T, speed, acceleration)
 
-    def wait():
-        log.append("wait")
-        width = gripper.pending
-        gripper.pending = None
-        return gripper.open(width)
+        def start_open(width=None, speed=None):
+            log.append("start_open")
+            gripper.pending = width
 
-    robot.move_linear = logged_move
-    gripper.start_open, gripper.wait = start_open, wait
+        def wait():
+            log.append("wait")
+            width = gripper.pending
+            gripper.pending = None
+            return gripper.open(width)
+
+        robot.move_linear = logged_move
+        gripper.start_open, gripper.wait = start_open, wait
+
+    controller, _robot, _gripper = build(world, prepare=prepare)
     report = controller.run()
     assert report.outcomes[0].fill_done
     # The openings before the pick and on the turn to the rear end are started, one move runs, then each is
@@ -545,20 +577,22 @@ def test_the_fingers_open_for_the_pick_on_the_way_down_where_the_gripper_can() -
 
 def test_straight_moves_along_one_line_run_as_one_path_where_the_robot_can() -> None:
     world = make_world(1)
-    controller, robot, _ = build(world)
     paths: list[int] = []
 
-    def move_linear_path(targets, speeds, acceleration):
-        assert len(targets) == len(speeds) >= 2
-        line = targets[0][:3, 3] - robot.tool_pose()[:3, 3]
-        line /= np.linalg.norm(line)
-        for T, v in zip(targets, speeds, strict=True):  # each segment on the line of the first
-            d = T[:3, 3] - robot.tool_pose()[:3, 3]
-            assert float(d @ line) / float(np.linalg.norm(d)) > 1.0 - 1e-4
-            robot.move_linear(T, v, acceleration)
-        paths.append(len(targets))
+    def prepare(robot, gripper):
+        def move_linear_path(targets, speeds, acceleration):
+            assert len(targets) == len(speeds) >= 2
+            line = targets[0][:3, 3] - robot.tool_pose()[:3, 3]
+            line /= np.linalg.norm(line)
+            for T, v in zip(targets, speeds, strict=True):  # each segment on the line of the first
+                d = T[:3, 3] - robot.tool_pose()[:3, 3]
+                assert float(d @ line) / float(np.linalg.norm(d)) > 1.0 - 1e-4
+                robot.move_linear(T, v, acceleration)
+            paths.append(len(targets))
 
-    robot.move_linear_path = move_linear_path
+        robot.move_linear_path = move_linear_path
+
+    controller, _robot, _ = build(world, prepare=prepare)
     report = controller.run()
     assert report.outcomes[0].fill_done
     # The pick's approach and its slow last 3 cm, the insertion after the approach to the hole, taking the rear
@@ -571,12 +605,13 @@ def test_the_empty_hand_keeps_the_base_within_half_a_turn_of_its_centre() -> Non
     # the held joint rate instead of 2.1): the empty hand's joint moves take the equivalent nearest the centre.
     controller, _, _ = build(make_world(1), base_centre=0.0)
     q = np.array([5.17, -2.0, 1.0, -1.0, -1.57, 0.0])
-    unwound = controller._base_unwound(q)
+    unwound = controller.rig.feasibility.base_unwound(q)
     assert unwound[0] == pytest.approx(5.17 - 2 * np.pi)
     np.testing.assert_array_equal(unwound[1:], q[1:])
-    assert controller._base_unwound(np.array([-1.11, 0, 0, 0, 0, 0]))[0] == pytest.approx(-1.11)
+    assert controller.rig.feasibility.base_unwound(np.array([-1.11, 0, 0, 0, 0, 0]))[0] == pytest.approx(-1.11)
     off_centre, _, _ = build(make_world(1), base_centre=3.0)
-    assert off_centre._base_unwound(np.array([-1.11, 0, 0, 0, 0, 0]))[0] == pytest.approx(-1.11 + 2 * np.pi)
+    turned = off_centre.rig.feasibility.base_unwound(np.array([-1.11, 0, 0, 0, 0, 0]))
+    assert turned[0] == pytest.approx(-1.11 + 2 * np.pi)
 
 
 def test_a_grasp_across_a_cartridge_measures_too_short_for_any_kind() -> None:
@@ -597,30 +632,34 @@ def test_a_hole_box_on_the_hand_s_own_fingers_is_not_a_hole() -> None:
     assert not covers_any((5.0, 5.0, 25.0, 25.0), fingers)
 
 
-def test_one_end_seen_from_p2_is_picked_when_no_closer_look_finds_the_cartridge() -> None:
+def test_one_end_seen_from_p2_is_picked_when_no_closer_look_finds_the_cartridge(monkeypatch) -> None:
     # Lab cells' last cartridges: P2 saw one end of it, the look straight over it and every other view found no
     # grasp at all; the pick goes ahead from P2's frame with the kind's length rather than giving up.
+    from graspfill.control.state import PlatformView
+
     controller, _, _ = build(make_world(1))
     hole = BaseHole(point=np.array([0.42, 0.0, 0.20]), axis=np.array([1.0, 0.0, 0.0]), diameter=0.045)
     grasp = BaseGrasp(np.array([0.1, -0.3, 0.032]), 0.0, 0.032, 0.9, 0.3)
     p2_frame = object()
     seen: list[object] = []
 
-    def detect(view=None):
+    def look(rig, state, view):
         seen.append(view)
-        controller._platform_frame = p2_frame if len(seen) == 1 else None
-        return [grasp] if len(seen) == 1 else []
+        frame, grasps = (p2_frame, (grasp,)) if len(seen) == 1 else (None, ())
+        return replace(state, platform=PlatformView(frame, grasps)), list(grasps)
 
-    def choose(matches):
-        assert controller._platform_frame is p2_frame  # planned on what P2 saw
-        return ("picked", matches[0].grasp.extent) if matches[0].grasp.extent is not None else "no end"
+    def choose(rig, state, matches, start=None):
+        assert state.platform.frame is p2_frame  # planned on what P2 saw
+        extent = matches[0].grasp.extent
+        pick = survey.Pick(matches[0], [], None) if extent is not None else None
+        return state, survey._Choice(pick, None if pick else "no end", None)
 
-    controller.detect_grasps = detect
-    controller._view_over = lambda point, along=None: controller.P2
-    controller._one_end_extent = lambda g: (0.02, 0.10) if controller._platform_frame is p2_frame else None
-    controller._choose_pick = choose
-    choice, reason = controller._find_pick([hole], set())
-    assert choice == ("picked", (0.02, 0.10)) and reason == ""
+    monkeypatch.setattr(survey, "look_at_platform", look)
+    monkeypatch.setattr(survey, "view_over", lambda rig, point, along=None: controller.P2)
+    monkeypatch.setattr(survey, "one_end_extent", lambda rig, g, frame: (0.02, 0.10) if frame is p2_frame else None)
+    monkeypatch.setattr(survey, "choose_pick", choose)
+    _, found = survey.find_pick(controller.rig, controller.initial_state(), [hole], set())
+    assert isinstance(found, survey.Pick) and found.match.grasp.extent == (0.02, 0.10)
     assert len(seen) == 8  # P2, the look over it (which found nothing), the four quarters, P2 turned either way
 
 
@@ -634,29 +673,27 @@ def test_a_point_is_in_view_only_inside_the_frame_s_edges_and_in_front_of_the_ca
     assert not in_view(frame, T_TOOL_CAMERA, aside)
 
 
-def test_home_is_reached_by_a_checked_joint_move_when_both_straight_ways_are_refused() -> None:
-    from graspfill.control.executor import RunReport
-
+def test_home_is_reached_by_a_checked_joint_move_when_both_straight_ways_are_refused(monkeypatch) -> None:
     controller, robot, _ = build(make_world(1))
-    controller.T_home = robot.tool_pose()
-    controller._q_home = np.array([0.1, -1.2, 1.1, -1.5, -1.6, 0.0])
+    q_home = np.array([0.1, -1.2, 1.1, -1.5, -1.6, 0.0])
 
-    def refused(name, T):
+    def refused(rig, state, name, T):
         raise SafetyViolation("step 'clearance_P3': not reachable")
 
     ran = []
-    controller._route_to = refused
-    controller._problem_at = lambda step, q, held: None
-    controller._branches = lambda T, q: []
-    controller._execute = lambda steps, check_reached=(): ran.extend(steps)
-    controller._joints = lambda: np.zeros(6)
-    controller._joint_move_ok = lambda step, q_a, q_b, held: True
-    report = controller._finish(RunReport(), 0.0)
+    monkeypatch.setattr(views, "route_to", refused)
+    monkeypatch.setattr(Feasibility, "problem_at", lambda self, step, q, held, scene, width=None: None)
+    monkeypatch.setattr(Feasibility, "branches", lambda self, T, q: [])
+    monkeypatch.setattr(StepRunner, "run", lambda self, steps, hand, scene, check_reached=(): ran.extend(steps))
+    monkeypatch.setattr(RobotAbilities, "joints", lambda self: np.zeros(6))
+    monkeypatch.setattr(Feasibility, "joint_move_ok", lambda self, step, q_a, q_b, held, scene, width=None: True)
+    home = cycle.Home(robot.tool_pose(), q_home)
+    report = cycle.finish(controller.rig, controller.initial_state(), RunReport(), 0.0, home)
     assert report.stopped is None
     (step,) = ran
-    assert step.joint_move and np.allclose(step.joint_target, controller._q_home)
+    assert step.joint_move and np.allclose(step.joint_target, q_home)
     # No joint path clear either: recorded, without a stray separator when nothing else stopped the run.
     ran.clear()
-    controller._joint_move_ok = lambda step, q_a, q_b, held: False
-    report = controller._finish(RunReport(), 0.0)
+    monkeypatch.setattr(Feasibility, "joint_move_ok", lambda self, step, q_a, q_b, held, scene, width=None: False)
+    report = cycle.finish(controller.rig, controller.initial_state(), RunReport(), 0.0, home)
     assert not ran and report.stopped == "could not return home: step 'clearance_P3': not reachable"

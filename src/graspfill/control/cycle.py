@@ -1,0 +1,186 @@
+"""The charging run: survey the face, then one cycle per cartridge until the holes or the cartridges run out.
+
+A cycle is the phases in turn: survey the platform and choose a pick (`survey`), pick and verify (`pick`), carry
+to P3 and measure in the hand (`transfer`), insert and push (`insert`). A phase that fails records a
+`FailureKind` in the cycle's outcome; what that ends (the cycle, the run, or the run with the arm left in place)
+is `records.STOPPING`, decided by kind.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from graspfill.control.chain import BaseHole
+from graspfill.control.execute import Blocked, ProtectiveStop
+from graspfill.control.phases.insert import fill
+from graspfill.control.phases.pick import pick_and_verify, put_back
+from graspfill.control.phases.survey import Refusal, find_pick
+from graspfill.control.phases.transfer import carry_to_p3
+from graspfill.control.phases.views import go_home, look_at_face
+from graspfill.control.plan import InfeasiblePlan
+from graspfill.control.records import CartridgeOutcome, FailureKind, RunReport, Stopping, stopping_for
+from graspfill.control.rig import Rig
+from graspfill.control.state import CycleState, Hand, Interrupted
+from graspfill.errors import GraspfillError, HardwareError, SafetyViolation, UnreachableError
+from graspfill.frames import Matrix4
+
+
+@dataclass(frozen=True)
+class Home:
+    """Where the run started (or was told home is), and the arm's configuration there when known."""
+
+    T: Matrix4
+    q: np.ndarray | None = None
+
+
+def run(rig: Rig, state: CycleState, home: Home, max_cycles: int | None = None) -> RunReport:
+    """Charge every detected hole; never raises for what happens in a cycle."""
+    report = RunReport()
+    robot_t0 = rig.robot.elapsed()
+    limit = max_cycles if max_cycles is not None else rig.config.max_cycles
+    try:
+        state, report.holes = look_at_face(rig, state)
+    except ProtectiveStop as exc:
+        _stop(report, FailureKind.PROTECTIVE_STOP, str(exc))
+        return finish(rig, state, report, robot_t0, None)
+    except GraspfillError as exc:
+        report.stopped = f"could not look at the face: {exc}"
+        return finish(rig, state, report, robot_t0, None)
+    if not report.holes:
+        report.stopped = "no hole detected on the face"
+        return finish(rig, state, report, robot_t0, home)
+    skipped: set[int] = set()
+    index, failed_in_a_row = 0, 0
+    while limit is None or index < limit:
+        unavailable = set(report.filled_holes) | skipped
+        if len(unavailable) >= len(report.holes):
+            break
+        state, outcome, holding = run_cycle(rig, state, index, report.holes, unavailable)
+        report.outcomes.append(outcome)
+        if rig.hooks.on_outcome:
+            rig.hooks.on_outcome(outcome)
+        index += 1
+        if outcome.fill_done and outcome.hole_index is not None:
+            report.filled_holes.append(outcome.hole_index)
+        elif outcome.hole_index is not None and outcome.grasp_ok:
+            skipped.add(outcome.hole_index)  # the insertion failed for this hole: do not try it again
+        if outcome.failure is not None:
+            rule = stopping_for(outcome.failure, holding)
+            if rule is Stopping.RUN_IN_PLACE:
+                _stop(report, outcome.failure, outcome.reason or outcome.failure.value)
+                return finish(rig, state, report, robot_t0, None)
+            if rule is Stopping.RUN:
+                _stop(report, outcome.failure, outcome.reason or outcome.failure.value)
+                break
+        failed_in_a_row = 0 if outcome.fill_done else failed_in_a_row + 1
+        if failed_in_a_row >= rig.config.max_failed_cycles_in_a_row:
+            report.stopped = f"{failed_in_a_row} cycles in a row charged nothing (last: {outcome.reason})"
+            break
+    else:
+        report.stopped = f"stopped after {limit} cycles (limit)"
+    if report.stopped is None and len(report.filled_holes) < len(report.holes):
+        report.stopped = f"{len(report.holes) - len(report.filled_holes)} hole(s) left uncharged"
+    return finish(rig, state, report, robot_t0, home)
+
+
+def _stop(report: RunReport, kind: FailureKind, why: str) -> None:
+    report.stopped, report.stop_kind = why, kind
+    report.protective_stop = report.protective_stop or kind is FailureKind.PROTECTIVE_STOP
+
+
+def finish(rig: Rig, state: CycleState, report: RunReport, robot_t0: float, home: Home | None) -> RunReport:
+    if home is not None:
+        try:
+            go_home(rig, state, home.T, home.q)
+        except ProtectiveStop as exc:
+            _stop(report, FailureKind.PROTECTIVE_STOP, str(exc))
+        except GraspfillError as exc:
+            note = f"could not return home: {exc}"
+            report.stopped = f"{report.stopped}; {note}" if report.stopped else note
+    report.robot_s = rig.robot.elapsed() - robot_t0
+    report.compute_s = rig.clock.total
+    return report
+
+
+def run_cycle(
+    rig: Rig, state: CycleState, index: int, holes: list[BaseHole], unavailable: set[int]
+) -> tuple[CycleState, CartridgeOutcome, bool]:
+    """One cartridge: its outcome, the state after it, and whether the hand still holds a cartridge."""
+    outcome = CartridgeOutcome(index=index)
+    t_robot, c0 = rig.robot.elapsed(), rig.clock.total
+    try:
+        state = charge_one(rig, state, outcome, holes, unavailable)
+    except Interrupted as interrupted:
+        state = interrupted.state
+        kind, detail = _classified(interrupted.cause)
+        outcome.fail(kind, detail)
+    outcome.cycle_robot_s = rig.robot.elapsed() - t_robot
+    outcome.compute_s = rig.clock.total - c0
+    return state, outcome, state.hand.gripping
+
+
+def _classified(exc: BaseException) -> tuple[FailureKind, str]:
+    """The failure kind and detail of an error that ended a cycle."""
+    if isinstance(exc, ProtectiveStop):
+        return FailureKind.PROTECTIVE_STOP, str(exc)
+    if isinstance(exc, Blocked):
+        return FailureKind.BLOCKED, f"stopped: {exc}"
+    if isinstance(exc, SafetyViolation):
+        return FailureKind.MOVE_REFUSED, f"stopped: safety check refused a recovery move: {exc}"
+    if isinstance(exc, UnreachableError):
+        return FailureKind.UNREACHABLE, f"stopped: UnreachableError: {exc}"
+    if isinstance(exc, HardwareError):
+        return FailureKind.HARDWARE_FAULT, f"stopped: {type(exc).__name__}: {exc}"
+    if isinstance(exc, GraspfillError):
+        return FailureKind.INTERNAL_ERROR, f"stopped: {type(exc).__name__}: {exc}"
+    # A bug or a driver fault: record it, end the run, keep the cell still.
+    return FailureKind.INTERNAL_ERROR, f"stopped: internal error {type(exc).__name__}: {exc}"
+
+
+def charge_one(
+    rig: Rig, state: CycleState, outcome: CartridgeOutcome, holes: list[BaseHole], unavailable: set[int]
+) -> CycleState:
+    """Survey, pick and verify, transfer and measure, fill; a failed grasp is put back and tried again (up to
+    `max_grasp_attempts`). Errors the cycle does not recover from are raised as `Interrupted` with the state
+    as it was when they happened."""
+    cfg = rig.config
+    failures: list[str] = []
+    try:
+        for attempt in range(cfg.max_grasp_attempts):
+            outcome.grasp_retries = attempt
+            state, found = find_pick(rig, state, holes, unavailable)
+            if isinstance(found, Refusal):
+                outcome.fail(found.kind, found.detail)
+                return state
+            match = found.match
+            outcome.hole_index, outcome.expected_diameter = match.hole_index, match.grasp.opening
+            outcome.grasp, outcome.hole = match.grasp.to_dict(), match.hole.to_dict()
+            state, picked = pick_and_verify(rig, state, found, outcome)
+            problem = picked.problem
+            if problem is None:
+                assert picked.width is not None
+                nominal = replace(found.planned_hand, diameter=picked.width)
+                state = state.with_hand(Hand.holding(nominal))
+                try:
+                    state, outcome.in_hand, problem = carry_to_p3(
+                        rig, state, match.hole, nominal, found.steps[-1].target
+                    )
+                except InfeasiblePlan as exc:  # no transfer to this hole can be planned for this grasp
+                    outcome.grasp_ok = True
+                    outcome.fail(FailureKind.FILL_REFUSED, f"fill refused before moving: {exc}")
+                    return put_back(rig, state, found.steps)
+            if problem is None:
+                outcome.grasp_ok = True
+                others = [(i, h) for i, h in enumerate(holes) if i not in unavailable and i != match.hole_index]
+                assert state.hand.in_hand is not None
+                return fill(rig, state, outcome, match, state.hand.in_hand, found.steps, others)
+            failures.append(problem)
+            state = put_back(rig, state, found.steps)
+    except Interrupted:
+        raise
+    except Exception as exc:
+        raise Interrupted(state, exc) from exc
+    outcome.fail(FailureKind.GRASP_FAILED, f"grasp failed {cfg.max_grasp_attempts} times: " + "; ".join(failures))
+    return state

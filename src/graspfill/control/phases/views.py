@@ -1,0 +1,100 @@
+"""Looking: moving to a viewing pose, the face survey from P1, a look at the platform, going home."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from graspfill.control.chain import BaseGrasp, BaseHole
+from graspfill.control.perceive import grasps_from_frame, holes_from_frame
+from graspfill.control.rig import Rig
+from graspfill.control.safety import FacePlane
+from graspfill.control.state import CycleState, PlatformView
+from graspfill.errors import InputError, SafetyViolation
+from graspfill.frames import Matrix4
+
+
+def route_to(rig: Rig, state: CycleState, name: str, T: Matrix4) -> CycleState:
+    """Move to a viewing pose. Coming back from the face with the hand empty, straight there (the checked move,
+    or joint path, the planner finds: 1.5-2 s sooner than by the last clearance waypoint), through P3 when
+    that is refused or a cartridge is held. The way through P3 is offered once: a refused look has used it."""
+    runner = rig.runner
+    view = runner.move_step(name, T)
+    ways = [[view]]
+    if state.back_via is not None:
+        via_p3 = [runner.move_step("clearance_P3", state.back_via), view]
+        ways = [via_p3] if state.hand.gripping else [[view], via_p3]
+    for k, way in enumerate(ways):
+        try:
+            runner.go(way, state.hand, state.scene)
+            return replace(state, back_via=None)
+        except SafetyViolation:
+            if k + 1 == len(ways):
+                raise
+    raise AssertionError("unreachable")  # (ways is never empty)
+
+
+def look_at_face(rig: Rig, state: CycleState) -> tuple[CycleState, list[BaseHole]]:
+    """Move to P1, look at the face, return the holes in the base frame (and take the face plane from them)."""
+    state = route_to(rig, state, "face_view_P1", rig.P1)
+    holes = holes_from_frame(rig, rig.camera.capture())
+    if holes:
+        face = FacePlane.from_holes([h.point for h in holes], [h.axis for h in holes])
+        state = replace(state, scene=replace(state.scene, face=face))
+    return state, holes
+
+
+def look_at_platform(rig: Rig, state: CycleState, view: Matrix4) -> tuple[CycleState, list[BaseGrasp]]:
+    """Move to a platform view, look, return one grasp per cartridge, best first (kept as the last view).
+
+    A refused move (SafetyViolation) or a blinded frame (InputError) raises with nothing looked at; the way
+    back through P3 is used up either way (`without_back_via`)."""
+    state = route_to(rig, state, "platform_view_P2", view)
+    frame = rig.camera.capture()
+    grasps = grasps_from_frame(rig, frame)
+    return replace(state, platform=PlatformView(frame, tuple(grasps))), grasps
+
+
+def without_back_via(state: CycleState) -> CycleState:
+    return replace(state, back_via=None)
+
+
+def redetect(rig: Rig, state: CycleState, hole: BaseHole) -> tuple[CycleState, BaseHole]:
+    """Look at the face again and take the detection nearest the old estimate, if close enough (the old
+    estimate when P1 cannot be reached safely from here)."""
+    try:
+        state = route_to(rig, state, "face_view_P1", rig.P1)
+        fresh = holes_from_frame(rig, rig.camera.capture())
+    except (SafetyViolation, InputError):
+        return without_back_via(state), hole
+    if not fresh:
+        return state, hole
+    nearest = min(fresh, key=lambda h: float(np.linalg.norm(h.point - hole.point)))
+    if float(np.linalg.norm(nearest.point - hole.point)) <= rig.config.hole_match_distance:
+        return state, nearest
+    return state, hole
+
+
+def go_home(rig: Rig, state: CycleState, T_home: Matrix4, q_home: np.ndarray | None) -> CycleState:
+    """Back to where the run started: as to a viewing pose (`route_to`), else by a checked joint move to the arm
+    configuration the run started in (`q_home`), or another that reaches the home pose (seen: the arm left
+    at the face after the last fill, the straight way and the way through P3 both refused)."""
+    try:
+        return route_to(rig, state, "home", T_home)
+    except SafetyViolation as exc:
+        refused = exc
+        state = without_back_via(state)
+    feasibility = rig.feasibility
+    q_now = feasibility.abilities.joints()
+    if q_now is None:
+        raise refused
+    step = replace(rig.runner.move_step("home", T_home), joint_move=True)
+    started = [q_home] if q_home is not None else []
+    for q in [*started, *feasibility.branches(T_home, q_now)]:
+        if feasibility.problem_at(step, q, None, state.scene) is None and feasibility.joint_move_ok(
+            step, q_now, q, None, state.scene
+        ):
+            rig.runner.run([replace(step, joint_target=q)], state.hand, state.scene)
+            return state
+    raise refused
