@@ -47,6 +47,13 @@ def test_dry_run_plans_every_cycle_and_moves_nothing(field_calibration: tuple[Pa
     assert plan.holes, "the shipped hole detector found no hole at the face viewing point"
     assert plan.grasps, "the shipped grasp network found no grasp at the platform viewing point"
     assert plan.view_steps
+    # Every matched grasp's cycle is planned (or refused with its reason), with the run's own planners: the pick
+    # from P2, the move to P3 and the fill.
+    assert plan.cycles, plan.violations
+    for cycle in plan.cycles:
+        names = [s.name for s in cycle.steps]
+        for a, b in [("pick", "lift"), ("lift", "clearance_P3"), ("clearance_P3", "insert"), ("insert", "retract")]:
+            assert names.index(a) < names.index(b)
     text = plan.format()
     assert "face_view_P1" in text and "platform_view_P2" in text
     json.dumps(plan.to_dict())

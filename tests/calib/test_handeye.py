@@ -5,6 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from conformance import assert_camera_behaves, assert_robot_behaves
 from scipy.spatial.transform import Rotation
 
 from graspfill.calib.handeye import (
@@ -20,7 +21,7 @@ from graspfill.calib.handeye import (
 from graspfill.config import CharucoSpec
 from graspfill.errors import CalibrationError
 from graspfill.frames import Intrinsics, compose, invert, make_transform, rot_x, rot_z
-from graspfill.interfaces import Camera, RGBDFrame, Robot
+from graspfill.interfaces import RGBDFrame
 
 SPEC = CharucoSpec()
 BOARD_CENTER = (0.20, -0.25, 0.0)
@@ -109,8 +110,8 @@ class BoardCamera:
 def test_fakes_satisfy_the_protocols() -> None:
     rng = np.random.default_rng(0)
     robot = KinematicRobot(rng)
-    assert isinstance(robot, Robot)
-    assert isinstance(BoardCamera(robot, rng), Camera)
+    assert_robot_behaves(robot)
+    assert_camera_behaves(BoardCamera(robot, rng))
 
 
 def test_detect_board_recovers_the_rendered_pose() -> None:

@@ -63,17 +63,22 @@ class World:
     rear_found_within: float | None = None
     """The rear end of a cartridge let go of in a hole lies deeper than the controller believes: a close finds
     it only with the TCP within this distance of the face."""
+    turns_in_transfer_deg: float = 0.0
+    """A held cartridge has turned this far in the grip (about the TCP's x) by the time it nears the face."""
 
 
 class FakeRobot:
     """Moves instantly; time advances by distance / speed. Can raise a protective stop after N moves."""
 
-    def __init__(self, stop_after_moves: int | None = None) -> None:
+    def __init__(self, stop_after_moves: int | None = None, blocked_at_face: int = 0) -> None:
         self.pose = make_transform(np.diag([1.0, -1.0, -1.0]), (0.15, -0.15, 0.40))
         self.moves: list[tuple[str, Matrix4, float, float]] = []
         self.clock = 0.0
         self.stop_after_moves = stop_after_moves
         self.stopped = False
+        self.blocked_at_face = blocked_at_face
+        """The first this many moves towards the face that end within 0.1 m of it stop 1 cm short (a cartridge
+        against the hole's rim)."""
 
     def tool_pose(self) -> Matrix4:
         return self.pose.copy()
@@ -86,9 +91,15 @@ class FakeRobot:
             raise HardwareError("robot is in a protective stop: motion refused")
         if not self.is_reachable(T_base_tool):
             raise AssertionError("the controller sent an unreachable pose without checking it")
-        distance = float(np.linalg.norm(np.asarray(T_base_tool)[:3, 3] - self.pose[:3, 3]))
+        target = np.asarray(T_base_tool, dtype=float).copy()
+        towards_face = target[0, 3] > self.pose[0, 3] + 1e-6
+        if self.blocked_at_face > 0 and towards_face and (target @ GEOMETRY.T_tool_tcp)[0, 3] > FACE_X - 0.1:
+            self.blocked_at_face -= 1
+            way = target[:3, 3] - self.pose[:3, 3]
+            target[:3, 3] -= 0.01 * way / np.linalg.norm(way)
+        distance = float(np.linalg.norm(target[:3, 3] - self.pose[:3, 3]))
         self.clock += distance / speed + 0.05
-        self.pose = np.asarray(T_base_tool, dtype=float).copy()
+        self.pose = target
         self.moves.append(("linear", self.pose.copy(), speed, acceleration))
         if self.stop_after_moves is not None and len(self.moves) >= self.stop_after_moves:
             self.stopped = True
@@ -188,6 +199,10 @@ class FakeGripper:
         c = self.held()
         if c is not None and self.world.drops_in_transfer and self._tcp()[0, 3] > FACE_X - 0.3:
             c.state, self.width = "fallen", 0.0
+        if c is not None and self.world.turns_in_transfer_deg and self._tcp()[0, 3] > FACE_X - 0.3:
+            turn = make_transform(rot_x(np.deg2rad(self.world.turns_in_transfer_deg)))
+            c.T_tcp_cartridge = turn @ c.T_tcp_cartridge
+            self.world.turns_in_transfer_deg = 0.0
         return GripperState(width=self.width, object_detected=self.held() is not None)
 
 

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conformance import assert_camera_behaves, assert_gripper_behaves, assert_robot_behaves
 from fakes import (
     CELL,
     FACE_X,
@@ -38,7 +39,7 @@ from graspfill.control.settings import ControllerConfig
 from graspfill.control.state import Hand
 from graspfill.errors import SafetyViolation, UnreachableError
 from graspfill.frames import make_transform, pose_to_transform, transform_to_pose
-from graspfill.interfaces import Camera, Gripper, RGBDFrame, Robot
+from graspfill.interfaces import RGBDFrame
 
 
 def build(world, robot=None, fail_closes=0, hooks=None, cell=CELL, prepare=None, **config):
@@ -61,9 +62,9 @@ def build(world, robot=None, fail_closes=0, hooks=None, cell=CELL, prepare=None,
 def test_fakes_satisfy_the_protocols() -> None:
     world = make_world(1)
     robot = FakeRobot()
-    assert isinstance(robot, Robot)
-    assert isinstance(FakeGripper(world, robot), Gripper)
-    assert isinstance(FakeCamera(world, robot), Camera)
+    assert_robot_behaves(robot)
+    assert_gripper_behaves(FakeGripper(world, robot))
+    assert_camera_behaves(FakeCamera(world, robot))
 
 
 def test_run_charges_every_hole_and_calls_the_hooks() -> None:
@@ -498,11 +499,10 @@ def test_a_held_cartridge_goes_round_the_base_to_the_standoff_by_a_joint_path_no
     np.testing.assert_allclose(q_turned[1:], q0[1:])  # the base alone turns first
     assert q_standoff[0] == pytest.approx(q_turned[0])
     # Planned from the standoff itself (a re-aim there, `joint_way_in=False`): never a joint swing "to" it.
-    try:
-        again = plan_fill(controller.rig, state, hole, in_hand, T_lift, joint_way_in=False)
-    except SafetyViolation:
-        again = []
-    assert "in_front_of_hole_base" not in [s.name for s in again]
+    robot.pose = moves[1].target.copy()
+    again = plan_fill(controller.rig, state, hole, in_hand, T_lift, joint_way_in=False)
+    names = [s.name for s in again]
+    assert "insert" in names and not any(s.joint_target is not None for s in again[: names.index("insert")])
 
 
 def test_the_empty_hand_goes_back_to_the_platform_view_straight_not_through_p3(monkeypatch) -> None:

@@ -37,8 +37,14 @@ class Reach:
 
 
 def test_a_good_sequence_passes() -> None:
-    check_steps([move("a", (0.2, -0.2, 0.3)), Step("open", "open", width=0.05), move("b", (0.2, 0.1, 0.3))],
-                START, CellSpec(), GEOMETRY, Reach())  # fmt: skip
+    robot = Reach()
+    steps = [move("a", (0.2, -0.2, 0.3)), Step("open", "open", width=0.05), move("b", (0.2, 0.1, 0.3))]
+    assert check_steps(steps, START, CellSpec(), GEOMETRY, robot) is None  # no violation raised
+    assert robot.queries > 0 and robot.moves == 0  # reach was asked along the moves; nothing moved
+    # The same sequence on an arm of shorter reach is refused: the check above could have failed.
+    robot.radius = 0.3
+    with pytest.raises(SafetyViolation, match="is not reachable"):
+        check_steps(steps, START, CellSpec(), GEOMETRY, robot)
 
 
 def test_a_waypoint_outside_the_box_is_refused_naming_the_step() -> None:

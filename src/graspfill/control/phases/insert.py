@@ -191,8 +191,7 @@ def _refused_fill(
                 state = replace(state, p3=move[-1].target)
                 target = FillTarget(index, hole, steps)
         if target is not None:
-            if recovery is not Recovery.OTHER_HOLE:  # (another hole is recorded by the outcome's hole)
-                outcome.recoveries.append(recovery.value)
+            outcome.recoveries.append(recovery.value)
             return state, target
     return state, None
 
