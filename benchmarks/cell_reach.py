@@ -30,8 +30,9 @@ configure()
 from graspfill.config import load_scenario  # noqa: E402
 from graspfill.control.chain import BaseGrasp, BaseHole  # noqa: E402
 from graspfill.control.executor import ControllerConfig, TaskController  # noqa: E402
-from graspfill.control.plan import InfeasiblePlan, plan_pick  # noqa: E402
 from graspfill.control.safety import FacePlane, SafetyViolation  # noqa: E402
+from graspfill.control.steps import plan_pick  # noqa: E402
+from graspfill.control.types import InfeasiblePlan  # noqa: E402
 from graspfill.errors import GraspfillError  # noqa: E402
 from graspfill.wiring import simulated_devices  # noqa: E402
 

@@ -27,7 +27,7 @@ configure()
 
 from graspfill import runner  # noqa: E402
 from graspfill.control.executor import TaskController  # noqa: E402
-from graspfill.control.plan import Step  # noqa: E402
+from graspfill.control.types import Step  # noqa: E402
 
 
 def profile(scenario: str, seeds: Sequence[int], cycles: int) -> dict[str, Any]:

@@ -129,7 +129,7 @@ class Robot(Protocol):
 
     Optional, used where a robot has them (the simulated arm and the UR driver do): `move_linear_path(targets,
     speeds, acceleration)` runs straight moves one after another without stopping between them, and
-    `rotation_radius` (m) says how its straight moves pace a turn (see control.plan.limit_rotation_rate)."""
+    `rotation_radius` (m) says how its straight moves pace a turn (see control.steps.limit_rotation_rate)."""
 
     def tool_pose(self) -> Matrix4: ...
 

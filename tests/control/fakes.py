@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from graspfill.config import Box, CellSpec
-from graspfill.control.plan import GripperGeometry
+from graspfill.control.types import GripperGeometry
 from graspfill.errors import HardwareError, LocalizationError
 from graspfill.frames import Intrinsics, Matrix4, invert, look_at, make_transform, rot_x
 from graspfill.interfaces import GripperState, HoleDetection, HoleEstimate, ImageGrasp, RGBDFrame

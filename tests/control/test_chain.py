@@ -230,7 +230,8 @@ def test_a_grasp_is_moved_onto_the_axis_of_the_cylinder_under_it() -> None:
 
 
 def test_finger_room_sees_past_the_cartridge_flank_but_not_a_neighbour() -> None:
-    from graspfill.control.plan import GripperGeometry, fingers_have_room
+    from graspfill.control.matching import fingers_have_room
+    from graspfill.control.types import GripperGeometry
 
     geometry = GripperGeometry(finger_thickness=0.012, pad_half_length=0.011)
     # Opening along base x (TCP x), cartridge axis along base y (TCP y), approach down.

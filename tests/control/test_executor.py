@@ -317,7 +317,7 @@ class KinematicRobot(FakeRobot):
 def test_a_straight_move_the_arm_cannot_follow_becomes_a_joint_move_or_is_refused() -> None:
     from dataclasses import replace
 
-    from graspfill.control.plan import Step
+    from graspfill.control.types import Step
 
     robot = KinematicRobot()
     controller, _, _ = build(make_world(1), robot=robot)
@@ -447,7 +447,7 @@ class PolarArm(FakeRobot):
 
 def test_a_held_cartridge_goes_round_the_base_to_the_standoff_by_a_joint_path_not_a_detour() -> None:
     from graspfill.control.chain import BaseHole
-    from graspfill.control.plan import nominal_in_hand
+    from graspfill.control.poses import nominal_in_hand
 
     robot = PolarArm()
     # Something over the base's left, halfway up: a joint move straight from P3 (high, behind the base) down to
@@ -496,7 +496,7 @@ def test_the_empty_hand_goes_back_to_the_platform_view_straight_not_through_p3()
 
 
 def test_move_time_estimates_follow_the_trapezoid_the_robot_runs() -> None:
-    from graspfill.control.plan import Step
+    from graspfill.control.types import Step
     from graspfill.motion import trapezoid_duration as _trapezoid_seconds
 
     assert _trapezoid_seconds(1.0, 0.5, 1.0) == pytest.approx(2.5)  # reaches 0.5 m/s: 2 s cruising, 0.5 s ramps

@@ -65,7 +65,7 @@ def test_scenario_builds_and_renders(name: str) -> None:
 
 
 def test_a_turned_face_turns_its_holes_and_the_face_view() -> None:
-    from graspfill.control.plan import face_view_pose
+    from graspfill.control.poses import face_view_pose
     from graspfill.frames import rot_z
 
     scenario = SCENARIOS["field"]

@@ -97,7 +97,7 @@ def _run_hardware(
 ) -> None:
     """The same controller on a real cell. Without --execute it plans, checks and prints, and moves nothing."""
     from graspfill.config import CalibrationResult, load_model, load_scenario
-    from graspfill.control.plan import GripperGeometry
+    from graspfill.control.types import GripperGeometry
     from graspfill.runner import build_controller
     from graspfill.wiring import hardware_devices, perception, scenario_models
 

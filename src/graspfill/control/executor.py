@@ -34,32 +34,22 @@ from graspfill.control.chain import (
     refine_on_cylinder,
 )
 from graspfill.control.inhand import InHandMeasurement, measure_in_hand
-from graspfill.control.plan import (
-    CycleParams,
-    CyclePlan,
-    GripperGeometry,
-    InfeasiblePlan,
-    InHand,
-    Match,
-    Step,
-    face_view_pose,
+from graspfill.control.matching import (
     fingers_have_room,
     fits,
+    match_grasps_to_holes,
+    seen_cartridges,
+    suppress_duplicate_grasps,
+)
+from graspfill.control.poses import (
+    face_view_pose,
     front_side,
     grasp_shift,
     held_cylinder,
-    limit_rotation_rate,
-    match_grasps_to_holes,
     pick_shifts,
-    plan_cycle,
-    plan_pick,
     platform_view_pose,
-    push_steps,
     released_cartridge,
-    seen_cartridges,
-    suppress_duplicate_grasps,
     tcp_from_tool,
-    transfer_and_fill_steps,
 )
 from graspfill.control.safety import (
     FacePlane,
@@ -72,6 +62,8 @@ from graspfill.control.safety import (
     joint_solver,
     route,
 )
+from graspfill.control.steps import limit_rotation_rate, plan_cycle, plan_pick, push_steps, transfer_and_fill_steps
+from graspfill.control.types import CycleParams, CyclePlan, GripperGeometry, InfeasiblePlan, InHand, Match, Step
 from graspfill.errors import GraspfillError, InputError, LocalizationError, SafetyViolation, UnreachableError
 from graspfill.frames import Matrix4, invert, make_transform, rot_z, rotation_angle_between, transform_points
 from graspfill.interfaces import (

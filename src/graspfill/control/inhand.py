@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
-from graspfill.control.plan import GripperGeometry, InHand
+from graspfill.control.types import GripperGeometry, InHand
 from graspfill.errors import LocalizationError
 from graspfill.frames import Matrix4, compose, invert, make_transform, rot_x, transform_points
 from graspfill.interfaces import RGBDFrame

@@ -20,7 +20,8 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation, Slerp
 
 from graspfill.config import Box, CellSpec
-from graspfill.control.plan import GripperGeometry, InHand, Step, limit_rotation_rate
+from graspfill.control.steps import limit_rotation_rate
+from graspfill.control.types import GripperGeometry, InHand, Step
 from graspfill.errors import SafetyViolation
 from graspfill.frames import Matrix4, make_transform, rotation_angle_between
 from graspfill.interfaces import Robot

@@ -1,90 +1,32 @@
-"""Matching and planning on hand-made detections."""
+"""The steps of a cycle planned from hand-made detections: pick, fill, P3, the whole cycle, pacing."""
 
 from __future__ import annotations
 
 from dataclasses import replace
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from handmade import GEOMETRY, PARAMS, grasp, hole
 
-from graspfill.config import CartridgeSpec, CellSpec, FaceSpec, HoleGrid, Scenario
-from graspfill.control.chain import BaseGrasp, BaseHole
-from graspfill.control.executor import ControllerConfig
-from graspfill.control.plan import (
-    CycleParams,
-    GripperGeometry,
-    InfeasiblePlan,
-    InHand,
-    Match,
-    Step,
+from graspfill.config import CellSpec
+from graspfill.control.chain import BaseGrasp
+from graspfill.control.poses import (
     cartridge_frame_on_hole,
-    clearance_step,
-    face_view_pose,
-    fill_steps,
     grasp_shift,
-    insertion_depths,
-    limit_rotation_rate,
-    match_grasps_to_holes,
     nominal_in_hand,
-    pick_shifts,
+    tcp_from_tool,
+)
+from graspfill.control.steps import (
+    clearance_step,
+    fill_steps,
+    limit_rotation_rate,
     pick_steps,
     plan_cycle,
     plan_pick,
-    platform_view_pose,
     push_drop,
-    released_cartridge,
-    suppress_duplicate_grasps,
-    tcp_from_tool,
 )
-from graspfill.errors import InputError
+from graspfill.control.types import CycleParams, GripperGeometry, InfeasiblePlan, Match, Step
 from graspfill.frames import invert, look_at, make_transform, rot_y, rot_z
-
-GEOMETRY = GripperGeometry(
-    T_tool_tcp=make_transform(translation=(0.0, 0.0, 0.16)),
-    pad_half_length=0.01,
-    hand_ahead=0.03,
-    fingertip_below_tcp=0.01,
-)
-PARAMS = CycleParams()
-
-
-def grasp(x: float, y: float, quality: float, opening: float = 0.032, yaw: float = 0.0) -> BaseGrasp:
-    return BaseGrasp(position=np.array([x, y, opening]), yaw=yaw, opening=opening, quality=quality, depth=0.3)
-
-
-def hole(y: float, diameter: float | None = 0.045, axis=(1.0, 0.0, 0.0)) -> BaseHole:
-    return BaseHole(point=np.array([0.42, y, 0.2]), axis=np.asarray(axis, dtype=float), diameter=diameter)
-
-
-def test_matching_takes_grasps_by_quality_one_to_one_to_the_nearest_fitting_hole() -> None:
-    grasps = [grasp(0.0, -0.30, 0.5), grasp(0.0, 0.05, 0.9), grasp(0.05, 0.0, 0.7)]
-    holes = [hole(-0.10), hole(0.06), hole(0.0, diameter=0.030)]  # the last is narrower than any cartridge
-    matches = match_grasps_to_holes(grasps, holes, PARAMS, GEOMETRY)
-    assert [(m.grasp_index, m.hole_index) for m in matches] == [(1, 1), (2, 0)]
-    # The best grasp took the hole nearest to it; the weakest found no free hole that fits.
-    assert all(m.hole_index != 2 for m in matches)
-
-
-def test_matching_respects_clearance_limits_and_unknown_diameters() -> None:
-    g = [grasp(0.0, 0.0, 0.9, opening=0.040)]
-    assert match_grasps_to_holes(g, [hole(0.0, diameter=0.041)], PARAMS, GEOMETRY) == []  # 1 mm < 2 mm clearance
-    assert len(match_grasps_to_holes(g, [hole(0.0, diameter=None)], PARAMS, GEOMETRY)) == 1
-    tight = CycleParams(max_clearance=0.01)
-    assert match_grasps_to_holes(g, [hole(0.0, diameter=0.070)], tight, GEOMETRY) == []
-    # Filled holes are not offered again; a grasp wider than the gripper is never used.
-    assert match_grasps_to_holes(g, [hole(0.0)], PARAMS, GEOMETRY, skip_holes=[0]) == []
-    assert match_grasps_to_holes([grasp(0, 0, 0.9, opening=0.09)], [hole(0.0, 0.2)], PARAMS, GEOMETRY) == []
-
-
-def test_duplicate_grasps_on_one_cartridge_are_suppressed() -> None:
-    # yaw 0: opening along x, the cartridge axis along y. Two grasps 8 cm apart along the same axis are one
-    # cartridge; a grasp 4 cm to the side is the neighbouring cartridge.
-    a = grasp(0.0, 0.00, 0.9)
-    same = grasp(0.002, 0.08, 0.8)
-    neighbour = grasp(0.04, 0.00, 0.7)
-    kept = suppress_duplicate_grasps([same, neighbour, a], axis_reach=0.1)
-    assert kept == [a, neighbour]
 
 
 def test_pick_steps_follow_the_paper_and_hang_the_flange_above_the_tcp() -> None:
@@ -205,21 +147,6 @@ def test_p3_is_no_nearer_the_face_than_the_hole_approach() -> None:
     np.testing.assert_allclose(kept[1:], free[1:], atol=1e-12)  # moved back along the axis only
 
 
-def test_the_released_cartridge_lies_on_the_hole_axis_from_where_the_insertion_leaves_it() -> None:
-    axis = rot_y(np.deg2rad(20.0)) @ np.array([1.0, 0.0, 0.0])
-    h = hole(0.05, axis=axis)
-    in_hand = nominal_in_hand(0.032, 0.12, GEOMETRY)
-    r, half, T = released_cartridge(h, in_hand, GEOMETRY, PARAMS)
-    np.testing.assert_allclose(T[:3, 2], axis, atol=1e-12)  # the cylinder's axis is the hole's
-    np.testing.assert_allclose(T[:3, :3].T @ T[:3, :3], np.eye(3), atol=1e-12)
-    assert np.linalg.det(T[:3, :3]) == pytest.approx(1.0)
-    rear = float((T[:3, 3] - half * axis - h.point) @ axis)
-    _, s_rear = insertion_depths(in_hand, GEOMETRY, PARAMS)
-    assert rear == pytest.approx(s_rear) and half == pytest.approx(0.06)
-    np.testing.assert_allclose(np.cross(T[:3, 3] - h.point, axis), 0.0, atol=1e-12)
-    assert r == pytest.approx(0.016 + 0.004)
-
-
 def test_the_pick_moves_to_the_cartridge_middle_and_back_from_it() -> None:
     # Detected 4 cm off the middle: the depth image says the cartridge goes on 2 cm one way, 10 cm the other.
     g = grasp(0.0, -0.3, 0.9, yaw=0.0)
@@ -257,18 +184,6 @@ def test_a_cartridge_held_at_its_end_cannot_be_inserted() -> None:
         fill_steps(hole(0.0), stub, GEOMETRY, PARAMS)
 
 
-def test_viewing_points_look_at_the_face_and_the_platform() -> None:
-    cell = CellSpec()
-    T_tool_camera = look_at((-0.06, 0.0, 0.03), (0.0, 0.0, 0.15), up=(-1.0, 0.0, 0.0))
-    for T_tool, target, direction in (
-        (face_view_pose(cell, T_tool_camera), cell.face_center, (1.0, 0.0, 0.0)),
-        (platform_view_pose(cell, T_tool_camera), cell.platform_center, (0.0, 0.0, -1.0)),
-    ):
-        T_cam = T_tool @ T_tool_camera
-        np.testing.assert_allclose(T_cam[:3, 2], direction, atol=1e-12)
-        np.testing.assert_allclose(T_cam[:3, 3] + cell.view_distance * np.asarray(direction), target, atol=1e-12)
-
-
 def test_plan_cycle_lists_every_waypoint_in_order() -> None:
     cell = CellSpec()
     T_tool_camera = look_at((-0.06, 0.0, 0.03), (0.0, 0.0, 0.15), up=(-1.0, 0.0, 0.0))
@@ -283,102 +198,6 @@ def test_plan_cycle_lists_every_waypoint_in_order() -> None:
     z = {s.name: tcp_from_tool(s.target, GEOMETRY)[2, 3] for s in plan.steps if s.action == "move"}
     assert z["clearance_P3"] > max(z["lift"], z["in_front_of_hole"])
     assert plan.to_dict()["steps"][5]["name"] == "pick"
-
-
-def test_geometry_from_an_arm_description_puts_the_camera_side_long() -> None:
-    fingers = SimpleNamespace(finger_width=0.022, tip_z=0.16, tcp_z=0.147, half_extent_x=0.038,
-                              finger_thickness=0.0065, pad_thickness=0.0035)  # fmt: skip
-    arm = SimpleNamespace(gripper=fingers, T_tool_tcp=make_transform(translation=(0, 0, 0.147)), max_width=0.085,
-                          T_tool_camera_nominal=make_transform(translation=(-0.07, 0.0, 0.035)))  # fmt: skip
-    g = GripperGeometry.from_arm(arm)
-    # Fingers open along tool y: TCP x is tool y, TCP y is tool -x, where the camera sits (7 cm + housing).
-    np.testing.assert_allclose(g.T_tool_tcp[:3, 0], [0, 1, 0], atol=1e-12)
-    assert g.hand_ahead == pytest.approx(0.09) and g.hand_behind == pytest.approx(0.038)
-    assert g.short_side == -1.0  # the end away from the camera goes in first
-    assert g.fingertip_below_tcp == pytest.approx(0.013) and g.finger_thickness == pytest.approx(0.01)
-    scenario = Scenario(
-        cartridges=[CartridgeSpec(diameter_mm=32, length_mm=200, mass_g=200)],
-        face=FaceSpec(holes=HoleGrid(diameter_mm=45, depth_mm=250, spacing_mm=110)),
-    )
-    assert ControllerConfig.for_scenario(scenario, geometry=arm).geometry.hand_ahead == pytest.approx(0.09)
-    with pytest.raises(InputError, match="pass the arm"):
-        ControllerConfig.for_scenario(scenario, geometry=fingers)
-
-
-def test_the_hand_reach_grows_with_the_cartridge_tilt_in_the_grip() -> None:
-    from graspfill.control.plan import hand_reach_along_cartridge
-
-    square = nominal_in_hand(0.032, 0.2, GEOMETRY)
-    assert hand_reach_along_cartridge(square, GEOMETRY) == pytest.approx(GEOMETRY.reach(1.0))
-    # Its front end pitched 3 deg towards the flange: the flange corner 0.16 m up comes forward by 0.16 sin 3 deg.
-    tilted = replace(square, T_tool_cartridge=square.T_tool_cartridge @ make_transform(rot_x_deg(-3.0)))
-    grown = hand_reach_along_cartridge(tilted, GEOMETRY)
-    assert grown == pytest.approx(GEOMETRY.reach(1.0) * np.cos(np.deg2rad(3)) + 0.16 * np.sin(np.deg2rad(3)), abs=1e-4)
-
-
-def rot_x_deg(deg: float) -> np.ndarray:
-    c, s = np.cos(np.deg2rad(deg)), np.sin(np.deg2rad(deg))
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def test_other_cartridges_seen_become_obstacles_and_the_target_does_not() -> None:
-    from graspfill.control.plan import seen_cartridges
-
-    target = BaseGrasp(np.array([0.0, -0.3, 0.032]), 0.0, 0.032, 0.9, 0.3, extent=(0.05, 0.15))
-    same = BaseGrasp(np.array([0.0, -0.24, 0.032]), 0.0, 0.032, 0.8, 0.3)  # further along the same cartridge
-    other = BaseGrasp(np.array([0.1, -0.3, 0.032]), 0.0, 0.032, 0.7, 0.3, extent=(0.1, 0.1))
-    cylinders = seen_cartridges([target, same, other], target, lambda d: 0.2, 0.0)
-    assert len(cylinders) == 1
-    radius, half, T = cylinders[0]
-    assert radius == pytest.approx(0.016) and half == pytest.approx(0.1)
-    np.testing.assert_allclose(T[:3, 3], [0.1, -0.3, 0.016], atol=1e-12)
-    np.testing.assert_allclose(T[:3, 2], other.axis_direction, atol=1e-12)  # cylinder z along the cartridge
-
-
-SIM_LIKE_HAND = SimpleNamespace(
-    finger_width=0.006, tip_z=0.16, tcp_z=0.1548, half_extent_x=0.038, finger_thickness=0.002, pad_thickness=0.001,
-    outline=((0.0, 0.024, 0.038), (0.024, 0.100, 0.030), (0.100, 0.160, 0.003)),
-)  # fmt: skip
-
-
-def sim_like_geometry() -> GripperGeometry:
-    camera = make_transform(translation=(-0.07, 0.0, 0.035))
-    arm = SimpleNamespace(gripper=SIM_LIKE_HAND, T_tool_tcp=make_transform(translation=(0, 0, 0.1548)),
-                          max_width=0.085, T_tool_camera_nominal=camera)  # fmt: skip
-    return GripperGeometry.from_arm(arm)
-
-
-def test_a_short_cartridge_is_gripped_pitched_so_that_half_of_it_goes_in() -> None:
-    from graspfill.control.plan import grasp_pitch, hand_reach_along_cartridge
-
-    g = sim_like_geometry()
-    length, d = 0.08, 0.007
-
-    def inside(hand: InHand) -> float:
-        return hand.front_length - hand_reach_along_cartridge(hand, g) - PARAMS.face_clearance
-
-    # Held square at its very end, the 38 mm coupling lets only 32 of its 80 mm in: it would tip out.
-    shift = grasp_shift(length, g, PARAMS)
-    square = nominal_in_hand(d, length, g, flip=True, shift=shift)
-    assert inside(square) < 0.5 * length
-    pitch = grasp_pitch(length, d, g, PARAMS)
-    assert np.rad2deg(pitch) == pytest.approx(10.0)  # the first of grasp_pitches_deg that is enough
-    lying = BaseGrasp(np.array([0.0, -0.3, d]), yaw=0.0, opening=d, quality=0.9, depth=0.3, extent=(0.04, 0.04))
-    steps, hand = plan_pick(lying, length, g, PARAMS)
-    assert hand.pitch == pitch and inside(hand) >= 0.5 * length
-    T_tool = next(s for s in steps if s.name == "pick").target
-    T_tcp = tcp_from_tool(T_tool, g)
-    assert abs(T_tcp[2, 0]) < 1e-12  # the fingers still open horizontally, across the cartridge
-    # The believed cartridge lies where the cartridge lies: its axis horizontal along the grasp, at its height.
-    T_cart = T_tool @ hand.T_tool_cartridge
-    assert abs(T_cart[2, 1]) < 1e-12 and abs(T_cart[0, 1]) < 1e-12
-    assert T_cart[2, 3] == pytest.approx(d / 2)
-    # The fingertips' lowest corner stays above the platform (z = 0).
-    corners = [T_tcp @ [x, y, g.fingertip_below_tcp, 1.0] for x in (-0.004, 0.004) for y in (-0.003, 0.003)]
-    assert min(c[2] for c in corners) >= PARAMS.platform_clearance - 1e-9
-    # A long cartridge goes half in held square; and a hand without an outline gains nothing by leaning.
-    assert grasp_pitch(0.2, 0.032, g, PARAMS) == 0.0
-    assert grasp_pitch(length, d, GEOMETRY, PARAMS) == 0.0
 
 
 def test_a_turning_straight_move_is_paced_to_the_rotation_rate_as_the_robot_reckons_its_length() -> None:
@@ -404,12 +223,3 @@ def test_the_push_drops_no_lower_than_the_fingertips_have_room_for() -> None:
     # A wide bore: half the lying cartridge's offset; no diameter known: none.
     assert push_drop(hole(0.05, diameter=0.030), in_hand, lab, PARAMS) == pytest.approx(0.5 * 0.023 / 2)
     assert push_drop(hole(0.05, diameter=None), in_hand, lab, PARAMS) == 0.0
-
-
-def test_pick_shifts_stop_short_of_the_rear_end_and_behind_the_middle() -> None:
-    # Field: planned 41 mm behind the middle, the pads' edge may come to 15 mm from the rear end (70 mm back):
-    # the 4 cm slide is cut to 29 mm; the -2 cm one stays; one that would pass the middle is dropped.
-    assert pick_shifts(0.041, (0.02, -0.02, 0.04), rear_most=0.07) == pytest.approx([0.041, 0.061, 0.021, 0.07])
-    assert pick_shifts(0.01, (0.02, -0.02), rear_most=0.07) == pytest.approx([0.01, 0.03])
-    # A short cartridge planned at its rear-most grip already: slides back go nowhere, each shift is tried once.
-    assert pick_shifts(0.02, (0.02, -0.02, 0.04), rear_most=0.012) == pytest.approx([0.02, 0.0])
