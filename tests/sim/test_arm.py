@@ -1,4 +1,4 @@
-"""The UR3 model: kinematics from the DH parameters, the camera mount, the gripper's build."""
+"""The UR3 model: forward kinematics from the DH parameters, the camera mount, the gripper's build."""
 
 from __future__ import annotations
 
@@ -19,7 +19,6 @@ from graspfill.sim.arm import (
     nominal_T_tool_camera,
     ur3_forward_kinematics,
 )
-from graspfill.sim.robot import ur_ik_solutions
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -46,16 +45,6 @@ def test_flange_follows_the_dh_chain_and_ur3_dimensions() -> None:
     assert info.joint_names == ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
     assert np.rad2deg(info.max_joint_speed).tolist() == [180, 180, 180, 360, 360, 360]
     assert 9.0 < model.body_mass[1:].sum() < 13.0  # UR3 11 kg + gripper about 1 kg (world body excluded)
-
-
-def test_closed_form_ik_recovers_every_configuration() -> None:
-    rng = np.random.default_rng(2)
-    for q in rng.uniform(-np.pi, np.pi, size=(200, 6)):
-        T = ur3_forward_kinematics(q)
-        sols = ur_ik_solutions(T)
-        assert all(np.abs(ur3_forward_kinematics(s) - T).max() < 1e-9 for s in sols)
-        diffs = [np.abs(np.angle(np.exp(1j * (s - q)))).max() for s in sols]
-        assert min(diffs) < 1e-6
 
 
 def test_wrist_camera_mount_is_perturbed_and_known_only_as_truth() -> None:

@@ -11,8 +11,9 @@ from graspfill.config import load_scenario
 from graspfill.errors import HardwareError, InputError, UnreachableError
 from graspfill.frames import make_transform
 from graspfill.interfaces import Gripper, Robot
-from graspfill.sim.robot import CONTROL_DT, make_sim_robot
+from graspfill.sim.robot import make_sim_robot
 from graspfill.sim.scene import build_cell
+from graspfill.sim.trajectory import CONTROL_DT
 
 ROOT = Path(__file__).resolve().parents[2]
 
