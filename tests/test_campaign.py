@@ -21,7 +21,6 @@ from graspfill.campaign import (
     run_campaign,
     summarize,
     trial_dir,
-    wilson_interval,
 )
 from graspfill.errors import ConfigError
 
@@ -236,10 +235,7 @@ def test_a_cycle_that_found_the_platform_empty_is_not_an_attempt() -> None:
     assert summarize(records)["n_attempts"] == 5
 
 
-def test_wilson_and_bins() -> None:
-    assert wilson_interval(0, 0) is None
-    low, high = wilson_interval(10, 10)
-    assert high == pytest.approx(1.0) and low == pytest.approx(10 / (10 + 1.959963984540054**2))
+def test_inclination_and_lighting_bins() -> None:
     assert [inclination_bin(v) for v in (0, 14.9, 15, 29.9, 30, 45, 50, None)] == [
         "0-15",
         "0-15",

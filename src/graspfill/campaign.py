@@ -28,6 +28,8 @@ from typing import Any
 
 from graspfill._runtime import cpu_threads
 from graspfill.errors import ConfigError, InputError
+from graspfill.jsonsafe import to_json
+from graspfill.rates import count, is_attempt, wilson_interval
 
 RunFn = Callable[..., dict[str, Any]]
 Record = dict[str, Any]
@@ -53,7 +55,6 @@ FILL_CENTRE_LIMIT_MM = 5.0
 INCLINATION_BINS = ("0-15", "15-30", "30-45", ">45")  # [0, 15), [15, 30), [30, 45], above
 LIGHTING_BINS = ("<90", "90-120", ">120")  # below 90, [90, 120] (the paper's best range), above 120
 UNKNOWN = "unknown"
-_Z95 = 1.959963984540054  # two-sided 95% normal quantile
 
 
 # ----------------------------------------------------------------------------------------------------------- files
@@ -66,23 +67,8 @@ def write_json_atomic(path: Path, obj: Any) -> None:
     """Write JSON to a temp file beside `path` and rename it over `path`, so readers never see half a file."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(_plain(obj), indent=2) + "\n", encoding="utf-8")
+    tmp.write_text(to_json(obj) + "\n", encoding="utf-8")
     os.replace(tmp, path)
-
-
-def _plain(obj: Any) -> Any:
-    """JSON-ready copy: numpy scalars/arrays and paths converted, NaN/inf written as null (strict JSON)."""
-    if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_plain(v) for v in obj]
-    if hasattr(obj, "tolist") and callable(obj.tolist):  # numpy array or scalar, without importing numpy
-        return _plain(obj.tolist())
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
 
 
 def is_valid_record(record: Any) -> bool:
@@ -341,13 +327,10 @@ class _Progress:
     def tally(self, record: Record, advance: bool = True) -> None:
         if "error" in record:
             self.counts["errors"] += 1
-        for cartridge in record.get("cartridges") or []:
-            if not is_attempt(cartridge):
-                continue
-            self.counts["attempts"] += 1
-            grasped = bool(cartridge.get("grasp_ok"))
-            self.counts["grasps"] += grasped
-            self.counts["fills"] += grasped and bool(cartridge.get("fill_ok"))
+        counted = count(record.get("cartridges") or [])
+        self.counts["attempts"] += counted.attempts
+        self.counts["grasps"] += counted.grasps
+        self.counts["fills"] += counted.fills
         if self._bar is not None:
             n = max(1, self.counts["attempts"])
             text = f"grasp {self.counts['grasps'] / n:.1%} fill {self.counts['fills'] / n:.1%}"
@@ -361,17 +344,6 @@ class _Progress:
 
 
 # ----------------------------------------------------------------------------------------------------------- summary
-def wilson_interval(successes: int, n: int, z: float = _Z95) -> tuple[float, float] | None:
-    """Wilson score interval for a binomial proportion (good at small n and near 0 or 1); None when n is 0."""
-    if n <= 0:
-        return None
-    p = successes / n
-    denom = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
-
-
 def _number(value: Any) -> float | None:
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
         return None
@@ -418,30 +390,18 @@ def _category(value: Any) -> str:
     return f"{number:g}" if number is not None else str(value)
 
 
-def is_attempt(cartridge: Any) -> bool:
-    """A cycle counts as a cartridge attempt unless the judge found the platform empty (nothing left to pick)."""
-    return isinstance(cartridge, dict) and not cartridge.get("platform_empty")
-
-
 def _attempts(records: list[Record]) -> list[tuple[Record, dict[str, Any]]]:
     return [(r, c) for r in records if "error" not in r for c in (r.get("cartridges") or []) if is_attempt(c)]
 
 
-def _fill_success(cartridge: dict[str, Any]) -> bool:
-    """Combined rate, as the paper's: a fill counts only when the grasp also succeeded."""
-    return bool(cartridge.get("grasp_ok")) and bool(cartridge.get("fill_ok"))
-
-
 def _rates(attempts: list[dict[str, Any]]) -> dict[str, Any]:
-    n = len(attempts)
-    grasps = sum(bool(c.get("grasp_ok")) for c in attempts)
-    fills = sum(_fill_success(c) for c in attempts)
+    counted = count(attempts)
     return {
-        "attempts": n,
-        "grasp_successes": grasps,
-        "fill_successes": fills,
-        "grasp_success_rate": grasps / n if n else None,
-        "fill_success_rate": fills / n if n else None,
+        "attempts": counted.attempts,
+        "grasp_successes": counted.grasps,
+        "fill_successes": counted.fills,
+        "grasp_success_rate": counted.grasp_rate,
+        "fill_success_rate": counted.fill_rate,
         "mean_cycle_s": _mean(_number(c.get("cycle_s")) for c in attempts),
     }
 

@@ -25,8 +25,8 @@ from graspfill.campaign import (
     GRASP_OFFSET_LIMIT_MM,
     PAPER_REFERENCE,
     PROJECT_TARGETS,
-    is_attempt,
 )
+from graspfill.rates import count, is_attempt
 
 REPORT_FILE = "report.html"
 
@@ -96,12 +96,11 @@ def render_run_summary(record: dict[str, Any]) -> Table:
         )
         if c.get("reason"):
             reasons.append(f"#{index}: {escape(str(c['reason']))}")
-    n = sum(is_attempt(c) for c in cartridges)
-    grasps = sum(bool(c.get("grasp_ok")) for c in cartridges)
-    fills = sum(bool(c.get("grasp_ok")) and bool(c.get("fill_ok")) for c in cartridges)
+    tally = count(cartridges)
     retries = sum(int(c.get("retries") or 0) for c in cartridges)
     compute = sum(float(c.get("compute_s") or 0.0) for c in cartridges)
-    caption = f"grasped {grasps}/{n}, filled {fills}/{n}, retries {retries}, compute {_num(compute, 1)} s"
+    n = tally.attempts
+    caption = f"grasped {tally.grasps}/{n}, filled {tally.fills}/{n}, retries {retries}, compute {_num(compute, 1)} s"
     if record.get("wall_s") is not None:
         caption += f", wall {_num(record.get('wall_s'), 1)} s"
     if record.get("error"):

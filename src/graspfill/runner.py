@@ -7,7 +7,6 @@ sees the judge's answers.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from collections.abc import Callable
@@ -21,19 +20,14 @@ from graspfill._runtime import configure
 configure()
 
 from graspfill import __version__  # noqa: E402
-from graspfill.campaign import is_attempt  # noqa: E402
 from graspfill.config import CalibrationResult, Scenario, load_model, load_scenario, save_model  # noqa: E402
 from graspfill.errors import SimulationError  # noqa: E402
 from graspfill.interfaces import RGBDFrame  # noqa: E402
+from graspfill.jsonsafe import jsonable, to_json  # noqa: E402
+from graspfill.rates import count, is_attempt  # noqa: E402
 from graspfill.wiring import Devices, perception, scenario_models, simulated_devices  # noqa: E402
 
 Progress = Callable[[str], None]
-
-
-def _nan_to_none(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 def _draw_detections(kind: str, frame: RGBDFrame, detections: list[Any], path: Path) -> None:
@@ -243,7 +237,7 @@ def run_job(
             recorder.close()
         senses.close()
         devices.close()
-    (out / "run.json").write_text(json.dumps(record, indent=2, default=_nan_to_none) + "\n", encoding="utf-8")
+    (out / "run.json").write_text(to_json(record) + "\n", encoding="utf-8")
     return record
 
 
@@ -282,12 +276,12 @@ def _record(
                 "hole": hole_name,
                 "hole_diameter_mm": hole_truth.diameter * 1000.0 if hole_truth else None,
                 "grasp_ok": grasp_ok,
-                "grasp_offset_mm": _nan_to_none(lift.get("offset_mm")),
+                "grasp_offset_mm": jsonable(lift.get("offset_mm")),
                 "grasp_judgement": lift.get("reason"),
                 "controller_grasp_ok": outcome.grasp_ok,
                 "fill_ok": bool(grasp_ok and fill.get("ok", False)),
-                "depth_error_mm": _nan_to_none(fill.get("depth_error_mm")),
-                "centre_error_mm": _nan_to_none(fill.get("centre_error_mm")),
+                "depth_error_mm": jsonable(fill.get("depth_error_mm")),
+                "centre_error_mm": jsonable(fill.get("centre_error_mm")),
                 "fill_judgement": fill.get("reason"),
                 "retries": outcome.grasp_retries + outcome.insert_retries,
                 "reason": outcome.reason,
@@ -299,7 +293,7 @@ def _record(
         if entry.get("platform_empty"):
             cartridges[-1]["platform_empty"] = True  # recorded, not counted as an attempt
     counted = [c for c in cartridges if is_attempt(c)]
-    attempts = len(counted)
+    rates = count(counted)
     return {
         "graspfill": __version__,
         "scenario": scenario.name,
@@ -310,10 +304,10 @@ def _record(
         "holes_detected": len(report.holes),
         "cartridges": cartridges,
         "summary": {
-            "attempts": attempts,
-            "grasp_success_rate": sum(c["grasp_ok"] for c in counted) / attempts if attempts else None,
-            "fill_success_rate": sum(c["fill_ok"] for c in counted) / attempts if attempts else None,
-            "mean_cycle_s": float(np.mean([c["cycle_s"] for c in counted])) if attempts else None,
+            "attempts": rates.attempts,
+            "grasp_success_rate": rates.grasp_rate,
+            "fill_success_rate": rates.fill_rate,
+            "mean_cycle_s": float(np.mean([c["cycle_s"] for c in counted])) if counted else None,
             "robot_s": report.robot_s,
             "compute_s": report.compute_s,
             "stopped": report.stopped,
