@@ -33,10 +33,11 @@ from graspfill.control.controller import TaskController  # noqa: E402
 from graspfill.control.feasibility import Scene  # noqa: E402
 from graspfill.control.phases.fill_plan import plan_fill  # noqa: E402
 from graspfill.control.phases.transfer import plan_clearance  # noqa: E402
-from graspfill.control.plan import InfeasiblePlan, plan_pick  # noqa: E402
 from graspfill.control.safety import FacePlane, SafetyViolation  # noqa: E402
 from graspfill.control.settings import ControllerConfig  # noqa: E402
 from graspfill.control.state import CycleState, Hand  # noqa: E402
+from graspfill.control.steps import plan_pick  # noqa: E402
+from graspfill.control.types import InfeasiblePlan  # noqa: E402
 from graspfill.errors import GraspfillError  # noqa: E402
 from graspfill.wiring import simulated_devices  # noqa: E402
 

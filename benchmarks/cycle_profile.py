@@ -28,7 +28,7 @@ configure()
 from graspfill import runner  # noqa: E402
 from graspfill.control import cycle as cycle_module  # noqa: E402
 from graspfill.control.execute import StepRunner  # noqa: E402
-from graspfill.control.plan import Step  # noqa: E402
+from graspfill.control.types import Step  # noqa: E402
 
 
 def profile(scenario: str, seeds: Sequence[int], cycles: int) -> dict[str, Any]:

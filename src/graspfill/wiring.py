@@ -9,9 +9,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from graspfill.config import Scenario
+from graspfill.config import CalibrationResult, Scenario
+from graspfill.control.types import GripperGeometry
 from graspfill.errors import ConfigError, HardwareError
 from graspfill.interfaces import (
     Camera,
@@ -24,12 +25,19 @@ from graspfill.interfaces import (
     Robot,
 )
 
+if TYPE_CHECKING:
+    from graspfill.control.controller import TaskController
+    from graspfill.control.records import Hooks
+
 REPO_ROOT = Path(__file__).resolve().parents[2]
 MODELS_DIR = REPO_ROOT / "models"
 DEFAULT_GRASP_MODEL = MODELS_DIR / "explosive-simam-grcnn"
 DEFAULT_HOLE_MODEL = MODELS_DIR / "holes-yolov8n"
 
 Localiser = Callable[[HoleDetection, RGBDFrame], HoleEstimate]
+
+ROBOTIQ_2F85_ON_UR = GripperGeometry.with_opening_along("y", 0.163)
+"""A 2F-85 on the UR flange through its coupling: fingers open along tool y, pads ~163 mm out along tool z."""
 
 
 @dataclass
@@ -39,6 +47,8 @@ class Devices:
     robot: Robot
     gripper: Gripper
     camera: Camera
+    geometry: GripperGeometry = field(default_factory=GripperGeometry)
+    """The gripper's fingers as the controller plans with them."""
     T_home: Any = None
     """A flange pose to start and end at (None: wherever the robot is)."""
     sim_cell: Any = None
@@ -68,7 +78,8 @@ class Perception:
 def simulated_devices(scenario: Scenario, seed: int, *, calibration_board: bool = True) -> Devices:
     """A simulated cell for `scenario` and `seed`, with its wrist camera, UR3 and gripper, the arm at home."""
     from graspfill.sim.camera import SimCamera
-    from graspfill.sim.robot import SimGripper, SimRobot
+    from graspfill.sim.gripper import SimGripper
+    from graspfill.sim.robot import SimRobot
     from graspfill.sim.scene import build_cell
 
     cell = build_cell(scenario, seed, with_arm=True, calibration_board=calibration_board)
@@ -76,7 +87,14 @@ def simulated_devices(scenario: Scenario, seed: int, *, calibration_board: bool 
     robot.set_joint_positions(robot.home_q)
     gripper = SimGripper(robot.stepper)
     camera = SimCamera(cell, robot=robot)
-    devices = Devices(robot=robot, gripper=gripper, camera=camera, T_home=robot.tool_pose(), sim_cell=cell)
+    devices = Devices(
+        robot=robot,
+        gripper=gripper,
+        camera=camera,
+        geometry=GripperGeometry.from_arm(cell.arm),
+        T_home=robot.tool_pose(),
+        sim_cell=cell,
+    )
     devices.closers.append(camera.close)
     return devices
 
@@ -99,7 +117,7 @@ def hardware_devices(
     except HardwareError:
         robot.close()
         raise
-    devices = Devices(robot=robot, gripper=gripper, camera=cam, T_home=robot.tool_pose())
+    devices = Devices(robot=robot, gripper=gripper, camera=cam, geometry=ROBOTIQ_2F85_ON_UR, T_home=robot.tool_pose())
     for thing in (robot, gripper, cam):
         close = getattr(thing, "close", None)
         if close is not None:
@@ -149,3 +167,31 @@ def perception(
     if inclined:
         hole_detector = hole_detector.with_options(conf=hole_detector.options.inclined_conf)
     return Perception(grasp_detector, hole_detector, localiser, {"grasp": str(grasp_model), "holes": str(hole_model)})
+
+
+def build_controller(
+    devices: Devices,
+    senses: Perception,
+    calibration: CalibrationResult,
+    scenario: Scenario,
+    hooks: Hooks | None = None,
+) -> TaskController:
+    """The task controller on a cell's devices with the calibrated (never the true) camera mount."""
+    from graspfill.control.controller import TaskController
+    from graspfill.control.settings import ControllerConfig
+    from graspfill.synth.grasps import GRASP_MARGIN  # the shipped grasp models learned openings with this margin
+
+    config = ControllerConfig.for_scenario(scenario, geometry=devices.geometry, grasp_opening_margin=GRASP_MARGIN)
+    return TaskController(
+        devices.robot,
+        devices.gripper,
+        devices.camera,
+        senses.grasp_detector,
+        senses.hole_detector,
+        senses.localiser,
+        calibration.matrix(),
+        scenario.cell,
+        config,
+        hooks,
+        T_home=devices.T_home,
+    )

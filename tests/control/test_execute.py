@@ -8,9 +8,9 @@ from fakes import FakeRobot, make_world
 from test_controller import ArmWithKinematics, build
 
 from graspfill.control.execute import Blocked, ProtectiveStop
-from graspfill.control.plan import Step
 from graspfill.control.safety import interpolate_poses
 from graspfill.control.state import Hand
+from graspfill.control.types import Step
 from graspfill.errors import UnreachableError
 from graspfill.frames import make_transform
 

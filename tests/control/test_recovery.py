@@ -10,9 +10,9 @@ from test_controller import build
 
 from graspfill.config import Box
 from graspfill.control.phases import insert
-from graspfill.control.plan import CycleParams
 from graspfill.control.records import FailureKind, Stopping, stopping_for
 from graspfill.control.recovery import RECOVERIES, Recovery, recoveries_for
+from graspfill.control.types import CycleParams
 from graspfill.errors import SafetyViolation
 
 # A keep-out box round the way into the first hole (y = -0.05) and nowhere near the second (y = +0.05).

@@ -97,12 +97,7 @@ def _run_hardware(
 ) -> None:
     """The same controller on a real cell. Without --execute it plans, checks and prints, and moves nothing."""
     from graspfill.config import CalibrationResult, load_model, load_scenario
-    from graspfill.control.plan import GripperGeometry
-    from graspfill.runner import build_controller
-    from graspfill.wiring import hardware_devices, perception, scenario_models
-
-    # A 2F-85 on the UR flange through its coupling: fingers open along tool y, pads ~163 mm out along tool z.
-    ROBOTIQ_2F85_ON_UR = GripperGeometry.with_opening_along("y", 0.163)
+    from graspfill.wiring import build_controller, hardware_devices, perception, scenario_models
 
     if robot != "ur":
         raise ConfigError(f"--robot must be 'sim' or 'ur', got {robot!r}")
@@ -117,7 +112,7 @@ def _run_hardware(
     devices = hardware_devices(robot_host, camera, execute=execute, limits=spec.cell.limits)
     senses = perception(*scenario_models(spec, grasp_model, hole_model), remote=remote, token=token)
     try:
-        controller = build_controller(devices, senses, calibration, spec, geometry=ROBOTIQ_2F85_ON_UR)
+        controller = build_controller(devices, senses, calibration, spec)
         if not execute:
             plan = controller.dry_run()
             console.print(plan.format(), highlight=False)

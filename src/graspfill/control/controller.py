@@ -22,16 +22,17 @@ from graspfill.config import CellSpec
 from graspfill.control.chain import BaseGrasp, BaseHole
 from graspfill.control.cycle import Home, run
 from graspfill.control.feasibility import Scene
+from graspfill.control.matching import match_grasps_to_holes
 from graspfill.control.perceive import grasps_from_frame, holes_from_frame
 from graspfill.control.phases.fill_plan import plan_fill
-from graspfill.control.phases.survey import choose_pick, platform_views
+from graspfill.control.phases.survey import choose_pick, platform_views, with_one_end
 from graspfill.control.phases.transfer import plan_clearance
-from graspfill.control.plan import CyclePlan, InfeasiblePlan, Match, Step, match_grasps_to_holes
 from graspfill.control.records import DryRun, Hooks, RunReport
 from graspfill.control.rig import Localiser, Rig, Start
 from graspfill.control.safety import FacePlane, route
 from graspfill.control.settings import ControllerConfig
 from graspfill.control.state import CycleState, Hand, PlatformView
+from graspfill.control.types import CyclePlan, InfeasiblePlan, Match, Step
 from graspfill.errors import SafetyViolation
 from graspfill.frames import Matrix4
 from graspfill.interfaces import Camera, GraspDetector, Gripper, HoleDetector, RGBDFrame, Robot
@@ -136,6 +137,8 @@ class TaskController:
 
     def _planned_cycle(self, state: CycleState, match: Match, at_p2: Start) -> CyclePlan:
         rig = self.rig
+        if match.grasp.extent is None:  # both ends not seen from P2: as the run after its closer looks
+            (match,) = with_one_end(rig, [match], state.platform.frame)
         state, choice = choose_pick(rig, state, [match], start=at_p2)
         if choice.pick is None:
             raise SafetyViolation(f"pick refused: {choice.refusal or 'no room for the fingers'}")

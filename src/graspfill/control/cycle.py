@@ -19,10 +19,10 @@ from graspfill.control.phases.pick import pick_and_verify, put_back
 from graspfill.control.phases.survey import Refusal, find_pick
 from graspfill.control.phases.transfer import carry_to_p3
 from graspfill.control.phases.views import go_home, look_at_face
-from graspfill.control.plan import InfeasiblePlan
 from graspfill.control.records import CartridgeOutcome, FailureKind, RunReport, Stopping, stopping_for
 from graspfill.control.rig import Rig
 from graspfill.control.state import CycleState, Hand, Interrupted
+from graspfill.control.types import InfeasiblePlan
 from graspfill.errors import GraspfillError, HardwareError, SafetyViolation, UnreachableError
 from graspfill.frames import Matrix4
 

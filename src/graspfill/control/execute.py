@@ -17,10 +17,11 @@ from numpy.typing import NDArray
 from graspfill.control.abilities import GripperAbilities, RobotAbilities
 from graspfill.control.feasibility import Feasibility, Scene
 from graspfill.control.pacing import Pacing
-from graspfill.control.plan import Step, limit_rotation_rate
 from graspfill.control.safety import check_steps, detour_candidates
 from graspfill.control.settings import ControllerConfig
 from graspfill.control.state import Hand
+from graspfill.control.steps import limit_rotation_rate
+from graspfill.control.types import Step
 from graspfill.errors import SafetyViolation, UnreachableError
 from graspfill.frames import Matrix4, rotation_angle_between
 from graspfill.interfaces import Gripper, Robot

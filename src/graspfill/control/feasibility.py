@@ -18,9 +18,10 @@ from numpy.typing import NDArray
 from graspfill.config import CellSpec
 from graspfill.control.abilities import Joints, RobotAbilities
 from graspfill.control.pacing import Clock, Pacing
-from graspfill.control.plan import InHand, Step, held_cylinder
+from graspfill.control.poses import held_cylinder
 from graspfill.control.safety import FacePlane, check_poses, interpolate_poses, joint_path_poses, route
 from graspfill.control.settings import ControllerConfig
+from graspfill.control.types import InHand, Step
 from graspfill.errors import SafetyViolation
 from graspfill.frames import Matrix4, make_transform, rotation_angle_between
 from graspfill.interfaces import Robot

@@ -9,8 +9,8 @@ from dataclasses import dataclass
 from typing import TypeVar
 
 from graspfill.config import CellSpec
-from graspfill.control.plan import Step
 from graspfill.control.settings import ControllerConfig
+from graspfill.control.types import Step
 
 T = TypeVar("T")
 

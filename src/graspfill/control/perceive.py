@@ -16,8 +16,9 @@ from graspfill.control.chain import (
     hole_to_base,
     refine_on_cylinder,
 )
-from graspfill.control.plan import GripperGeometry, suppress_duplicate_grasps
+from graspfill.control.matching import suppress_duplicate_grasps
 from graspfill.control.rig import Rig
+from graspfill.control.types import GripperGeometry
 from graspfill.errors import LocalizationError
 from graspfill.frames import Matrix4, invert, transform_points
 from graspfill.interfaces import RGBDFrame

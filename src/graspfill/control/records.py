@@ -8,7 +8,7 @@ from enum import StrEnum
 from typing import Any
 
 from graspfill.control.chain import BaseGrasp, BaseHole
-from graspfill.control.plan import CyclePlan, Step
+from graspfill.control.types import CyclePlan, Step
 from graspfill.frames import Matrix4
 from graspfill.interfaces import RGBDFrame
 

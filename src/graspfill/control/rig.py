@@ -13,9 +13,10 @@ from graspfill.control.abilities import GripperAbilities, Joints, RobotAbilities
 from graspfill.control.execute import StepRunner
 from graspfill.control.feasibility import Feasibility
 from graspfill.control.pacing import Clock, Pacing
-from graspfill.control.plan import CycleParams, GripperGeometry, face_view_pose, platform_view_pose
+from graspfill.control.poses import face_view_pose, platform_view_pose
 from graspfill.control.records import Hooks
 from graspfill.control.settings import ControllerConfig
+from graspfill.control.types import CycleParams, GripperGeometry
 from graspfill.frames import Matrix4
 from graspfill.interfaces import (
     Camera,

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from graspfill.config import Scenario
-from graspfill.control.plan import CycleParams, GripperGeometry
+from graspfill.control.types import CycleParams, GripperGeometry
 from graspfill.errors import InputError
 
 
@@ -133,7 +133,7 @@ class ControllerConfig:
                 overrides["geometry"] = GripperGeometry.from_arm(geometry)  # an arm description (sim ArmInfo)
             else:
                 raise InputError(
-                    f"geometry must be a graspfill.control.plan.GripperGeometry or an arm description, got "
+                    f"geometry must be a graspfill.control.types.GripperGeometry or an arm description, got "
                     f"{type(geometry).__name__}: pass the arm (e.g. cell.arm), not its finger model"
                 )
         depth_mm = scenario.face.holes.charge_depth_mm

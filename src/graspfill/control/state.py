@@ -10,7 +10,7 @@ from dataclasses import dataclass, field, replace
 
 from graspfill.control.chain import BaseGrasp
 from graspfill.control.feasibility import Obstacle, Scene
-from graspfill.control.plan import InHand
+from graspfill.control.types import InHand
 from graspfill.frames import Matrix4
 from graspfill.interfaces import RGBDFrame
 

@@ -16,9 +16,11 @@ from graspfill.control.abilities import Joints
 from graspfill.control.chain import BaseHole
 from graspfill.control.execute import is_detour
 from graspfill.control.feasibility import Obstacle, joint_travel
-from graspfill.control.plan import InHand, Step, push_steps, released_cartridge, transfer_and_fill_steps
+from graspfill.control.poses import released_cartridge
 from graspfill.control.rig import Rig
 from graspfill.control.state import CycleState
+from graspfill.control.steps import push_steps, transfer_and_fill_steps
+from graspfill.control.types import InHand, Step
 from graspfill.errors import SafetyViolation
 from graspfill.frames import Matrix4
 

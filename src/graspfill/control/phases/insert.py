@@ -13,18 +13,19 @@ import numpy as np
 
 from graspfill.control.chain import BaseHole
 from graspfill.control.execute import Blocked
+from graspfill.control.matching import fits
 from graspfill.control.phases.fill_plan import plan_fill
 from graspfill.control.phases.measure import too_far_off, trusted_measure
 from graspfill.control.phases.pick import call_hook, put_back
 from graspfill.control.phases.push import take_further_in
 from graspfill.control.phases.transfer import from_another_p3
 from graspfill.control.phases.views import redetect
-from graspfill.control.plan import InfeasiblePlan, InHand, Match, Step, fits
 from graspfill.control.records import CartridgeOutcome, FailureKind
 from graspfill.control.recovery import Recovery, recoveries_for
 from graspfill.control.rig import Rig
 from graspfill.control.safety import held_ends
 from graspfill.control.state import CycleState, Hand, Interrupted
+from graspfill.control.types import InfeasiblePlan, InHand, Match, Step
 from graspfill.errors import SafetyViolation, UnreachableError
 from graspfill.frames import Matrix4
 

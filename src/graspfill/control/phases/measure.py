@@ -5,8 +5,9 @@ from __future__ import annotations
 from typing import Any
 
 from graspfill.control.inhand import InHandMeasurement, measure_in_hand
-from graspfill.control.plan import InHand, front_side
+from graspfill.control.poses import front_side
 from graspfill.control.rig import Rig
+from graspfill.control.types import InHand
 from graspfill.errors import InputError, LocalizationError
 
 

@@ -9,10 +9,10 @@ from typing import Any
 import numpy as np
 
 from graspfill.control.phases.survey import Pick
-from graspfill.control.plan import Match, Step
 from graspfill.control.records import CartridgeOutcome, CycleEvent, Hook
 from graspfill.control.rig import Rig
 from graspfill.control.state import CycleState, Hand
+from graspfill.control.types import Match, Step
 
 
 @dataclass(frozen=True)

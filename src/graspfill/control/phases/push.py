@@ -7,9 +7,10 @@ from dataclasses import replace
 import numpy as np
 
 from graspfill.control.chain import BaseHole
-from graspfill.control.plan import InHand, Step, released_cartridge
+from graspfill.control.poses import released_cartridge
 from graspfill.control.rig import Rig
 from graspfill.control.state import CycleState
+from graspfill.control.types import InHand, Step
 from graspfill.errors import SafetyViolation
 
 

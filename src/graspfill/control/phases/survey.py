@@ -15,24 +15,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from graspfill.control.chain import BaseGrasp, BaseHole
+from graspfill.control.matching import fingers_have_room, match_grasps_to_holes, seen_cartridges
 from graspfill.control.perceive import in_view, one_end_extent
 from graspfill.control.phases.views import look_at_platform, without_back_via
-from graspfill.control.plan import (
-    InfeasiblePlan,
-    InHand,
-    Match,
-    Step,
-    fingers_have_room,
-    grasp_shift,
-    match_grasps_to_holes,
-    pick_shifts,
-    plan_pick,
-    seen_cartridges,
-    tcp_from_tool,
-)
+from graspfill.control.poses import grasp_shift, pick_shifts, tcp_from_tool
 from graspfill.control.records import FailureKind
 from graspfill.control.rig import Rig, Start
 from graspfill.control.state import CycleState, PlatformView
+from graspfill.control.steps import plan_pick
+from graspfill.control.types import InfeasiblePlan, InHand, Match, Step
 from graspfill.errors import InputError, SafetyViolation
 from graspfill.frames import Matrix4, invert, make_transform, rot_z
 

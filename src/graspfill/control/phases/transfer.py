@@ -16,11 +16,13 @@ import numpy as np
 from graspfill.control.abilities import Joints
 from graspfill.control.chain import BaseHole
 from graspfill.control.execute import is_detour
+from graspfill.control.matching import fits
 from graspfill.control.phases.fill_plan import insertion_from, plan_fill, rolls_to_try
 from graspfill.control.phases.measure import too_far_off, trusted_measure
-from graspfill.control.plan import CycleParams, InfeasiblePlan, InHand, Step, fits, transfer_and_fill_steps
 from graspfill.control.rig import Rig, Start
 from graspfill.control.state import CycleState, Hand
+from graspfill.control.steps import transfer_and_fill_steps
+from graspfill.control.types import CycleParams, InfeasiblePlan, InHand, Step
 from graspfill.errors import SafetyViolation
 from graspfill.frames import Matrix4
 
