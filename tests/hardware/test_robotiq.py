@@ -1,137 +1,59 @@
-"""The Robotiq client against a socket server on 127.0.0.1 that speaks the URCap protocol and simulates the
-fingers (motion over time, an object that blocks them, faults, a dropped connection)."""
+"""The Robotiq client against the byte-faithful URCap server on 127.0.0.1 (no line end after a reply, decimal
+values, replies split inside the number, a server that never answers, a dropped connection) and the 2F-85
+register model behind it (finger stops, speeds, PRE lag, activation, faults)."""
 
 from __future__ import annotations
 
 import socket
-import socketserver
-import threading
 import time
 from collections.abc import Iterator
 
 import pytest
 
 from graspfill.errors import HardwareError
-from graspfill.hardware.robotiq import (
-    OBJ_AT_POSITION,
-    OBJ_DETECTED_CLOSING,
-    STROKE,
-    RobotiqGripper,
-    force_to_register,
-    speed_to_register,
-)
+from graspfill.hardware import urcap
+from graspfill.hardware.robotiq import STROKE, Registers, RobotiqGripper, force_to_register, speed_to_register
+from graspfill.hil.robotiq_model import Robotiq2F85Model
+from graspfill.hil.urcap_server import UrcapServer
+
+FAST = 10.0  # the model's clock runs this much faster than the wall clock, so that strokes take tens of ms
 
 
-class FakeGripper:
-    """Register-level model of a 2F-85: position moves toward PRE at a speed set by SPE; an object at
-    `object_position` stops a closing motion there (OBJ 2)."""
-
-    REGISTERS_PER_S = 3000.0  # fast, so tests stay short
-
-    def __init__(self) -> None:
-        self.lock = threading.Lock()
-        self.act = 0
-        self.sta = 0
-        self.activated_at = 0.0
-        self.pos = 0.0
-        self.pre = 0
-        self.spe = self.frc = 0
-        self.obj = OBJ_AT_POSITION
-        self.flt = 0
-        self.moving_since: float | None = None
-        self.object_position: int | None = None
-        self.fault_on_next_move: int | None = None
-        self.drop_after: int | None = None  # close the connection instead of answering the Nth next command
-        self.commands: list[str] = []
-        self.connections = 0
-
-    def _update(self) -> None:
-        now = time.monotonic()
-        if self.sta == 1 and now - self.activated_at > 0.05:
-            self.sta = 3
-        if self.moving_since is None:
-            return
-        step = self.REGISTERS_PER_S * (0.2 + self.spe / 255) * (now - self.moving_since)
-        self.moving_since = now
-        direction = 1 if self.pre > self.pos else -1
-        new = self.pos + direction * step
-        blocked = self.object_position is not None and self.pos <= self.object_position <= self.pre
-        if direction > 0 and blocked and new >= self.object_position:  # type: ignore[operator]
-            self.pos, self.obj, self.moving_since = float(self.object_position), OBJ_DETECTED_CLOSING, None
-            return
-        if (new - self.pre) * direction >= 0:
-            self.pos, self.obj, self.moving_since = float(self.pre), OBJ_AT_POSITION, None
-        else:
-            self.pos = new
-
-    def handle(self, line: str) -> str:
-        with self.lock:
-            self._update()
-            words = line.split()
-            if words[:1] == ["GET"] and len(words) == 2:
-                reg = words[1]
-                value = {
-                    "POS": round(self.pos),
-                    "PRE": self.pre,
-                    "OBJ": self.obj,
-                    "STA": self.sta,
-                    "ACT": self.act,
-                }.get(reg)
-                if reg == "FLT":
-                    return f"FLT {self.flt:02X}"
-                return f"{reg} {value}" if value is not None else "?"
-            if words[:1] == ["SET"] and len(words) >= 3 and len(words) % 2 == 1:
-                pairs = dict(zip(words[1::2], (int(v) for v in words[2::2]), strict=True))
-                if "ACT" in pairs:
-                    if pairs["ACT"] == 1 and self.act == 0:  # rising edge: (re)activate, clears faults
-                        self.sta, self.activated_at, self.flt = 1, time.monotonic(), 0
-                    elif pairs["ACT"] == 0:
-                        self.sta = 0
-                    self.act = pairs["ACT"]
-                if "POS" in pairs:
-                    self.pre = pairs["POS"]
-                self.spe = pairs.get("SPE", self.spe)
-                self.frc = pairs.get("FOR", self.frc)
-                if pairs.get("GTO") == 1:
-                    if self.sta != 3:
-                        self.flt = 0x07
-                    elif self.fault_on_next_move is not None:
-                        self.flt, self.fault_on_next_move = self.fault_on_next_move, None
-                    else:
-                        self.obj, self.moving_since = 0, time.monotonic()
-                return "ack"
-            return "?"
+def fast_model(**kwargs: object) -> Robotiq2F85Model:
+    return Robotiq2F85Model(clock=lambda: FAST * time.monotonic(), **kwargs)  # type: ignore[arg-type]
 
 
 @pytest.fixture
-def fake() -> Iterator[tuple[FakeGripper, int]]:
-    model = FakeGripper()
-
-    class Handler(socketserver.StreamRequestHandler):
-        def handle(self) -> None:
-            model.connections += 1
-            for raw in self.rfile:
-                line = raw.decode().strip()
-                model.commands.append(line)
-                if model.drop_after is not None:
-                    model.drop_after -= 1
-                    if model.drop_after <= 0:
-                        model.drop_after = None
-                        self.request.shutdown(socket.SHUT_RDWR)
-                        return
-                self.wfile.write((model.handle(line) + "\n").encode())
-
-    server = socketserver.ThreadingTCPServer(("127.0.0.1", 0), Handler)
-    server.daemon_threads = True
-    thread = threading.Thread(target=server.serve_forever, daemon=True)
-    thread.start()
-    yield model, server.server_address[1]
-    server.shutdown()
-    server.server_close()
+def server() -> Iterator[UrcapServer]:
+    with UrcapServer(fast_model()) as srv:
+        yield srv
 
 
 def gripper(port: int, **kwargs: object) -> RobotiqGripper:
     return RobotiqGripper("127.0.0.1", port, timeout=1.0, poll_interval=0.005, **kwargs)  # type: ignore[arg-type]
+
+
+def test_reply_framing_is_complete_by_content() -> None:
+    R = urcap.Reply
+    assert urcap.expected_reply("GET POS") == "POS" and urcap.expected_reply("SET POS 3 GTO 1") == "ack"
+    assert urcap.expected_reply("GET NOPE") is None and urcap.expected_reply("SET POS") is None
+    assert urcap.classify("ack", b"ack") is R.COMPLETE and urcap.classify("ack", b"ac") is R.PARTIAL
+    assert urcap.classify("POS", b"POS") is R.PARTIAL and urcap.classify("POS", b"POS ") is R.PARTIAL
+    assert urcap.classify("POS", b"POS 12") is R.MAYBE  # may still become POS 123
+    assert urcap.classify("POS", b"POS 26") is R.COMPLETE  # 26x would exceed 255
+    assert urcap.classify("POS", b"POS 228") is R.COMPLETE and urcap.classify("OBJ", b"OBJ 0") is R.COMPLETE
+    assert urcap.classify("FLT", b"FLT 1") is R.MAYBE and urcap.classify("FLT", b"FLT 14") is R.COMPLETE
+    assert urcap.classify("FLT", b"FLT 7") is R.COMPLETE and urcap.classify("POS", b"POS 12\n") is R.COMPLETE
+    assert urcap.classify("POS", b"OBJ 3") is R.WRONG and urcap.classify("ack", b"?") is R.WRONG
+    assert urcap.parse_value("FLT", b"FLT 14") == 14  # decimal: the manual's 0x0E
+
+
+def test_the_server_sends_no_line_end() -> None:
+    with UrcapServer(fast_model()) as srv, socket.create_connection(("127.0.0.1", srv.port), timeout=1.0) as s:
+        s.sendall(b"GET STA\n")
+        assert s.recv(1024) == b"STA 0"
+        s.sendall(b"SET ACT 1\n")
+        assert s.recv(1024) == b"ack"
 
 
 def test_register_mappings() -> None:
@@ -144,76 +66,85 @@ def test_register_mappings() -> None:
     assert g.position_to_width(g.width_to_position(0.040)) == pytest.approx(0.040, abs=STROKE / 225)
 
 
-def test_activation_then_open_and_close(fake: tuple[FakeGripper, int], no_network: None) -> None:
-    model, port = fake
-    g = gripper(port)
-    assert model.sta == 3 and "SET ACT 1" in model.commands
+def test_activation_then_open_and_close(server: UrcapServer, no_network: None) -> None:
+    g = gripper(server.port, open_position=3, closed_position=228)
+    assert server.fingers.get("STA") == 3 and "SET ACT 1" in server.commands
     assert g.open() == pytest.approx(STROKE)
     width = g.open(0.040, speed=0.150)
-    assert width == pytest.approx(0.040, abs=STROKE / 255)
-    assert f"SET POS {g.width_to_position(0.040)} SPE 255 FOR {force_to_register(60.0)} GTO 1" in model.commands
+    assert width == pytest.approx(0.040, abs=STROKE / 225)
+    assert f"SET POS {g.width_to_position(0.040)} SPE 255 FOR {force_to_register(60.0)} GTO 1" in server.commands
     assert g.close() == pytest.approx(0.0)
     state = g.state()
     assert not state.object_detected and not state.moving
     g.disconnect()
-    # A second client does not re-activate an active gripper
-    before = model.commands.count("SET ACT 1")
-    gripper(port).disconnect()
-    assert model.commands.count("SET ACT 1") == before
+    before = server.commands.count("SET ACT 1")
+    gripper(server.port).disconnect()  # a second client does not re-activate an active gripper
+    assert server.commands.count("SET ACT 1") == before
 
 
-def test_an_opening_started_returns_at_once_and_wait_finishes_it(fake: tuple[FakeGripper, int]) -> None:
-    model, port = fake
-    g = gripper(port)
-    assert g.close() == pytest.approx(0.0)
-    model.REGISTERS_PER_S = 300.0  # about 0.7 s for the whole stroke: slow enough to see it still moving
-    g.start_open(0.050)
-    state = g.state()
-    assert state.moving and state.width < 0.045  # commanded, not there yet
-    assert g.wait() == pytest.approx(0.050, abs=STROKE / 255)
-    assert not g.state().moving
-    assert g.wait() == pytest.approx(0.050, abs=STROKE / 255)  # nothing pending: where the fingers are
-    g.disconnect()
+def test_replies_split_inside_the_number_are_read_whole() -> None:
+    model = fast_model()
+    with UrcapServer(model, split_gap_s=0.004) as srv:
+        g = gripper(srv.port, open_position=3, closed_position=228)
+        assert g.close() == pytest.approx(0.0)
+        assert g.position() == 228  # "POS 22" + "8": not read as 22
+        assert g.fault() == 0 and g.open() == pytest.approx(STROKE)
+        assert g.position() == 3
+        model.regs["FLT"] = 14
+        assert g.fault() == 14  # "FLT 1" + "4"
 
 
-def test_close_on_an_object_reports_detection_and_the_width(fake: tuple[FakeGripper, int]) -> None:
-    model, port = fake
-    g = gripper(port)
+def test_calibration_reads_the_finger_stops_and_fixes_the_width_check(server: UrcapServer) -> None:
+    model: Robotiq2F85Model = server.fingers  # type: ignore[assignment]
+    uncalibrated = gripper(server.port)
+    registers = uncalibrated.calibrate(speed=0.15)
+    assert registers == Registers(3, 228)
+    assert (uncalibrated.open_position, uncalibrated.closed_position) == (3, 228)
+    assert server.commands[-1].startswith("GET") and uncalibrated.position() == 3  # left open
+    model.object_width = 0.040
+    calibrated = gripper(server.port, open_position=3, closed_position=228)
+    assert calibrated.close() == pytest.approx(0.040, abs=0.0005)
+    naive = gripper(server.port)  # 0/255: the same fingers read millimetres off
+    assert abs(naive.position_to_width(naive.position()) - 0.040) > 0.003
+
+
+def test_a_fault_with_a_cartridge_in_the_hand_is_not_cleared_by_reactivation(server: UrcapServer) -> None:
+    model: Robotiq2F85Model = server.fingers  # type: ignore[assignment]
+    g = gripper(server.port, open_position=3, closed_position=228)
     g.open()
-    model.object_position = 128  # a cartridge about 42 mm wide between the fingers
-    width = g.close(force=100.0, speed=0.05)
-    assert width == pytest.approx(g.position_to_width(128))
-    assert 0.040 < width < 0.045
+    model.object_width = 0.040
+    g.close()
     assert g.state().object_detected
-    assert model.frc == force_to_register(100.0) and model.spe == speed_to_register(0.05)
+    model.regs["FLT"] = 14  # overcurrent while holding
+    n = len(server.commands)
+    with pytest.raises(HardwareError, match=r"cartridge possibly in the fingers.*not re-activating"):
+        g.open()
+    assert not any(c.startswith(("SET ACT", "SET POS")) for c in server.commands[n:])
+    assert model.object_width == 0.040  # still held
 
 
-def test_a_fault_during_a_move_stops_then_is_cleared(fake: tuple[FakeGripper, int]) -> None:
-    model, port = fake
-    g = gripper(port)
-    model.fault_on_next_move = 0x0E
+def test_a_fault_with_empty_fingers_is_cleared_then_the_move_runs(server: UrcapServer) -> None:
+    model: Robotiq2F85Model = server.fingers  # type: ignore[assignment]
+    g = gripper(server.port, open_position=3, closed_position=228)
+    g.close()  # on nothing: fully closed
+    model.fault_on_next_move = 14
     with pytest.raises(HardwareError, match="overcurrent"):
-        g.close()
-    assert g.fault() == 0x0E
-    # The next command clears it with an ACT 0 -> ACT 1 edge and then moves
-    n = len(model.commands)
-    assert g.open() == pytest.approx(STROKE)
-    later = model.commands[n:]
-    assert (
-        later.index("SET ACT 0")
-        < later.index("SET ACT 1")
-        < next(i for i, c in enumerate(later) if c.startswith("SET POS"))
-    )
-    assert model.flt == 0
+        g.open(0.080)  # a fault while opening: nothing can be held
+    assert g.fault() == 14
+    n = len(server.commands)
+    assert g.open(0.060) == pytest.approx(0.060, abs=STROKE / 225)
+    later = server.commands[n:]
+    first_move = next(i for i, c in enumerate(later) if c.startswith("SET POS"))
+    assert later.index("SET ACT 0") < later.index("SET ACT 1") < first_move
+    assert model.get("FLT") == 0
 
 
-def test_dropped_connection_reconnects_and_resends(fake: tuple[FakeGripper, int]) -> None:
-    model, port = fake
-    g = gripper(port)
-    assert model.connections == 1
-    model.drop_after = 1  # the next command gets no answer: the socket closes under the client
+def test_dropped_connection_reconnects_and_resends(server: UrcapServer) -> None:
+    g = gripper(server.port)
+    assert server.connections == 1
+    server.drop_next = 1  # the next command gets no answer: the socket closes under the client
     assert g.open(0.060) == pytest.approx(0.060, abs=STROKE / 255)
-    assert model.connections == 2
+    assert server.connections == 2
 
 
 def test_unreachable_and_silent_grippers_are_hardware_errors() -> None:
@@ -222,8 +153,19 @@ def test_unreachable_and_silent_grippers_are_hardware_errors() -> None:
         port = probe.getsockname()[1]
     with pytest.raises(HardwareError, match=f"127.0.0.1:{port} is unreachable"):
         gripper(port)
-    with socket.socket() as silent:  # accepts but never answers
-        silent.bind(("127.0.0.1", 0))
-        silent.listen()
-        with pytest.raises(HardwareError, match="did not answer 'GET FLT'"):
-            RobotiqGripper("127.0.0.1", silent.getsockname()[1], timeout=0.2)
+    with UrcapServer(fast_model(), silent=True) as srv:
+        t0 = time.monotonic()
+        with pytest.raises(HardwareError, match=r"did not answer 'GET FLT' within 0.2 s") as info:
+            RobotiqGripper("127.0.0.1", srv.port, timeout=0.2)
+        assert 0.15 < time.monotonic() - t0 < 1.0 and "\n" not in str(info.value)
+        assert srv.commands == ["GET FLT"]
+
+
+def test_a_full_stroke_takes_the_real_time() -> None:
+    model = Robotiq2F85Model(activation_s=0.05)
+    with UrcapServer(model) as srv:
+        g = gripper(srv.port, open_position=3, closed_position=228)
+        g.close(speed=0.150)
+        t0 = time.monotonic()
+        g.open(speed=0.150)
+        assert 0.85 * STROKE / 0.150 < time.monotonic() - t0 < STROKE / 0.150 + 0.25  # 85 mm at 150 mm/s

@@ -1,9 +1,13 @@
-"""Robotiq 2F-85 `Gripper` over the URCap socket protocol (TCP port 63352 on the UR controller).
+"""Robotiq 2F-85 `Gripper` over the URCap socket (TCP port 63352 on the UR controller); framing in `urcap.py`.
 
-The URCap speaks plain text, one command per line: `SET ACT 1`, `SET POS 128 SPE 255 FOR 100 GTO 1` -> `ack`;
-`GET POS` -> `POS 128`, `GET OBJ` -> `OBJ 2`, `GET STA` -> `STA 3`, `GET FLT` -> `FLT 00`. Registers are 0-255:
-position 0 is fully open (85 mm) and 255 fully closed; speed spans 20-150 mm/s and force 20-235 N.
-No package is needed: this is a socket client, so it works wherever the controller is reachable.
+Registers are 0-255. Position 0 asks for fully open and 255 for fully closed, but the fingers stop where the
+gripper's activation found its ends (typically a few counts in from each end): `calibrate()` measures those two
+registers once per gripper (`graspfill gripper calibrate`), and widths map linearly between them over the 85 mm
+stroke; with the uncalibrated 0/255 the width check that verifies every grasp is off by millimetres.
+Speed spans 20-150 mm/s and force 20-235 N. No package is needed: this is a plain socket client.
+
+A fault is cleared by re-activating (ACT 0 then 1), and activating a 2F-85 moves its fingers open: a cartridge
+in the hand would fall. So the client never re-activates while something may be held; it raises instead.
 """
 
 from __future__ import annotations
@@ -12,13 +16,15 @@ import logging
 import socket
 import threading
 import time
+from dataclasses import dataclass
 
 from graspfill.errors import HardwareError
+from graspfill.hardware import urcap
 from graspfill.interfaces import GripperState
 
 log = logging.getLogger(__name__)
 
-URCAP_PORT = 63352
+URCAP_PORT = urcap.PORT
 STROKE = 0.085
 """2F-85 opening between the fingertips when fully open, metres."""
 SPEED_RANGE = (0.020, 0.150)
@@ -35,18 +41,22 @@ OBJ_AT_POSITION = 3
 STA_RESET, STA_ACTIVATING, STA_ACTIVE = 0, 1, 3
 
 FAULTS = {
-    0x05: "action delayed: activation must complete first",
-    0x06: "action delayed: the activation bit must be set",
-    0x07: "the activation bit must be set before an action",
-    0x08: "maximum operating temperature exceeded",
-    0x09: "no communication for at least 1 s",
-    0x0A: "under minimum operating voltage",
-    0x0B: "automatic release in progress",
-    0x0C: "internal fault: contact Robotiq support",
-    0x0D: "activation fault: check that nothing blocks the fingers",
-    0x0E: "overcurrent triggered",
-    0x0F: "automatic release completed",
+    5: "action delayed: activation must complete first",
+    6: "action delayed: the activation bit must be set",
+    7: "the activation bit must be set before an action",
+    8: "maximum operating temperature exceeded",
+    9: "no communication for at least 1 s",
+    10: "under minimum operating voltage",
+    11: "automatic release in progress",
+    12: "internal fault: contact Robotiq support",
+    13: "activation fault: check that nothing blocks the fingers",
+    14: "overcurrent triggered",
+    15: "automatic release completed",
 }
+"""gFLT codes (the URCap sends them in decimal: `FLT 14` is the manual's 0x0E)."""
+
+HOLD_MARGIN = 4
+"""Registers: fingers further than this from both calibrated ends may be holding something."""
 
 
 def _to_register(value: float, lo: float, hi: float) -> int:
@@ -64,14 +74,25 @@ def force_to_register(force: float) -> int:
 
 
 def describe_fault(code: int) -> str:
-    return FAULTS.get(code, f"fault 0x{code:02X} (see the 2F-85 manual, gFLT register)")
+    return FAULTS.get(code, f"fault {code} (see the 2F-85 manual, gFLT register)")
+
+
+@dataclass(frozen=True)
+class Registers:
+    """Where this gripper's fingers stop: POS when fully open and when closed on nothing."""
+
+    open_position: int
+    closed_position: int
 
 
 class RobotiqGripper:
     """A 2F-85 behind its URCap socket. Implements `graspfill.interfaces.Gripper`.
 
-    `open_position` / `closed_position` are the registers at which this gripper is fully open / closed (after an
-    auto-calibration they are usually not 0 and 255); widths map linearly between them over the 85 mm stroke.
+    - `open_position` / `closed_position`: the registers at which this gripper is fully open / closed, from
+      `calibrate()`; widths map linearly between them over the 85 mm stroke.
+    - `timeout`: seconds for a whole reply; `split_grace`: how long to wait for a digit that may still follow
+      (a reply split over two TCP segments).
+    - `activate`: activate on connect when not active (refused while something may be held).
     """
 
     def __init__(
@@ -80,7 +101,8 @@ class RobotiqGripper:
         port: int = URCAP_PORT,
         *,
         timeout: float = 2.0,
-        move_timeout: float = 5.0,
+        split_grace: float = 0.015,
+        move_timeout: float = 6.0,
         activation_timeout: float = 10.0,
         poll_interval: float = 0.02,
         reconnect_attempts: int = 2,
@@ -96,16 +118,22 @@ class RobotiqGripper:
                 f"got {open_position} and {closed_position}"
             )
         self.host, self.port = host, port
-        self.timeout, self.move_timeout, self.activation_timeout = timeout, move_timeout, activation_timeout
+        self.timeout, self.split_grace = timeout, split_grace
+        self.move_timeout, self.activation_timeout = move_timeout, activation_timeout
         self.poll_interval = poll_interval
         self.reconnect_attempts = reconnect_attempts
         self.default_speed, self.default_force = default_speed, default_force
         self.open_position, self.closed_position = open_position, closed_position
         self.max_width = STROKE
         self._sock: socket.socket | None = None
-        self._buffer = b""
         self._pending: int | None = None
         """The target of a move sent by `start_open` and not yet waited for."""
+        self._holding = False
+        """The last move stopped on contact, or faulted while closing: something may be between the fingers."""
+        self._reached: int | None = None
+        """Where the last finished move stopped (None: unknown)."""
+        self._closing = True
+        """The move in progress closes the fingers (unknown counts as closing)."""
         self._lock = threading.Lock()
         self._connect()
         if activate:
@@ -125,32 +153,65 @@ class RobotiqGripper:
                 f"{self._where} is unreachable ({exc}); check the cable, the IP and that the Robotiq URCap is "
                 "installed and running on the controller"
             ) from None
-        self._sock.settimeout(self.timeout)
-        self._buffer = b""
+        self._sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
 
-    def _exchange(self, command: str) -> str:
-        """Send one line and read one reply line."""
-        assert self._sock is not None
-        self._sock.sendall(command.encode("ascii") + b"\n")
-        while b"\n" not in self._buffer:
-            chunk = self._sock.recv(1024)
+    def _drain(self, sock: socket.socket) -> None:
+        """Drop bytes nobody asked for (a late reply) so they are not taken for the next one."""
+        sock.setblocking(False)
+        try:
+            while stale := sock.recv(1024):
+                log.warning("%s: dropped unexpected bytes %r", self._where, stale)
+        except (BlockingIOError, InterruptedError):
+            pass
+        finally:
+            sock.setblocking(True)
+
+    def _exchange(self, command: str, expected: str) -> bytes:
+        """Send one command line and read its reply until it is complete by content (there is no line end)."""
+        sock = self._sock
+        assert sock is not None
+        self._drain(sock)
+        sock.sendall(command.encode("ascii") + b"\n")
+        data = b""
+        deadline = time.monotonic() + self.timeout
+        while True:
+            state = urcap.classify(expected, data)
+            if state is urcap.Reply.COMPLETE:
+                return data
+            if state is urcap.Reply.WRONG:
+                raise HardwareError(f"{self._where}: unexpected reply {data!r} to {command!r}")
+            left = deadline - time.monotonic()
+            wait = min(self.split_grace, left) if state is urcap.Reply.MAYBE else left
+            if wait <= 0:
+                if state is urcap.Reply.MAYBE:
+                    return data
+                raise TimeoutError
+            sock.settimeout(wait)
+            try:
+                chunk = sock.recv(1024)
+            except TimeoutError:
+                if state is urcap.Reply.MAYBE:
+                    return data  # no further digit: the reply was whole
+                raise
             if not chunk:
                 raise ConnectionResetError("connection closed by the gripper")
-            self._buffer += chunk
-        line, self._buffer = self._buffer.split(b"\n", 1)
-        return line.decode("ascii", errors="replace").strip()
+            data += chunk
 
-    def command(self, command: str) -> str:
-        """Send a command and return its reply, reconnecting after a dropped connection (commands are idempotent,
-        so resending is safe). A timeout or a connection that stays down is a HardwareError."""
+    def command(self, command: str) -> bytes:
+        """Send a command and return its raw reply, reconnecting after a dropped connection (every command is
+        idempotent, so resending is safe). No reply within `timeout`, or a connection that stays down, is a
+        HardwareError."""
+        expected = urcap.expected_reply(command)
+        if expected is None:
+            raise HardwareError(f"{command!r} is not a URCap command (SET REG value ... or GET REG)")
         with self._lock:
             for attempt in range(self.reconnect_attempts + 1):
                 try:
                     if self._sock is None:
                         self._connect()
-                    return self._exchange(command)
+                    return self._exchange(command, expected)
                 except TimeoutError:
-                    self._sock_close()
+                    self._sock_close()  # a late reply must not be read as the next one
                     raise HardwareError(f"{self._where} did not answer {command!r} within {self.timeout:g} s") from None
                 except OSError as exc:  # reset, broken pipe, closed: reconnect and resend
                     log.warning("%s: %s during %r, reconnecting (attempt %d)", self._where, exc, command, attempt + 1)
@@ -158,20 +219,10 @@ class RobotiqGripper:
             raise HardwareError(f"{self._where}: connection lost and {self.reconnect_attempts} reconnections failed")
 
     def _set(self, **registers: int) -> None:
-        text = "SET " + " ".join(f"{name.upper()} {int(value)}" for name, value in registers.items())
-        reply = self.command(text)
-        if reply != "ack":
-            raise HardwareError(f"{self._where} refused {text!r}: replied {reply!r}")
+        self.command("SET " + " ".join(f"{name.upper()} {int(value)}" for name, value in registers.items()))
 
     def _get(self, register: str) -> int:
-        reply = self.command(f"GET {register}")
-        parts = reply.split()
-        if len(parts) != 2 or parts[0] != register:
-            raise HardwareError(f"{self._where}: unexpected reply {reply!r} to 'GET {register}'")
-        try:
-            return int(parts[1], 16) if register == "FLT" else int(parts[1])
-        except ValueError:
-            raise HardwareError(f"{self._where}: unexpected reply {reply!r} to 'GET {register}'") from None
+        return urcap.parse_value(register, self.command(f"GET {register}"))
 
     # ----- registers -----
     def position(self) -> int:
@@ -199,19 +250,39 @@ class RobotiqGripper:
     def is_active(self) -> bool:
         return self.status() == STA_ACTIVE
 
+    def may_hold(self) -> bool:
+        """Whether something may be between the fingers: the last close stopped on an object, the gripper says
+        so (OBJ 1 or 2), or the fingers rest away from both calibrated ends."""
+        if self._holding or self.object_status() in (OBJ_DETECTED_OPENING, OBJ_DETECTED_CLOSING):
+            return True
+        pos = self.position()
+        return self.open_position + HOLD_MARGIN < pos < self.closed_position - HOLD_MARGIN
+
+    def _refuse_if_holding(self, why: str) -> None:
+        if self.may_hold():
+            raise HardwareError(
+                f"{self._where}: {why} with a cartridge possibly in the fingers (POS {self.position()}); not "
+                "re-activating, which would open them: take the cartridge out by hand, then restart the cycle"
+            )
+
     def activate(self) -> None:
-        """Activate (the fingers open and close once to find their stroke) unless already active; clear faults."""
-        if self.fault() != 0:
-            self.clear_fault()
+        """Activate unless already active; clear a fault. Activating moves the fingers, so it is refused while
+        something may be held."""
+        code = self.fault()
+        if code != 0:
+            self.clear_fault(code)
             return
         if self.is_active():
             return
+        self._refuse_if_holding("the gripper is not active")
         self._set(act=1)
         self._wait_active()
 
-    def clear_fault(self) -> None:
-        """Clear a fault the way the manual prescribes: a rising edge of the activation bit (ACT 0 then ACT 1)."""
-        code = self.fault()
+    def clear_fault(self, code: int | None = None) -> None:
+        """Clear a fault the way the manual prescribes, a rising edge of the activation bit (ACT 0 then ACT 1);
+        refused while something may be held."""
+        code = self.fault() if code is None else code
+        self._refuse_if_holding(f"fault {describe_fault(code)}")
         self._set(act=0)
         self._set(act=1)
         self._wait_active()
@@ -219,7 +290,7 @@ class RobotiqGripper:
         if remaining != 0:
             raise HardwareError(f"{self._where}: fault {describe_fault(remaining)} persists after a reset")
         if code:
-            log.info("%s: cleared fault 0x%02X (%s)", self._where, code, describe_fault(code))
+            log.info("%s: cleared fault %d (%s)", self._where, code, describe_fault(code))
 
     def _wait_active(self) -> None:
         deadline = time.monotonic() + self.activation_timeout
@@ -227,7 +298,7 @@ class RobotiqGripper:
             if self.status() == STA_ACTIVE:
                 return
             code = self.fault()
-            if code not in (0, 0x05, 0x06):  # "delayed" codes are normal while activating
+            if code not in (0, 5, 6):  # "action delayed" is normal while activating
                 raise HardwareError(f"{self._where}: activation failed: {describe_fault(code)}")
             time.sleep(self.poll_interval)
         raise HardwareError(f"{self._where} did not finish activating within {self.activation_timeout:g} s")
@@ -238,14 +309,12 @@ class RobotiqGripper:
         return self._await(self._command(position, speed, force))
 
     def _command(self, position: int, speed: float | None, force: float | None) -> int:
-        """Send a move (activating or clearing a fault first); returns the target register value."""
+        """Send a move (activating or clearing a fault first where nothing may be held); returns the target."""
         target = min(max(int(position), 0), 255)
-        if self.fault() != 0:
-            self.clear_fault()
-        elif not self.is_active():
-            self.activate()
+        self.activate()
         spe = speed_to_register(self.default_speed if speed is None else speed)
         frc = force_to_register(self.default_force if force is None else force)
+        self._closing = self._reached is None or target > self._reached
         self._set(pos=target, spe=spe, **{"for": frc}, gto=1)
         self._pending = target
         return target
@@ -256,12 +325,16 @@ class RobotiqGripper:
         while time.monotonic() < deadline:
             code = self.fault()
             if code != 0:
+                self._holding = self._holding or self._closing
                 raise HardwareError(f"{self._where} faulted during a move: {describe_fault(code)}")
             # Until PRE echoes the new target, OBJ still describes the previous move.
             if self._get("PRE") == target:
                 obj = self.object_status()
                 if obj != OBJ_MOVING:
-                    return self.position(), obj
+                    # Stopped on contact: something may be held. At the requested position: nothing is.
+                    self._holding = obj != OBJ_AT_POSITION
+                    self._reached = self.position()
+                    return self._reached, obj
             time.sleep(self.poll_interval)
         raise HardwareError(f"{self._where}: the fingers did not stop within {self.move_timeout:g} s")
 
@@ -272,7 +345,7 @@ class RobotiqGripper:
 
     def start_open(self, width: float | None = None, speed: float | None = None) -> None:
         """Command the opening and return at once (the fingers move while the arm does); `wait` finishes it."""
-        self._command(self.open_position if width is None else self.width_to_position(width), speed, None)
+        self._command(0 if width is None else self.width_to_position(width), speed, None)
 
     def wait(self) -> float:
         """Until the fingers stop at the last command sent by `start_open`; returns the width reached."""
@@ -283,7 +356,7 @@ class RobotiqGripper:
 
     def close(self, force: float | None = None, speed: float | None = None) -> float:
         """Close until blocked by an object or fully closed; returns the width reached."""
-        reached, _ = self.move(self.closed_position, speed=speed, force=force)
+        reached, _ = self.move(255, speed=speed, force=force)
         return self.position_to_width(reached)
 
     def state(self) -> GripperState:
@@ -293,6 +366,23 @@ class RobotiqGripper:
             object_detected=obj in (OBJ_DETECTED_OPENING, OBJ_DETECTED_CLOSING),
             moving=obj == OBJ_MOVING,
         )
+
+    # ----- calibration -----
+    def calibrate(self, speed: float = 0.05) -> Registers:
+        """Measure where the fingers stop: open fully, close on nothing, read POS at each end. The fingers must
+        be empty (anything caught while closing is an error)."""
+        reached_open, obj_open = self.move(0, speed=speed, force=FORCE_RANGE[0])
+        reached_closed, obj_closed = self.move(255, speed=speed, force=FORCE_RANGE[0])
+        if obj_open != OBJ_AT_POSITION or obj_closed != OBJ_AT_POSITION:
+            raise HardwareError(
+                f"{self._where}: calibration stopped on something (OBJ {obj_open} open, {obj_closed} closed): "
+                "empty the fingers and run it again"
+            )
+        self.move(0, speed=speed, force=FORCE_RANGE[0])
+        if not 0 <= reached_open < reached_closed <= 255:
+            raise HardwareError(f"{self._where}: calibration read open {reached_open}, closed {reached_closed}")
+        self.open_position, self.closed_position = reached_open, reached_closed
+        return Registers(reached_open, reached_closed)
 
     def __enter__(self) -> RobotiqGripper:
         return self
