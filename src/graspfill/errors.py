@@ -50,6 +50,29 @@ class UnreachableError(SafetyViolation):
 class HardwareError(GraspfillError):
     """A device is absent, its driver is not installed, or it reported a fault."""
 
+    outcome: str = "hardware_error"
+    """What a run records for this failure; the subclasses below are the arm's stops, each its own outcome."""
+
+
+class ProtectiveStop(HardwareError):
+    """The arm's safety system stopped it (collision, force or limit): a person finds the cause and unlocks it
+    on the teach pendant; nothing unlocks it remotely."""
+
+    outcome = "protective_stop"
+
+
+class EmergencyStop(HardwareError):
+    """An emergency stop was pressed or the safety system stopped the robot as one."""
+
+    outcome = "emergency_stop"
+
+
+class ConnectionLost(HardwareError):
+    """The link to the controller dropped or its state stopped updating (stale); the controller's watchdog
+    stops the arm."""
+
+    outcome = "connection_lost"
+
 
 class ServiceError(GraspfillError):
     """The inference service refused a request or the connection to it failed."""

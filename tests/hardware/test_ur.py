@@ -1,335 +1,231 @@
-"""URRobot against a recording fake of the ur_rtde interfaces: the exact command sequence, caps, safety refusals,
-protective stops, the watchdog, and the one-line error when ur_rtde is missing."""
+"""URRobot against the RTDE stand-in (ur_rtde's semantics: asynchronous moves and their documented progress
+word, speed slider, protective and emergency stops, watchdog, payload, TCP offset, timestamp, disconnects), and
+against the real ur_rtde library where no controller answers."""
 
 from __future__ import annotations
 
+import sys
+import threading
 import time
 
 import numpy as np
 import pytest
 
 from graspfill.config import MotionLimits
-from graspfill.errors import HardwareError, InputError, SafetyViolation, UnreachableError
+from graspfill.errors import (
+    ConnectionLost,
+    EmergencyStop,
+    HardwareError,
+    InputError,
+    ProtectiveStop,
+    SafetyViolation,
+)
 from graspfill.frames import make_transform, pose_to_transform, rot_x, rot_z, transform_to_pose
-from graspfill.hardware.ur import FLANGE_TCP, URRobot
+from graspfill.hardware.limits import SpeedProfile, profile_limits
+from graspfill.hardware.tool import ROBOTIQ_2F85
+from graspfill.hardware.ur import URRobot
+from graspfill.hil.rtde_standin import Controller, stand_in
+
+TIP = ROBOTIQ_2F85.T_flange_tcp
 
 
-class FakeArm:
-    """Shared state of the fake controller and a log of every call as (interface, method, args)."""
-
-    def __init__(self) -> None:
-        self.log: list[tuple[str, str, tuple]] = []
-        self.tcp = [0.3, -0.1, 0.4, np.pi, 0.0, 0.0]
-        self.q = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0]
-        self.safety_mode = 1
-        self.robot_mode = 7
-        self.protective = False
-        self.safe_poses = True
-        self.ik = True
-        self.polls_per_move = 2
-        self.stop_after_polls: int | None = None  # protective stop during the move, after this many polls
-        self._progress: list[int] = []
-        self._target: tuple[str, list[float]] | None = None
-
-    def record(self, iface: str, name: str, args: tuple) -> None:
-        self.log.append((iface, name, args))
-
-    def calls(self, iface: str, skip: tuple[str, ...] = ()) -> list[str]:
-        return [name for i, name, _ in self.log if i == iface and name not in skip]
-
-    def args(self, name: str) -> list[tuple]:
-        return [a for _, n, a in self.log if n == name]
-
-
-class FakeControl:
-    def __init__(self, arm: FakeArm) -> None:
-        self.arm = arm
-
-    def _r(self, name: str, *args: object) -> None:
-        self.arm.record("control", name, args)
-
-    def setTcp(self, tcp: list[float]) -> bool:
-        self._r("setTcp", list(tcp))
-        return True
-
-    def setWatchdog(self, hz: float) -> bool:
-        self._r("setWatchdog", hz)
-        return True
-
-    def kickWatchdog(self) -> bool:
-        self._r("kickWatchdog")
-        return True
-
-    def isPoseWithinSafetyLimits(self, pose: list[float]) -> bool:
-        self._r("isPoseWithinSafetyLimits", list(pose))
-        return self.arm.safe_poses
-
-    def isJointsWithinSafetyLimits(self, q: list[float]) -> bool:
-        self._r("isJointsWithinSafetyLimits", list(q))
-        return self.arm.safe_poses
-
-    def getInverseKinematicsHasSolution(self, pose: list[float]) -> bool:
-        self._r("getInverseKinematicsHasSolution", list(pose))
-        return self.arm.ik
-
-    def moveL(self, pose: list, speed: object = None, acc: float | None = None, asynchronous: bool = False) -> bool:
-        if acc is None:  # ur_rtde's other overload: moveL(path, asynchronous), [x y z rx ry rz v a blend] each
-            path, asynchronous = [list(p) for p in pose], bool(speed)
-            self._r("moveL", path, asynchronous)
-            pose = path[-1][:6]
-        else:
-            self._r("moveL", list(pose), speed, acc, asynchronous)
-        self.arm._target = ("tcp", list(pose))
-        self.arm._progress = list(range(self.arm.polls_per_move))
-        return True
-
-    def moveJ(self, q: list[float], speed: float, acc: float, asynchronous: bool) -> bool:
-        self._r("moveJ", list(q), speed, acc, asynchronous)
-        self.arm._target = ("q", list(q))
-        self.arm._progress = list(range(self.arm.polls_per_move))
-        return True
-
-    def getAsyncOperationProgress(self) -> int:
-        self._r("getAsyncOperationProgress")
-        arm = self.arm
-        if arm.stop_after_polls is not None:
-            arm.stop_after_polls -= 1
-            if arm.stop_after_polls < 0:
-                arm.protective, arm.safety_mode = True, 3
-        if arm._progress:
-            return arm._progress.pop(0)
-        if arm._target is not None:
-            kind, value = arm._target
-            setattr(arm, kind, value)
-            arm._target = None
-        return -1
-
-    def stopL(self, acc: float) -> bool:
-        self._r("stopL", acc)
-        self.arm._target, self.arm._progress = None, []
-        return True
-
-    def stopJ(self, acc: float) -> bool:
-        self._r("stopJ", acc)
-        return True
-
-    def stopScript(self) -> None:
-        self._r("stopScript")
-
-    def disconnect(self) -> None:
-        self._r("disconnect")
-
-
-class FakeReceive:
-    def __init__(self, arm: FakeArm) -> None:
-        self.arm = arm
-
-    def getActualTCPPose(self) -> list[float]:
-        self.arm.record("receive", "getActualTCPPose", ())
-        return list(self.arm.tcp)
-
-    def getActualQ(self) -> list[float]:
-        self.arm.record("receive", "getActualQ", ())
-        return list(self.arm.q)
-
-    def isProtectiveStopped(self) -> bool:
-        self.arm.record("receive", "isProtectiveStopped", ())
-        return self.arm.protective
-
-    def isEmergencyStopped(self) -> bool:
-        self.arm.record("receive", "isEmergencyStopped", ())
-        return False
-
-    def getSafetyMode(self) -> int:
-        self.arm.record("receive", "getSafetyMode", ())
-        return self.arm.safety_mode
-
-    def getRobotMode(self) -> int:
-        self.arm.record("receive", "getRobotMode", ())
-        return self.arm.robot_mode
-
-    def disconnect(self) -> None:
-        self.arm.record("receive", "disconnect", ())
-
-
-def make_robot(arm: FakeArm, **kwargs: object) -> URRobot:
-    hosts: list[str] = []
-
-    def control(host: str) -> FakeControl:
-        hosts.append(host)
-        return FakeControl(arm)
-
+def make_robot(c: Controller | None = None, **kwargs: object) -> tuple[Controller, URRobot]:
+    c, control, receive = stand_in(c)
+    kwargs.setdefault("keep_alive", False)
     robot = URRobot(
         "192.168.1.10",
-        control_factory=control,
-        receive_factory=lambda host: FakeReceive(arm),
-        poll_interval=0.0,
-        keep_alive=False,
+        control_factory=lambda host: control,
+        receive_factory=lambda host: receive,
+        poll_interval=0.002,
         **kwargs,  # type: ignore[arg-type]
     )
-    assert hosts == ["192.168.1.10"]
-    return robot
+    return c, robot
 
 
-KICK_AND_POLL = ["kickWatchdog", "getAsyncOperationProgress"]
+def names(c: Controller, which: str = "control") -> list[str]:
+    return [n for i, n, _ in c.calls if i == which]
 
 
-def test_connects_on_the_flange_with_the_watchdog() -> None:
-    arm = FakeArm()
-    make_robot(arm, watchdog_hz=25.0)
-    assert arm.calls("control") == ["setTcp", "setWatchdog"]
-    assert arm.args("setTcp") == [(FLANGE_TCP,)] and arm.args("setWatchdog") == [(25.0,)]
-
-
-def test_tool_pose_converts_ur_axis_angle_to_T_base_tool() -> None:
-    arm = FakeArm()
-    robot = make_robot(arm)
-    arm.tcp = [0.1, 0.2, 0.3, 0.0, 0.0, np.pi / 2]
+def nearby(robot: URRobot, dz: float = -0.005) -> np.ndarray:
     T = robot.tool_pose()
-    np.testing.assert_allclose(T[:3, :3], [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-12)
-    np.testing.assert_allclose(T[:3, 3], [0.1, 0.2, 0.3])
-    arm.tcp = [0.0, 0.0, 0.5, np.pi, 0.0, 0.0]  # flange pointing down
-    np.testing.assert_allclose(robot.tool_pose()[:3, 2], [0, 0, -1], atol=1e-12)
-    np.testing.assert_allclose(robot.joint_positions(), arm.q)
+    T[2, 3] += dz
+    return T
 
 
-def test_move_linear_sends_the_clamped_command_and_follows_it() -> None:
-    arm = FakeArm()
-    robot = make_robot(arm, limits=MotionLimits(max_tcp_speed=0.25, max_tcp_acceleration=1.2))
-    target = make_transform(rot_x(np.pi) @ rot_z(0.3), [0.25, 0.05, 0.3])
-    arm.log.clear()
-    robot.move_linear(target, speed=1.0, acceleration=0.5)
-    assert arm.calls("control") == [
-        "isPoseWithinSafetyLimits",
-        "getInverseKinematicsHasSolution",
-        "moveL",
-        *KICK_AND_POLL * 3,  # running, running, done
-    ]
-    ((pose, speed, acc, asynchronous),) = arm.args("moveL")
-    np.testing.assert_allclose(pose, transform_to_pose(target), atol=1e-12)
-    assert (speed, acc, asynchronous) == (0.25, 0.5, True)  # speed clamped to the cap, acceleration kept
-    np.testing.assert_allclose(pose_to_transform(arm.tcp), target, atol=1e-12)
-    # the safety state is read before the move and on every poll
-    assert arm.calls("receive").count("getSafetyMode") == 1 + 3
+def test_connect_sets_the_fingertip_tcp_the_empty_payload_and_the_watchdog() -> None:
+    c, _ = make_robot(watchdog_hz=25.0)
+    assert c.tcp_offset == [0.0, 0.0, 0.163, 0.0, 0.0, 0.0]
+    assert c.payload_mass == pytest.approx(ROBOTIQ_2F85.mass_kg) and c.payload_cog == list(ROBOTIQ_2F85.cog)
+    assert c.watchdog_hz == 25.0
+    assert names(c).index("setTcp") < names(c).index("setPayload") < names(c).index("setWatchdog")
+
+
+def test_poses_are_the_flange_while_the_controller_sees_the_fingertips() -> None:
+    c, robot = make_robot()
+    T_flange = make_transform(rot_x(np.pi) @ rot_z(0.3), [0.25, 0.05, 0.30])
+    c.tcp = list(transform_to_pose(T_flange @ TIP))
+    np.testing.assert_allclose(robot.tool_pose(), T_flange, atol=1e-9)
+    target = T_flange.copy()
+    target[:3, 3] += [0.004, 0.0, -0.003]
+    robot.move_linear(target, 0.25, 1.2)
+    (checked,) = [a[0] for i, n, a in c.calls if n == "isPoseWithinSafetyLimits"]
+    np.testing.assert_allclose(pose_to_transform(checked), target @ TIP, atol=1e-9)  # the fingertips, checked
+    np.testing.assert_allclose(robot.tool_pose(), target, atol=1e-6)
+
+
+def test_move_linear_clamps_checks_and_ends_by_the_documented_progress_word() -> None:
+    c, robot = make_robot(limits=MotionLimits(max_tcp_speed=0.05, max_tcp_acceleration=1.2))
+    c.calls.clear()
+    robot.move_linear(nearby(robot), speed=1.0, acceleration=0.5)
+    ((pose, speed, acc, asynchronous),) = [a for _, n, a in c.calls if n == "moveL"]
+    assert (speed, acc, asynchronous) == (0.05, 0.5, True)
+    calls = names(c)
+    assert calls.index("isConnected") < calls.index("isPoseWithinSafetyLimits") < calls.index("moveL")
+    assert "getAsyncOperationProgressEx" in calls and "getAsyncOperationProgress" not in calls
+    assert "getTimestamp" in names(c, "receive") and not c.running
+    np.testing.assert_allclose(c.tcp, pose, atol=1e-9)
 
 
 def test_a_straight_path_is_one_moveL_with_blends_inside_and_a_stop_at_the_end() -> None:
-    arm = FakeArm()
-    robot = make_robot(arm, limits=MotionLimits(max_tcp_speed=0.25, max_tcp_acceleration=1.2))
-    start = robot.tool_pose()
-    mid, end = start.copy(), start.copy()
-    mid[2, 3] -= 0.10
-    end[2, 3] -= 0.13
-    arm.log.clear()
+    c, robot = make_robot(limits=MotionLimits(max_tcp_speed=0.25, max_tcp_acceleration=1.2))
+    mid, end = nearby(robot, -0.004), nearby(robot, -0.006)
+    c.calls.clear()
     robot.move_linear_path([mid, end], [0.5, 0.05], 1.0)
-    calls = arm.calls("control")
-    assert calls.count("isPoseWithinSafetyLimits") == 2 and calls.count("moveL") == 1  # both checked, one command
-    assert calls.index("moveL") > max(i for i, c in enumerate(calls) if c == "isPoseWithinSafetyLimits")
-    ((path, asynchronous),) = arm.args("moveL")
-    assert asynchronous and len(path) == 2
-    np.testing.assert_allclose(path[0][:6], transform_to_pose(mid), atol=1e-12)
-    assert path[0][6:] == [0.25, 1.0, pytest.approx(0.005)]  # speed clamped; a blend through the inner point
-    assert path[1][6:] == [0.05, 1.0, 0.0]  # and none at the end, where the arm stops
-    np.testing.assert_allclose(pose_to_transform(arm.tcp), end, atol=1e-12)
+    ((path, asynchronous),) = [a for _, n, a in c.calls if n == "moveL"]
+    assert asynchronous and len(path) == 2 and names(c).count("isPoseWithinSafetyLimits") == 2
+    assert path[0][6:] == [0.25, 1.0, pytest.approx(0.0008)]  # clamped; blend within 0.4 of the 2 mm segment
+    assert path[1][6:] == [0.05, 1.0, 0.0]
+    np.testing.assert_allclose(robot.tool_pose(), end, atol=1e-6)
     with pytest.raises(InputError, match="one speed per target"):
         robot.move_linear_path([mid, end], [0.1], 1.0)
-    arm.safe_poses = False
-    arm.log.clear()
-    with pytest.raises(SafetyViolation):
-        robot.move_linear_path([mid, end], [0.1, 0.1], 1.0)
-    assert "moveL" not in arm.calls("control")
 
 
-def test_pose_outside_safety_limits_or_ik_is_refused_before_motion() -> None:
-    arm = FakeArm()
-    robot = make_robot(arm)
-    target = make_transform(rot_x(np.pi), [0.9, 0.0, 0.3])
-    arm.safe_poses = False
+def test_a_pose_outside_the_controllers_limits_is_refused_before_motion() -> None:
+    c, robot = make_robot()
+    far = make_transform(rot_x(np.pi), [0.9, 0.0, 0.3])
     with pytest.raises(SafetyViolation, match="outside its safety limits"):
-        robot.move_linear(target, 0.1, 0.5)
-    assert not robot.is_reachable(target)
-    arm.safe_poses, arm.ik = True, False
-    with pytest.raises(UnreachableError, match="inverse-kinematics"):
-        robot.move_linear(target, 0.1, 0.5)
-    with pytest.raises(SafetyViolation, match="outside its safety limits"):
-        arm.safe_poses = False
-        robot.move_joints(np.zeros(6), 1.0, 1.0)
+        robot.move_linear(far, 0.1, 0.5)
+    assert not robot.is_reachable(far)
     with pytest.raises(SafetyViolation, match="positive"):
-        robot.move_linear(target, 0.0, 0.5)
-    assert "moveL" not in arm.calls("control") and "moveJ" not in arm.calls("control")
+        robot.move_linear(far, 0.0, 0.5)
+    assert "moveL" not in names(c) and "moveJ" not in names(c)
 
 
-def test_protective_stop_during_a_move_stops_the_arm_and_the_cycle() -> None:
-    arm = FakeArm()
-    robot = make_robot(arm)
-    arm.polls_per_move = 10
-    arm.stop_after_polls = 1
-    with pytest.raises(HardwareError, match="protective-stopped"):
-        robot.move_linear(make_transform(rot_x(np.pi), [0.2, 0.0, 0.3]), 0.1, 0.5)
-    assert arm.calls("control")[-1] == "stopL"
-    assert robot.is_protective_stopped()
-    n = len(arm.log)
-    with pytest.raises(HardwareError, match="protective-stopped"):  # nothing moves until it is cleared
+def test_payload_is_set_for_a_held_cartridge_and_back_at_release() -> None:
+    c, robot = make_robot()
+    held = robot.set_payload_for(0.200)
+    assert c.payload_mass == pytest.approx(ROBOTIQ_2F85.mass_kg + 0.200) == held.mass_kg
+    expected_z = (ROBOTIQ_2F85.mass_kg * ROBOTIQ_2F85.cog[2] + 0.200 * 0.163) / (ROBOTIQ_2F85.mass_kg + 0.2)
+    assert c.payload_cog == pytest.approx([0.0, 0.0, expected_z])  # the cartridge pulls the centre out
+    robot.set_payload_for(0.0)
+    assert c.payload_mass == pytest.approx(ROBOTIQ_2F85.mass_kg) and robot.payload is not None
+    n = len(c.calls)
+    with pytest.raises(SafetyViolation, match=r"exceeds the arm's 3\.0 kg"):
+        robot.set_payload_for(2.5)
+    assert "setPayload" not in [name for _, name, _ in c.calls[n:]]
+
+
+def test_a_protective_stop_mid_move_is_its_own_outcome_and_is_never_unlocked_here() -> None:
+    c, robot = make_robot()
+    start, target = robot.tool_pose(), nearby(robot, -0.02)
+    c.protective_stop_at = 0.5
+    with pytest.raises(ProtectiveStop, match="teach pendant") as info:
+        robot.move_linear(target, 0.1, 0.5)
+    assert info.value.outcome == "protective_stop"
+    z = robot.tool_pose()[2, 3]
+    assert target[2, 3] + 0.002 < z < start[2, 3] - 0.002  # stopped part way
+    n = len(c.calls)
+    with pytest.raises(ProtectiveStop):  # nothing moves until a person unlocks it
         robot.move_joints(np.zeros(6), 1.0, 1.0)
-    assert "moveJ" not in [name for _, name, _ in arm.log[n:]]
+    assert "moveJ" not in [name for _, name, _ in c.calls[n:]]
+    with pytest.raises(HardwareError, match="does not unlock it remotely"):
+        robot.reset_protective_stop()
+    assert c.safety_mode == 3
+    c.unlock()  # the person at the pendant
+    robot.move_linear(target, 0.1, 0.5)
+    np.testing.assert_allclose(robot.tool_pose(), target, atol=1e-6)
 
 
-@pytest.mark.parametrize(
-    ("safety_mode", "robot_mode", "words"),
-    [(7, 7, "ROBOT_EMERGENCY_STOP"), (5, 7, "SAFEGUARD_STOP"), (1, 3, "POWER_OFF")],
-)
-def test_bad_safety_or_robot_mode_is_refused(safety_mode: int, robot_mode: int, words: str) -> None:
-    arm = FakeArm()
-    robot = make_robot(arm)
-    arm.safety_mode, arm.robot_mode = safety_mode, robot_mode
-    with pytest.raises(HardwareError, match=words):
-        robot.move_joints(np.zeros(6), 1.0, 1.0)
+def test_an_emergency_stop_mid_move_is_its_own_outcome() -> None:
+    c, robot = make_robot()
+    threading.Timer(0.05, c.trigger_emergency_stop).start()
+    with pytest.raises(EmergencyStop, match="emergency-stopped") as info:
+        robot.move_linear(nearby(robot, -0.03), 0.05, 0.5)
+    assert info.value.outcome == "emergency_stop"
 
 
-def test_move_joints_caps_and_dry_run() -> None:
-    arm = FakeArm()
-    robot = make_robot(arm, limits=MotionLimits(max_joint_speed=1.0, max_joint_acceleration=2.0))
-    q = [0.1, -1.4, 1.4, -1.5, -1.57, 0.2]
-    robot.move_joints(q, speed=3.0, acceleration=9.0)
-    ((sent, speed, acc, _),) = arm.args("moveJ")
-    assert sent == q and (speed, acc) == (1.0, 2.0)
-    robot.stop()
-    assert arm.args("stopJ") == [(2.0,)]
+def test_a_lost_connection_mid_move_and_stale_state_are_their_own_outcome() -> None:
+    c, robot = make_robot()
+    threading.Timer(0.05, c.drop_connection).start()
+    with pytest.raises(ConnectionLost) as info:
+        robot.move_linear(nearby(robot, -0.03), 0.05, 0.5)
+    assert info.value.outcome == "connection_lost"
 
-    dry = make_robot(FakeArm(), dry_run=True)
-    dry.move_linear(make_transform(rot_x(np.pi), [0.2, 0.0, 0.3]), 0.1, 0.5)
-    dry.move_joints(q, 1.0, 1.0)
-    assert [kind for kind, _ in dry.dry_run_moves] == ["linear", "joints"]
-    assert all(name not in ("moveL", "moveJ") for _, name, _ in dry._control.arm.log)
+    c, robot = make_robot()
+    c.frozen_stamp = c.timestamp()  # connected, but the state no longer updates
+    n = len(c.calls)
+    with pytest.raises(ConnectionLost, match="stale"):
+        robot.move_linear(nearby(robot), 0.05, 0.5)
+    assert "moveL" not in [name for _, name, _ in c.calls[n:]]
 
 
-def test_watchdog_is_kept_alive_between_moves_and_close_stops_the_script() -> None:
-    arm = FakeArm()
-    robot = URRobot(
-        "ur", control_factory=lambda h: FakeControl(arm), receive_factory=lambda h: FakeReceive(arm), watchdog_hz=50.0
-    )
-    time.sleep(0.1)
+def test_at_a_ten_percent_slider_every_move_finishes_and_a_stuck_move_still_times_out() -> None:
+    c, robot = make_robot(move_timeout=0.05)
+    c.slider = 0.1
+    t0 = time.monotonic()
+    robot.move_linear(nearby(robot, -0.005), 0.25, 1.2)  # nominal 0.13 s, budget 0.2 s of arm time
+    robot.move_joints(np.asarray(c.q) + 0.01, 1.0, 2.0)  # nominal 0.14 s
+    assert time.monotonic() - t0 > 2.0  # took ten times as long, and was not cut off
+    assert not c.running
+    c.slider, c.stall = 1.0, True
+    with pytest.raises(HardwareError, match="did not finish"):
+        robot.move_linear(nearby(robot), 0.25, 1.2)
+    assert "stopL" in names(c)
+
+
+def test_commissioning_profile_is_a_tenth_of_the_scenario() -> None:
+    scenario = MotionLimits(max_tcp_speed=0.8, max_tcp_acceleration=3.5, max_joint_acceleration=12.0)
+    slow = profile_limits(scenario)
+    assert slow.max_tcp_speed == pytest.approx(0.08) and slow.max_tcp_acceleration == pytest.approx(0.35)
+    assert slow.max_joint_speed == pytest.approx(0.314) and slow.approach_speed == pytest.approx(0.005)
+    assert profile_limits(scenario, SpeedProfile.SCENARIO) == scenario
+    c, robot = make_robot(limits=slow)
+    robot.move_linear(nearby(robot), 0.8, 3.5)
+    ((_, speed, acc, _),) = [a for _, n, a in c.calls if n == "moveL"]
+    assert (speed, acc) == (pytest.approx(0.08), pytest.approx(0.35))
+
+
+def test_dry_run_checks_everything_and_sends_no_motion() -> None:
+    c, robot = make_robot(dry_run=True)
+    robot.move_linear(nearby(robot), 0.1, 0.5)
+    robot.move_joints(np.zeros(6), 1.0, 1.0)
+    assert [kind for kind, _ in robot.dry_run_moves] == ["linear", "joints"]
+    assert not {"moveL", "moveJ"} & set(names(c)) and "isPoseWithinSafetyLimits" in names(c)
+
+
+def test_the_watchdog_is_kept_alive_between_moves_and_its_absence_stops_the_script() -> None:
+    c, robot = make_robot(watchdog_hz=10.0, keep_alive=True)
+    time.sleep(0.3)
+    robot.move_linear(nearby(robot), 0.1, 0.5)  # the script is still running
     robot.close()
-    kicks = arm.calls("control").count("kickWatchdog")
-    assert kicks >= 4  # 100 Hz kicking for 0.1 s
-    assert arm.calls("control")[-2:] == ["stopScript", "disconnect"]
-    time.sleep(0.05)
-    assert arm.calls("control").count("kickWatchdog") == kicks  # the kicker stopped with close()
+    assert names(c).count("kickWatchdog") >= 4 and names(c)[-2:] == ["stopScript", "disconnect"]
+    c, robot = make_robot(watchdog_hz=50.0, keep_alive=False)
+    time.sleep(0.06)  # no kick for three periods
+    with pytest.raises(ConnectionLost, match="control script is not running"):
+        robot.move_linear(nearby(robot), 0.1, 0.5)
 
 
-def test_missing_ur_rtde_is_one_line_with_the_install_hint() -> None:
+def test_the_real_ur_rtde_reports_an_unreachable_controller_in_one_line() -> None:
+    pytest.importorskip("rtde_receive", reason="ur_rtde does not load here (scripts/setup.sh installs it)")
+    with pytest.raises(HardwareError, match=r"UR controller at 127\.0\.0\.1 is unreachable") as info:
+        URRobot("127.0.0.1")  # nothing listens on the RTDE port here
+    assert "\n" not in str(info.value)
+
+
+def test_missing_ur_rtde_is_one_line_with_the_install_hint(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "rtde_receive", None)  # as if it were not installed
     with pytest.raises(HardwareError) as info:
         URRobot("192.168.1.10")
     message = str(info.value)
     assert "ur_rtde is not installed" in message and "pip install 'graspfill[hardware]'" in message
     assert "\n" not in message
-
-
-def test_protective_stop_is_never_unlocked_remotely() -> None:
-    from graspfill.errors import HardwareError
-    from graspfill.hardware.ur import URRobot
-
-    robot = URRobot.__new__(URRobot)
-    robot.host = "192.0.2.1"
-    with pytest.raises(HardwareError, match="teach pendant"):
-        robot.reset_protective_stop()

@@ -1,12 +1,16 @@
 """Universal Robots arm (UR3 in the paper) as a `graspfill.interfaces.Robot`, over ur_rtde.
 
-- Poses are the flange (`tool0`): the constructor sets the controller's TCP offset to zero, so
-  `getActualTCPPose()` is `T_base_tool` and the camera calibration (`T_tool_camera`) stays meaningful.
-- Every move is checked first: speed and acceleration are clamped to `MotionLimits`, and a target the controller
-  reports outside its safety limits (or without an inverse-kinematics solution) is refused before any motion.
-- Moves run asynchronously so that this process keeps watching while the arm moves: it kicks the RTDE watchdog
-  (the control script stops the arm if this process hangs), and polls the safety mode; a protective stop, an
-  emergency stop or a fault stops the arm and raises HardwareError, which ends the charging cycle.
+- Poses in and out are the flange (`T_base_tool`, as everywhere in graspfill). The controller's TCP is set to
+  the fingertip centre (`hardware/tool.py`) so that its own checks see the point that meets the world; this
+  class converts between the two (`T_base_tcp = T_base_tool @ T_flange_tcp`). The payload is set for the empty
+  gripper on connect; `set_payload_for(kg)` changes it at a grasp and a release.
+- Every move is checked first: speed and acceleration are clamped to `limits` (a conservative profile by
+  default, `hardware/limits.py`); the connection and the freshness of the controller's state are checked; a
+  target outside the controller's safety limits or without an inverse-kinematics solution is refused.
+- Moves run asynchronously so that this process keeps watching: it kicks the RTDE watchdog, reads the safety
+  state and the move's progress. Its timeout runs on the arm's clock: scaled by the pendant's speed slider, so
+  a move at 10 % is given ten times as long. A protective stop, an emergency stop and a lost connection each
+  stop the cycle with their own exception; none is ever unlocked remotely.
 """
 
 from __future__ import annotations
@@ -22,45 +26,19 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from graspfill.config import MotionLimits
-from graspfill.errors import HardwareError, InputError, SafetyViolation, UnreachableError
-from graspfill.frames import Matrix4, check_transform, pose_to_transform, transform_to_pose
+from graspfill.errors import ConnectionLost, HardwareError, InputError, SafetyViolation, UnreachableError
+from graspfill.frames import Matrix4, check_transform, invert, pose_to_transform, transform_to_pose
+from graspfill.hardware import ur_state
 from graspfill.hardware._extra import require
+from graspfill.hardware.tool import ROBOTIQ_2F85, Payload, Tool
+from graspfill.motion import trapezoid_duration
 
 log = logging.getLogger(__name__)
 
 InterfaceFactory = Callable[[str], Any]
-"""Builds an ur_rtde interface for a host (tests pass recording fakes)."""
+"""Builds an ur_rtde interface for a host (tests pass the RTDE stand-in)."""
 
-SAFETY_MODES = {
-    1: "NORMAL",
-    2: "REDUCED",
-    3: "PROTECTIVE_STOP",
-    4: "RECOVERY",
-    5: "SAFEGUARD_STOP",
-    6: "SYSTEM_EMERGENCY_STOP",
-    7: "ROBOT_EMERGENCY_STOP",
-    8: "VIOLATION",
-    9: "FAULT",
-    10: "VALIDATE_JOINT_ID",
-    11: "UNDEFINED_SAFETY_MODE",
-    12: "AUTOMATIC_MODE_SAFEGUARD_STOP",
-    13: "SYSTEM_THREE_POSITION_ENABLING_STOP",
-}
-SAFE_MODES = {1, 2}
-ROBOT_MODE_RUNNING = 7
-ROBOT_MODES = {
-    -1: "NO_CONTROLLER",
-    0: "DISCONNECTED",
-    1: "CONFIRM_SAFETY",
-    2: "BOOTING",
-    3: "POWER_OFF",
-    4: "POWER_ON",
-    5: "IDLE",
-    6: "BACKDRIVE",
-    7: "RUNNING",
-    8: "UPDATING_FIRMWARE",
-}
-FLANGE_TCP = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+SAFETY_MODES = ur_state.SAFETY_MODES
 
 
 def _connect(module: str, cls: str, what: str) -> InterfaceFactory:
@@ -86,16 +64,18 @@ class URRobot:
 
     Arguments:
     - `host`: controller IP address.
-    - `limits`: speed and acceleration caps (moves asking for more are clamped, with a warning).
-    - `control_factory` / `receive_factory`: build the ur_rtde interfaces from the host (defaults: the real
-      `RTDEControlInterface` / `RTDEReceiveInterface`; a missing ur_rtde is a HardwareError with the install hint).
-    - `watchdog_hz`: minimum rate at which this process must kick the RTDE watchdog (0 disables it). If this
-      process hangs or the network drops for longer, the control script stops the arm.
-    - `keep_alive`: kick the watchdog from a background thread between moves too (perception between moves takes
-      longer than one watchdog period); moves always kick it from their polling loop.
+    - `limits`: speed and acceleration caps (moves asking for more are clamped); build them with
+      `hardware.limits.profile_limits` (10 % of the scenario's for commissioning).
+    - `tool`: the gripper on the flange (payload, centre of gravity, fingertip TCP).
+    - `control_factory` / `receive_factory`: build the ur_rtde interfaces from the host.
+    - `watchdog_hz`: minimum rate at which this process must kick the RTDE watchdog (0 disables it).
+    - `keep_alive`: kick the watchdog from a background thread between moves too.
     - `poll_interval`: seconds between safety polls while a move runs.
-    - `move_timeout`: extra seconds beyond the nominal duration of a move before it counts as stuck.
-    - `dry_run`: check every move (limits, safety, IK) but send nothing; used until `--execute` is given.
+    - `move_timeout`: seconds of arm time beyond 1.2 x the nominal duration before a move counts as stuck.
+    - `min_speed_fraction`: below this slider setting the arm's clock is taken to run at it (a slider at 0 %
+      is a pause; the move then times out after nominal / this).
+    - `stale_after`: seconds the controller's timestamp may stand still before the state counts as stale.
+    - `dry_run`: check every move (limits, connection, safety, IK) but send nothing; moves go to `dry_run_moves`.
     """
 
     def __init__(
@@ -103,29 +83,40 @@ class URRobot:
         host: str,
         limits: MotionLimits | None = None,
         *,
+        tool: Tool = ROBOTIQ_2F85,
         control_factory: InterfaceFactory | None = None,
         receive_factory: InterfaceFactory | None = None,
         watchdog_hz: float = 10.0,
         poll_interval: float = 0.01,
-        move_timeout: float = 5.0,
+        move_timeout: float = 2.0,
+        min_speed_fraction: float = 0.05,
+        stale_after: float = 0.1,
         dry_run: bool = False,
         keep_alive: bool = True,
     ) -> None:
         self.host = host
         self.limits = limits or MotionLimits()
+        self.tool = tool
         self.poll_interval = poll_interval
         self.move_timeout = move_timeout
+        self.min_speed_fraction = min_speed_fraction
         self.dry_run = dry_run
         self.watchdog_hz = watchdog_hz
         self._receive = (receive_factory or default_receive_factory)(host)
         self._control = (control_factory or default_control_factory)(host)
+        self._fresh = ur_state.Freshness(host, stale_after)
+        self._T_tcp_flange = invert(tool.T_flange_tcp)
         self._created = time.monotonic()
         self._last_motion = "linear"
+        self._clamped: set[str] = set()
         self.dry_run_moves: list[tuple[str, NDArray[np.float64]]] = []
+        self.payload: Payload | None = None
+        """The payload last sent to the controller."""
         self._lock = threading.RLock()  # the ur_rtde interfaces are not documented as thread-safe
         self._closed = threading.Event()
-        self.check_safety()
-        self._ctl("setTcp", FLANGE_TCP)  # poses mean T_base_tool of the flange, not of a tool tip
+        self.check_ready()
+        self._ctl("setTcp", tool.tcp_pose)
+        self.set_payload_for(0.0)
         self._kicker: threading.Thread | None = None
         if watchdog_hz > 0:
             self._ctl("setWatchdog", watchdog_hz)
@@ -133,13 +124,18 @@ class URRobot:
                 self._kicker = threading.Thread(target=self._keep_alive, name="ur-watchdog", daemon=True)
                 self._kicker.start()
 
-    def _ctl(self, name: str, *args: Any) -> Any:
+    def _call(self, iface: Any, which: str, name: str, *args: Any) -> Any:
         with self._lock:
-            return getattr(self._control, name)(*args)
+            try:
+                return getattr(iface, name)(*args)
+            except RuntimeError as exc:  # ur_rtde: the script or the socket is gone
+                raise ConnectionLost(f"UR at {self.host}: RTDE {which} call {name} failed ({exc})") from None
+
+    def _ctl(self, name: str, *args: Any) -> Any:
+        return self._call(self._control, "control", name, *args)
 
     def _rcv(self, name: str, *args: Any) -> Any:
-        with self._lock:
-            return getattr(self._receive, name)(*args)
+        return self._call(self._receive, "receive", name, *args)
 
     def _keep_alive(self) -> None:
         while not self._closed.wait(0.5 / self.watchdog_hz):
@@ -151,7 +147,8 @@ class URRobot:
 
     # ----- state -----
     def tool_pose(self) -> Matrix4:
-        return pose_to_transform(self._rcv("getActualTCPPose"))
+        """`T_base_tool` of the flange, from the controller's TCP pose."""
+        return pose_to_transform(self._rcv("getActualTCPPose")) @ self._T_tcp_flange
 
     def joint_positions(self) -> NDArray[np.float64]:
         return np.asarray(self._rcv("getActualQ"), dtype=float)
@@ -161,10 +158,11 @@ class URRobot:
 
     @property
     def protective_stop_reason(self) -> str | None:
-        """The controller's safety mode while stopped (ur_rtde's getSafetyMode: 3 protective, 7 emergency...)."""
+        """The controller's safety mode while stopped."""
         if not self.is_protective_stopped():
             return None
-        return f"UR safety mode {self._rcv('getSafetyMode')}"
+        mode = int(self._rcv("getSafetyMode"))
+        return f"UR safety mode {SAFETY_MODES.get(mode, mode)}"
 
     def reset_protective_stop(self) -> None:
         """Refused on purpose: a real protective stop has a cause a person must see before the arm moves again."""
@@ -177,34 +175,59 @@ class URRobot:
         return time.monotonic() - self._created
 
     def check_safety(self) -> None:
-        """Raise HardwareError unless the arm is running in a normal or reduced safety mode."""
-        if self._rcv("isProtectiveStopped"):
-            raise HardwareError(
-                f"UR at {self.host} is protective-stopped: find the cause, then unlock it on the teach pendant"
-            )
-        if hasattr(self._receive, "isEmergencyStopped") and self._rcv("isEmergencyStopped"):
-            raise HardwareError(f"UR at {self.host} is emergency-stopped: release the e-stop and restart the arm")
-        mode = int(self._rcv("getSafetyMode"))
-        if mode not in SAFE_MODES:
-            raise HardwareError(
-                f"UR at {self.host} is in safety mode {SAFETY_MODES.get(mode, mode)}: clear it on the teach pendant"
-            )
-        robot_mode = int(self._rcv("getRobotMode"))
-        if robot_mode != ROBOT_MODE_RUNNING:
-            raise HardwareError(
-                f"UR at {self.host} is not running (robot mode {ROBOT_MODES.get(robot_mode, robot_mode)}): "
-                "power it on and release the brakes"
-            )
+        """ProtectiveStop, EmergencyStop or HardwareError unless the arm runs in a normal or reduced mode."""
+        with self._lock:
+            try:
+                ur_state.raise_if_stopped(self._receive, self.host)
+            except RuntimeError as exc:
+                raise ConnectionLost(f"UR at {self.host}: reading the safety state failed ({exc})") from None
+
+    def check_ready(self) -> None:
+        """Before a motion: connected, the controller's state fresh, and the arm in a safe running mode."""
+        with self._lock:
+            try:
+                self._fresh.check(self._control, self._receive)
+            except RuntimeError as exc:
+                raise ConnectionLost(f"UR at {self.host}: reading the connection state failed ({exc})") from None
+        self.check_safety()
+
+    def speed_fraction(self) -> float:
+        """The pendant's speed slider times the controller's speed scaling (1.0: as commanded)."""
+        with self._lock:
+            return ur_state.speed_fraction(self._receive)
+
+    # ----- payload -----
+    def set_payload_for(self, held_mass_kg: float, held_cog: tuple[float, float, float] | None = None) -> Payload:
+        """Set the controller's payload to the gripper plus `held_mass_kg` in the fingers (0 after a release),
+        centred at `held_cog` in the flange frame (default: the fingertip centre). Read back to confirm."""
+        payload = self.tool.payload(held_mass_kg, held_cog)
+        if not self._ctl("setPayload", payload.mass_kg, list(payload.cog)):
+            raise HardwareError(f"UR at {self.host} refused payload {payload.mass_kg:.3f} kg at {payload.cog}")
+        self.payload = payload
+        if hasattr(self._receive, "getPayload"):
+            deadline = time.monotonic() + 0.5
+            while abs(float(self._rcv("getPayload")) - payload.mass_kg) > 1e-3:
+                if time.monotonic() > deadline:
+                    raise HardwareError(
+                        f"UR at {self.host} reports payload {self._rcv('getPayload')} kg after setting "
+                        f"{payload.mass_kg:.3f} kg"
+                    )
+                time.sleep(0.005)
+        return payload
 
     # ----- checks -----
+    def _tcp_target(self, T_base_tool: Matrix4) -> list[float]:
+        return [float(x) for x in transform_to_pose(T_base_tool @ self.tool.T_flange_tcp)]
+
     def is_reachable(self, T_base_tool: Matrix4) -> bool:
-        pose = list(transform_to_pose(check_transform(T_base_tool, "T_base_tool")))
+        pose = self._tcp_target(check_transform(T_base_tool, "T_base_tool"))
         if not self._ctl("isPoseWithinSafetyLimits", pose):
             return False
         return self._has_ik(pose)
 
     def _has_ik(self, pose: list[float]) -> bool:
-        """The controller's IK check where this ur_rtde version has it (>= 1.5), else trust the safety check."""
+        """The controller's IK check (of the TCP pose) where this ur_rtde version has it, else trust the safety
+        check."""
         if not hasattr(self._control, "getInverseKinematicsHasSolution"):
             return True
         return bool(self._ctl("getInverseKinematicsHasSolution", pose))
@@ -213,50 +236,52 @@ class URRobot:
         if not np.isfinite(value) or value <= 0:
             raise SafetyViolation(f"{what} must be a positive number, got {value}")
         if value > cap:
-            log.warning("%s %.3g clamped to the limit %.3g", what, value, cap)
+            if what not in self._clamped:  # once per quantity: under a commissioning profile every move is
+                self._clamped.add(what)
+                log.warning("%s %.3g clamped to the limit %.3g (and so on for later moves)", what, value, cap)
             return cap
         return float(value)
 
+    def _checked_pose(self, T: Matrix4) -> list[float]:
+        """The controller's TCP pose for flange pose `T` once it is within the safety limits and reachable."""
+        pose = self._tcp_target(T)
+        if not self._ctl("isPoseWithinSafetyLimits", pose):
+            raise SafetyViolation(
+                f"UR at {self.host} reports TCP pose {np.round(pose, 4).tolist()} outside its safety limits; not moving"
+            )
+        if not self._has_ik(pose):
+            raise UnreachableError(f"no inverse-kinematics solution for TCP pose {np.round(pose, 4).tolist()}")
+        return pose
+
     # ----- motion -----
     def move_linear(self, T_base_tool: Matrix4, speed: float, acceleration: float) -> None:
-        """Straight-line move of the flange to `T_base_tool`; refuses (before any motion) a pose outside the
-        controller's safety limits or without an IK solution."""
+        """Straight-line move to flange pose `T_base_tool` (the TCP follows a straight line; so does the flange
+        when the orientation does not change); refuses a pose outside the controller's safety limits or without
+        an IK solution before any motion."""
         T = check_transform(T_base_tool, "T_base_tool")
         v = self._cap(speed, self.limits.max_tcp_speed, "TCP speed (m/s)")
         a = self._cap(acceleration, self.limits.max_tcp_acceleration, "TCP acceleration (m/s^2)")
-        self.check_safety()
+        self.check_ready()
         pose = self._checked_pose(T)
         if self.dry_run:
             self.dry_run_moves.append(("linear", np.asarray(pose)))
             return
         distance = float(np.linalg.norm(T[:3, 3] - self.tool_pose()[:3, 3]))
         self._last_motion = "linear"
+        move = ur_state.AsyncMove(self._control)
         if not self._ctl("moveL", pose, v, a, True):
             raise HardwareError(f"UR at {self.host} rejected moveL to {np.round(pose, 4).tolist()}")
-        self._follow(distance / v + 2 * v / a, "moveL")
-
-    def _checked_pose(self, T: Matrix4) -> list[float]:
-        """The controller's pose vector for `T` once it says the pose is within its safety limits and reachable."""
-        pose = [float(x) for x in transform_to_pose(T)]
-        if not self._ctl("isPoseWithinSafetyLimits", pose):
-            raise SafetyViolation(
-                f"UR at {self.host} reports pose {np.round(pose, 4).tolist()} outside its safety limits; not moving"
-            )
-        if not self._has_ik(pose):
-            raise UnreachableError(f"no inverse-kinematics solution for pose {np.round(pose, 4).tolist()}")
-        return pose
+        self._follow(move, trapezoid_duration(distance, v, a), "moveL")
 
     def move_linear_path(self, targets: list[Matrix4], speeds: list[float], acceleration: float) -> None:
         """Straight moves to each target in turn, each at most at its own speed, without stopping between them:
-        one moveL path whose inner waypoints blend (the controller keeps the speed through them; the planner
-        sends only targets along one line, where a blend leaves the path as it is). Every pose is checked
-        before anything moves."""
+        one moveL path whose inner waypoints blend. Every pose is checked before anything moves."""
         if not targets or len(targets) != len(speeds):
             raise InputError(f"a path needs one speed per target, got {len(targets)} targets, {len(speeds)} speeds")
         Ts = [check_transform(T, "T_base_tool") for T in targets]
         vs = [self._cap(v, self.limits.max_tcp_speed, "TCP speed (m/s)") for v in speeds]
         a = self._cap(acceleration, self.limits.max_tcp_acceleration, "TCP acceleration (m/s^2)")
-        self.check_safety()
+        self.check_ready()
         poses = [self._checked_pose(T) for T in Ts]
         if self.dry_run:
             self.dry_run_moves += [("linear", np.asarray(pose)) for pose in poses]
@@ -267,9 +292,11 @@ class URRobot:
         blends = [min(0.005, 0.4 * min(lengths[k], lengths[k + 1])) for k in range(len(Ts) - 1)] + [0.0]
         path = [[*pose, v, a, r] for pose, v, r in zip(poses, vs, blends, strict=True)]
         self._last_motion = "linear"
+        move = ur_state.AsyncMove(self._control)
         if not self._ctl("moveL", path, True):
             raise HardwareError(f"UR at {self.host} rejected a moveL path of {len(path)} waypoints")
-        self._follow(sum(d / v for d, v in zip(lengths, vs, strict=True)) + 2 * max(vs) / a, "moveL path")
+        nominal = sum(trapezoid_duration(d, v, a) for d, v in zip(lengths, vs, strict=True))
+        self._follow(move, nominal, "moveL path")
 
     def move_joints(self, q: ArrayLike, speed: float, acceleration: float) -> None:
         """Joint-space move; speed (rad/s) and acceleration (rad/s^2) of the leading joint."""
@@ -279,7 +306,7 @@ class URRobot:
         v = self._cap(speed, self.limits.max_joint_speed, "joint speed (rad/s)")
         a = self._cap(acceleration, self.limits.max_joint_acceleration, "joint acceleration (rad/s^2)")
         joints = [float(x) for x in target]
-        self.check_safety()
+        self.check_ready()
         if not self._ctl("isJointsWithinSafetyLimits", joints):
             raise SafetyViolation(
                 f"UR at {self.host} reports joints {np.round(joints, 4).tolist()} outside its safety limits"
@@ -289,33 +316,58 @@ class URRobot:
             return
         travel = float(np.max(np.abs(target - self.joint_positions())))
         self._last_motion = "joints"
+        move = ur_state.AsyncMove(self._control)
         if not self._ctl("moveJ", joints, v, a, True):
             raise HardwareError(f"UR at {self.host} rejected moveJ to {np.round(joints, 4).tolist()}")
-        self._follow(travel / v + 2 * v / a, "moveJ")
+        self._follow(move, trapezoid_duration(travel, v, a), "moveJ")
 
-    def _follow(self, nominal_s: float, what: str) -> None:
-        """Wait for an asynchronous move while kicking the watchdog and watching the safety state."""
-        deadline = time.monotonic() + nominal_s + self.move_timeout
+    def _follow(self, move: ur_state.AsyncMove, nominal_s: float, what: str) -> None:
+        """Wait for an asynchronous move while kicking the watchdog and watching connection and safety. The
+        move's clock runs at the arm's speed fraction (the pendant's slider), so a slowed move is not cut off."""
+        budget = 1.2 * nominal_s + self.move_timeout
+        arm_time, last = 0.0, time.monotonic()
         while True:
-            if self.watchdog_hz > 0:
-                self._ctl("kickWatchdog")
             try:
-                self.check_safety()
+                if self.watchdog_hz > 0:
+                    self._ctl("kickWatchdog")
+                self.check_ready()
+                if move.finished(self._control):
+                    return
+            except ConnectionLost:
+                self._stop_quietly()
+                self._reclassify_stop()
+                raise
             except HardwareError:
                 self._stop_quietly()
                 raise
-            if self._ctl("getAsyncOperationProgress") < 0:  # -1: no async operation running any more
-                return
-            if time.monotonic() > deadline:
+            except RuntimeError as exc:
+                self._stop_quietly()
+                self._reclassify_stop()
+                raise ConnectionLost(f"UR at {self.host}: lost the controller during {what} ({exc})") from None
+            now = time.monotonic()
+            arm_time += (now - last) * max(self.speed_fraction(), self.min_speed_fraction)
+            last = now
+            if arm_time > budget:
                 self.stop()
-                raise HardwareError(f"{what} on UR at {self.host} did not finish within {nominal_s:.1f} s + margin")
+                raise HardwareError(
+                    f"{what} on UR at {self.host} did not finish within {budget:.1f} s of arm time "
+                    f"(nominal {nominal_s:.1f} s, speed slider at {self.speed_fraction():.0%})"
+                )
             time.sleep(self.poll_interval)
+
+    def _reclassify_stop(self) -> None:
+        """A control call fails once the safety system has stopped the script: say it was the stop, if so."""
+        try:
+            self.check_safety()
+        except ConnectionLost:
+            return
+        # check_safety raises ProtectiveStop / EmergencyStop / HardwareError for a stopped arm
 
     def _stop_quietly(self) -> None:
         try:
             self.stop()
-        except Exception:  # the controller may already have stopped the arm; the safety error matters more
-            log.exception("stop after a safety event failed")
+        except Exception:  # the controller may already have stopped the arm; the first error matters more
+            log.debug("stop after a safety event failed", exc_info=True)
 
     def stop(self) -> None:
         """Decelerate the arm to rest (at the acceleration cap of the last kind of motion)."""
@@ -329,9 +381,13 @@ class URRobot:
         self._closed.set()
         if self._kicker is not None:
             self._kicker.join(timeout=2.0)
-        self._ctl("stopScript")
-        self._ctl("disconnect")
-        self._rcv("disconnect")
+        calls = ((self._control, "stopScript"), (self._control, "disconnect"), (self._receive, "disconnect"))
+        for iface, name in calls:
+            try:
+                with self._lock:
+                    getattr(iface, name)()
+            except RuntimeError:  # already gone
+                log.debug("%s on close failed", name, exc_info=True)
 
     def __enter__(self) -> URRobot:
         return self
