@@ -1,13 +1,16 @@
 #!/usr/bin/env bash
 # One idempotent setup step for a fresh Debian/Ubuntu machine: system libraries for headless MuJoCo rendering
-# and OpenCV, a TTF font for ultralytics, then .venv with graspfill and its test tools.
+# and OpenCV, a TTF font for ultralytics, then .venv with graspfill and its test tools. The default extras
+# include `hardware` (ur-rtde, pyrealsense2; pyrealsense2 loads only with the system libusb-1.0-0), because the
+# hardware backends' tests run through those real libraries.
 # Needs no network but the package registries (Debian's apt and PyPI). Re-running it changes nothing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 SYSTEM_PACKAGES=(libegl1 libgl1 libgl1-mesa-dri libopengl0 libglib2.0-0 libosmesa6 fonts-dejavu-core)
-EXTRAS="${GRASPFILL_EXTRAS:-dev,service}"
+EXTRAS="${GRASPFILL_EXTRAS:-dev,service,hardware}"
 PYTHON="${PYTHON:-python3.11}"
+case ",$EXTRAS," in *,hardware,*) SYSTEM_PACKAGES+=(libusb-1.0-0) ;; esac
 
 say() { printf '\033[1;34m[setup]\033[0m %s\n' "$*" >&2; }
 
@@ -55,4 +58,8 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   echo "$want" > "$stamp"
 fi
 .venv/bin/python -c "import graspfill, cv2, mujoco, torch" || { say "import check failed"; exit 1; }
+case ",$EXTRAS," in
+  *,hardware,*) .venv/bin/python -c "import pyrealsense2, rtde_control, rtde_receive" \
+    || { say "hardware drivers do not import (is libusb-1.0-0 installed?)"; exit 1; } ;;
+esac
 say "ready: .venv/bin/graspfill --help"
