@@ -33,7 +33,7 @@ def test_project_error_is_one_line_without_traceback(tmp_path: Path) -> None:
     assert "ConfigError" in out.stderr and "bad.yaml" in out.stderr
 
 
-def test_hardware_run_without_the_extra_names_the_fix(tmp_path: Path) -> None:
+def test_hardware_run_without_a_controller_is_one_line(tmp_path: Path) -> None:
     calib = tmp_path / "calib.yaml"
     calib.write_text("T_tool_camera: [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]\nmethod: park\nn_views: 10\n")
     out = subprocess.run(
@@ -52,5 +52,10 @@ def test_hardware_run_without_the_extra_names_the_fix(tmp_path: Path) -> None:
         capture_output=True,
         text=True,
     )
-    assert out.returncode != 0 and "Traceback" not in out.stderr
-    assert "HardwareError" in out.stderr and "graspfill[hardware]" in out.stderr
+    assert out.returncode != 0 and "Traceback" not in out.stderr and "HardwareError" in out.stderr
+    try:
+        import rtde_receive  # noqa: F401
+    except ImportError:  # the hardware extra is not installed: the error names the fix
+        assert "graspfill[hardware]" in out.stderr
+    else:  # the real ur_rtde finds no controller on this machine
+        assert "UR controller at 127.0.0.1 is unreachable" in out.stderr

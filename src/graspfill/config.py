@@ -295,6 +295,23 @@ class CalibrationResult(StrictModel):
         return np.asarray(self.T_tool_camera, dtype=float)
 
 
+class GripperCalibration(StrictModel):
+    """What `graspfill gripper calibrate` writes beside the cell's other files: the Robotiq position registers at
+    which this gripper's fingers stop fully open and closed on nothing; widths map linearly between them."""
+
+    open_position: Annotated[int, Field(ge=0, le=255)]
+    closed_position: Annotated[int, Field(ge=0, le=255)]
+    stroke_mm: Annotated[float, Field(gt=0)] = 85.0
+    host: str | None = None
+    """The controller it was measured on."""
+
+    @model_validator(mode="after")
+    def _ordered(self) -> GripperCalibration:
+        if self.open_position >= self.closed_position:
+            raise ValueError("open_position must be below closed_position")
+        return self
+
+
 ModelT = TypeVar("ModelT", bound=BaseModel)
 
 

@@ -82,19 +82,37 @@ def simulated_devices(scenario: Scenario, seed: int, *, calibration_board: bool 
 
 
 def hardware_devices(
-    robot_host: str, camera: str = "realsense", *, execute: bool = False, limits: Any = None
+    robot_host: str,
+    camera: str = "realsense",
+    *,
+    execute: bool = False,
+    limits: Any = None,
+    speed_profile: str = "commissioning",
+    gripper_calibration: Any = None,
 ) -> Devices:
-    """A real UR (ur_rtde), Robotiq 2F-85 (URCap socket) and RealSense. Without `execute` nothing moves."""
+    """A real UR (ur_rtde), Robotiq 2F-85 (URCap socket) and RealSense. Without `execute` nothing moves.
+
+    The arm runs at `speed_profile` of `limits` (the scenario's): `commissioning` (10 %) unless `scenario` is
+    asked for. `gripper_calibration` (config.GripperCalibration) gives the finger stops for the width check."""
+    from graspfill.config import MotionLimits
+    from graspfill.hardware.limits import profile_limits
     from graspfill.hardware.realsense import RealSenseCamera
     from graspfill.hardware.robotiq import RobotiqGripper
     from graspfill.hardware.ur import URRobot
 
     if camera != "realsense":
         raise ConfigError(f"unknown camera {camera!r}: the hardware backends support 'realsense'")
-    kwargs = {} if limits is None else {"limits": limits}
-    robot = URRobot(robot_host, dry_run=not execute, **kwargs)
+    if speed_profile not in ("commissioning", "scenario"):
+        raise ConfigError(f"unknown speed profile {speed_profile!r}: use commissioning or scenario")
+    robot = URRobot(robot_host, profile_limits(limits or MotionLimits(), speed_profile), dry_run=not execute)
+    registers = {}
+    if gripper_calibration is not None:
+        registers = {
+            "open_position": gripper_calibration.open_position,
+            "closed_position": gripper_calibration.closed_position,
+        }
     try:
-        gripper = RobotiqGripper(robot_host)
+        gripper = RobotiqGripper(robot_host, **registers)
         cam = RealSenseCamera(robot)
     except HardwareError:
         robot.close()

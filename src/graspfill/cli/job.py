@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import typer
@@ -33,13 +34,22 @@ def run(
     robot_host: str | None = typer.Option(None, "--robot-host", help="IP of the UR controller (with --robot ur)."),
     camera: str = typer.Option("sim", "--camera", help="sim (default) or realsense (with --robot ur)."),
     execute: bool = typer.Option(False, "--execute", help="On hardware: really move. Without it: a dry run."),
+    speed_profile: str = typer.Option(
+        "commissioning", "--speed-profile", help="On hardware: commissioning (10 % of the speeds) or scenario."
+    ),
+    gripper_calib: Path | None = typer.Option(
+        None, "--gripper-calib", help="On hardware: gripper.yaml from `graspfill gripper calibrate`."
+    ),
     dry_run: bool = typer.Option(False, "--dry-run", help="Plan, safety-check and print the waypoints; move nothing."),
     json_out: bool = typer.Option(False, "--json", help="Print run.json on stdout."),
 ) -> None:
     """Charge every detected hole: calibrate, detect holes and grasps, pick, insert, push, retract; score each."""
     token = token_file.read_text(encoding="utf-8").strip() if token_file else None
     if robot != "sim":
-        _run_hardware(robot, robot_host, camera, execute, calib, grasp_model, hole_model, remote, token, scenario)
+        hardware = HardwareOptions(speed_profile, gripper_calib)
+        _run_hardware(
+            robot, robot_host, camera, execute, calib, grasp_model, hole_model, remote, token, scenario, hardware
+        )
         return
     from graspfill.report import render_run_summary
     from graspfill.runner import dry_run_job, run_job
@@ -83,6 +93,12 @@ def run(
         console.print(f"wrote {out / 'run.json'}", highlight=False)
 
 
+@dataclass(frozen=True)
+class HardwareOptions:
+    speed_profile: str = "commissioning"
+    gripper_calib: Path | None = None
+
+
 def _run_hardware(
     robot: str,
     robot_host: str | None,
@@ -94,9 +110,10 @@ def _run_hardware(
     remote: str | None,
     token: str | None,
     scenario: Path,
+    hardware: HardwareOptions = HardwareOptions(),
 ) -> None:
     """The same controller on a real cell. Without --execute it plans, checks and prints, and moves nothing."""
-    from graspfill.config import CalibrationResult, load_model, load_scenario
+    from graspfill.config import CalibrationResult, GripperCalibration, load_model, load_scenario
     from graspfill.control.plan import GripperGeometry
     from graspfill.runner import build_controller
     from graspfill.wiring import hardware_devices, perception, scenario_models
@@ -114,7 +131,17 @@ def _run_hardware(
         raise ConfigError("on hardware, pass --calib calib.yaml from a calibration of this camera mount")
     spec = load_scenario(scenario)
     calibration = load_model(calib, CalibrationResult)
-    devices = hardware_devices(robot_host, camera, execute=execute, limits=spec.cell.limits)
+    if hardware.gripper_calib is None and execute:
+        raise ConfigError("on hardware, pass --gripper-calib gripper.yaml from `graspfill gripper calibrate`")
+    registers = load_model(hardware.gripper_calib, GripperCalibration) if hardware.gripper_calib else None
+    devices = hardware_devices(
+        robot_host,
+        camera,
+        execute=execute,
+        limits=spec.cell.limits,
+        speed_profile=hardware.speed_profile,
+        gripper_calibration=registers,
+    )
     senses = perception(*scenario_models(spec, grasp_model, hole_model), remote=remote, token=token)
     try:
         controller = build_controller(devices, senses, calibration, spec, geometry=ROBOTIQ_2F85_ON_UR)
