@@ -77,7 +77,9 @@ def test_capture_runs_the_real_library_on_simulator_frames() -> None:
 
 
 def test_a_recording_plays_back_through_a_real_pipeline(tmp_path: Path) -> None:
-    path = record(tmp_path / "cell.db3", render, K, frames=4)
+    # Playback switches to "every frame, no real time" only once started: record enough that a loaded machine
+    # still finds frames left in the file.
+    path = record(tmp_path / "cell.db3", render, K, frames=60)
     cam = camera(playback=path, warmup_frames=1)
     assert cam.streams == {"depth", "color"} and cam.depth_scale == pytest.approx(0.001)
     frame = cam.capture()

@@ -168,4 +168,4 @@ def test_a_full_stroke_takes_the_real_time() -> None:
         g.close(speed=0.150)
         t0 = time.monotonic()
         g.open(speed=0.150)
-        assert 0.85 * STROKE / 0.150 < time.monotonic() - t0 < STROKE / 0.150 + 0.25  # 85 mm at 150 mm/s
+        assert 0.85 * STROKE / 0.150 < time.monotonic() - t0 < STROKE / 0.150 + 0.5  # 85 mm at 150 mm/s

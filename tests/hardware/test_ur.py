@@ -204,8 +204,8 @@ def test_dry_run_checks_everything_and_sends_no_motion() -> None:
 
 
 def test_the_watchdog_is_kept_alive_between_moves_and_its_absence_stops_the_script() -> None:
-    c, robot = make_robot(watchdog_hz=10.0, keep_alive=True)
-    time.sleep(0.3)
+    c, robot = make_robot(watchdog_hz=5.0, keep_alive=True)
+    time.sleep(0.5)
     robot.move_linear(nearby(robot), 0.1, 0.5)  # the script is still running
     robot.close()
     assert names(c).count("kickWatchdog") >= 4 and names(c)[-2:] == ["stopScript", "disconnect"]

@@ -194,7 +194,10 @@ class URRobot:
     def speed_fraction(self) -> float:
         """The pendant's speed slider times the controller's speed scaling (1.0: as commanded)."""
         with self._lock:
-            return ur_state.speed_fraction(self._receive)
+            try:
+                return ur_state.speed_fraction(self._receive)
+            except RuntimeError as exc:
+                raise ConnectionLost(f"UR at {self.host}: reading the speed slider failed ({exc})") from None
 
     # ----- payload -----
     def set_payload_for(self, held_mass_kg: float, held_cog: tuple[float, float, float] | None = None) -> Payload:

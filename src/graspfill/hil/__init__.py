@@ -1,4 +1,4 @@
 """Stand-ins for the devices behind the hardware backends, so that `graspfill.hardware` runs unchanged on this
-machine: a URCap gripper server on loopback, an RTDE-interface stand-in, and simulator frames through the real
-pyrealsense2. The pure-Python ones serve the unit tests; those backed by the simulated cell (`sim_*` modules) give
-the hardware-in-the-loop path. Only `graspfill.wiring` builds them for a run."""
+machine: a URCap gripper server on loopback with a 2F-85 register model behind it, and RTDE interfaces with
+ur_rtde's semantics. (Frames for the RealSense backend come from pyrealsense2's own software device,
+`graspfill.hardware.rs_software`.) Nothing they stand in for imports them."""

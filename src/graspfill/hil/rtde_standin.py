@@ -13,8 +13,7 @@ relies on, so that `graspfill.hardware.ur.URRobot` runs against it unchanged.
   `drop_connection()` freezes the receive state, as a real network drop does, and fails control calls.
 
 The arm here has no kinematics: moveL moves the TCP pose (straight line, rotation interpolated), moveJ the
-joints, each leaving the other as it was; reach and safety limits are a sphere. `graspfill.hil.sim_rtde` puts
-the MuJoCo arm behind the same interfaces.
+joints, each leaving the other as it was; reach and safety limits are a sphere of `reach` around the base.
 """
 
 from __future__ import annotations
