@@ -55,7 +55,7 @@ def profile(scenario: str, seeds: Sequence[int], cycles: int) -> dict[str, Any]:
             try:
                 width = execute(self, group, *args, **kwargs)
             finally:
-                name = group[-1].name.split("_via")[0]
+                name = group[-1].via_of or group[-1].name
                 seconds[name] += self.robot.elapsed() - t0
                 counts[name] += 1
         return width

@@ -32,7 +32,7 @@ from graspfill.control.rig import Localiser, Rig, Start
 from graspfill.control.safety import FacePlane, route
 from graspfill.control.settings import ControllerConfig
 from graspfill.control.state import CycleState, Hand, PlatformView
-from graspfill.control.types import CyclePlan, InfeasiblePlan, Match, Step
+from graspfill.control.types import CyclePlan, InfeasiblePlan, Match, Step, StepName
 from graspfill.errors import SafetyViolation
 from graspfill.frames import Matrix4
 from graspfill.interfaces import Camera, GraspDetector, Gripper, HoleDetector, RGBDFrame, Robot
@@ -106,7 +106,10 @@ class TaskController:
         violations: list[str] = []
         state = self.initial_state()
         start = rig.robot.tool_pose()
-        views = [rig.runner.move_step("face_view_P1", rig.P1), rig.runner.move_step("platform_view_P2", rig.P2)]
+        views = [
+            rig.runner.move_step(StepName.FACE_VIEW_P1, rig.P1),
+            rig.runner.move_step(StepName.PLATFORM_VIEW_P2, rig.P2),
+        ]
         try:
             views = route(views, start, rig.cell, rig.geometry, rig.robot, rig.params.max_rotation_rate,
                           face=state.scene.face, rotation_radius=rig.feasibility.abilities.rotation_radius)  # fmt: skip

@@ -88,7 +88,8 @@ class StepRunner:
                     # between the sampled checks). A transit then finds another way to the end of its chain.
                     if not step.transit:
                         raise
-                    i = next((j for j in range(i, len(steps)) if steps[j].name == _detoured(step.name)), -1)
+                    leads_to = step.via_of or step.name
+                    i = next((j for j in range(i, len(steps)) if steps[j].name == leads_to), -1)
                     if i < 0:
                         raise
                     step = steps[i]
@@ -179,7 +180,10 @@ class StepRunner:
         """Reach a transit's target through via poses (`detour_candidates`), each way safety-checked first."""
         geometry = self.config.geometry
         for vias in detour_candidates(self.robot.tool_pose(), step.target):
-            moves = [replace(step, name=f"{step.name}_via{k + 1}", T_base_tool=V) for k, V in enumerate(vias)]
+            moves = [
+                replace(step, name=f"{step.name}_via{k + 1}", T_base_tool=V, via_of=step.name)
+                for k, V in enumerate(vias)
+            ]
             start = self.robot.tool_pose()
             try:
                 planned = limit_rotation_rate(
@@ -231,9 +235,4 @@ class StepRunner:
 
 def is_detour(steps: Sequence[Step]) -> bool:
     """Whether checked steps go through a detour round the base (`safety.route`'s via moves)."""
-    return any("_via" in s.name for s in steps)
-
-
-def _detoured(name: str) -> str:
-    """The step a detour's via move leads to."""
-    return name.split("_via")[0]
+    return any(s.via_of is not None for s in steps)

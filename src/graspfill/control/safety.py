@@ -345,7 +345,9 @@ def route(
                 continue
             for vias in detour_candidates(T_prev, step.target):
                 names = [f"{step.name}_via{i + 1}" for i in range(len(vias))]
-                moves = [replace(step, name=n, T_base_tool=V) for n, V in zip(names, vias, strict=True)]
+                moves = [
+                    replace(step, name=n, T_base_tool=V, via_of=step.name) for n, V in zip(names, vias, strict=True)
+                ]
                 moves = paced([*moves, step], T_prev)
                 try:
                     check_steps(moves, T_prev, cell, geometry, robot, resolution, reach_samples, face, held)

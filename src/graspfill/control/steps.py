@@ -29,7 +29,16 @@ from graspfill.control.poses import (
     tcp_from_tool,
     tool_from_tcp,
 )
-from graspfill.control.types import CycleParams, CyclePlan, GripperGeometry, InfeasiblePlan, InHand, Match, Step
+from graspfill.control.types import (
+    CycleParams,
+    CyclePlan,
+    GripperGeometry,
+    InfeasiblePlan,
+    InHand,
+    Match,
+    Step,
+    StepName,
+)
 from graspfill.frames import Matrix4, make_transform, rot_x, rotation_angle_between
 
 
@@ -114,13 +123,13 @@ def plan_pick(
     width = min(geometry.max_opening, grasp.opening + params.open_margin)
     fast, slow = limits.max_tcp_speed, limits.approach_speed
     steps = [
-        _move("above_pick", tool_from_tcp(T_above, geometry), fast, limits, transit=True),
+        _move(StepName.ABOVE_PICK, tool_from_tcp(T_above, geometry), fast, limits, transit=True),
         # Opened on the way down (0.4 s a cycle): in the air 0.2 m over the platform, the frame already taken.
-        Step(name="open_for_pick", action="open", width=width, overlap=True),
-        _move("near_pick", tool_from_tcp(T_near, geometry), fast, limits, held_may_touch=True),
-        _move("pick", tool_from_tcp(T_pick, geometry), slow, limits, held_may_touch=True),
-        Step(name="close_on_cartridge", action="close"),
-        _move("lift", tool_from_tcp(T_above, geometry), fast * 0.6, limits),
+        Step(name=StepName.OPEN_FOR_PICK, action="open", width=width, overlap=True),
+        _move(StepName.NEAR_PICK, tool_from_tcp(T_near, geometry), fast, limits, held_may_touch=True),
+        _move(StepName.PICK, tool_from_tcp(T_pick, geometry), slow, limits, held_may_touch=True),
+        Step(name=StepName.CLOSE_ON_CARTRIDGE, action="close"),
+        _move(StepName.LIFT, tool_from_tcp(T_above, geometry), fast * 0.6, limits),
     ]
     hand = nominal_in_hand(grasp.opening, length, geometry, flip=geometry.short_side < 0, shift=shift, pitch=pitch)
     below = T_pick[2, 3] - (grasp.position[2] - grasp.opening / 2.0)
@@ -184,7 +193,7 @@ def clearance_step(
             a = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
             p = p - max(0.0, float((p - p_front) @ a)) * a
     T = make_transform(T_front_tcp[:3, :3], p)
-    return _move("clearance_P3", tool_from_tcp(T, geometry), limits.max_tcp_speed, limits, transit=True)
+    return _move(StepName.CLEARANCE_P3, tool_from_tcp(T, geometry), limits.max_tcp_speed, limits, transit=True)
 
 
 def insertion_steps(
@@ -212,13 +221,19 @@ def insertion_steps(
     release_width, off_width = _release_widths(in_hand, geometry, params)
     fast = limits.max_tcp_speed
     return [
-        _move("in_front_of_hole", fill_tool_pose(hole, in_hand, s_front, roll), fast, limits, transit=True),
-        _move("near_hole", fill_tool_pose(hole, in_hand, s_near, roll), fast * 0.6, limits),
-        _move("insert", fill_tool_pose(hole, in_hand, s_insert, roll), params.hole_speed, limits, held_may_touch=True),
-        Step(name="release", action="open", width=release_width, speed=params.release_speed),
+        _move(StepName.IN_FRONT_OF_HOLE, fill_tool_pose(hole, in_hand, s_front, roll), fast, limits, transit=True),
+        _move(StepName.NEAR_HOLE, fill_tool_pose(hole, in_hand, s_near, roll), fast * 0.6, limits),
+        _move(
+            StepName.INSERT,
+            fill_tool_pose(hole, in_hand, s_insert, roll),
+            params.hole_speed,
+            limits,
+            held_may_touch=True,
+        ),
+        Step(name=StepName.RELEASE, action="open", width=release_width, speed=params.release_speed),
         # Then wider: a released cartridge droops onto the lower finger, which dragged it back out of the hole
         # in the back-off (seen in 3 of 101 field cycles). The hand's reach counts the fingers fully open.
-        Step(name="let_go", action="open", width=off_width),
+        Step(name=StepName.LET_GO, action="open", width=off_width),
         # Let go in the hole: the cartridge stays there (the plan checks the sequence as if it were still held).
         _move(
             "back_off",
@@ -285,19 +300,19 @@ def push_steps(
 
     return [
         # Fully open to take the rear end (a drooping one meets the tips otherwise), and on the way to it.
-        Step(name="open_for_rear", action="open", width=geometry.max_opening, overlap=True),
-        at("turn_for_rear", s_rear - params.turn_gap, fast, transit=True),
-        at("behind_rear", s_rear - params.rear_gap, out),
-        at("take_rear", s_take, slow, enters_hole=True),
-        Step(name="close_on_rear", action="close", width=in_hand.diameter),
-        at("slide_in", s_slid, slow, enters_hole=True),
-        Step(name="release_in_hole", action="open", width=release_width, speed=params.release_speed),
-        Step(name="open_wide", action="open", width=clear_width),  # off it: no need to go slowly
-        at("clear_rear", s_clear, slow, enters_hole=True, low=True),
-        Step(name="close_for_push", action="close", width=0.0),
-        at("push_near", params.charge_depth - params.push_slow_distance, params.push_speed, True, low=True),
-        at("push", params.charge_depth, params.push_slow_speed, enters_hole=True, low=True),
-        at("retract", s_rear - params.turn_gap, fast * 0.6, enters_hole=True, low=True),
+        Step(name=StepName.OPEN_FOR_REAR, action="open", width=geometry.max_opening, overlap=True),
+        at(StepName.TURN_FOR_REAR, s_rear - params.turn_gap, fast, transit=True),
+        at(StepName.BEHIND_REAR, s_rear - params.rear_gap, out),
+        at(StepName.TAKE_REAR, s_take, slow, enters_hole=True),
+        Step(name=StepName.CLOSE_ON_REAR, action="close", width=in_hand.diameter),
+        at(StepName.SLIDE_IN, s_slid, slow, enters_hole=True),
+        Step(name=StepName.RELEASE_IN_HOLE, action="open", width=release_width, speed=params.release_speed),
+        Step(name=StepName.OPEN_WIDE, action="open", width=clear_width),  # off it: no need to go slowly
+        at(StepName.CLEAR_REAR, s_clear, slow, enters_hole=True, low=True),
+        Step(name=StepName.CLOSE_FOR_PUSH, action="close", width=0.0),
+        at(StepName.PUSH_NEAR, params.charge_depth - params.push_slow_distance, params.push_speed, True, low=True),
+        at(StepName.PUSH, params.charge_depth, params.push_slow_speed, enters_hole=True, low=True),
+        at(StepName.RETRACT, s_rear - params.turn_gap, fast * 0.6, enters_hole=True, low=True),
     ]
 
 
@@ -376,8 +391,8 @@ def plan_cycle(
     P1 = face_view_pose(cell, T_tool_camera)
     P2 = platform_view_pose(cell, T_tool_camera)
     views = [
-        _move("face_view_P1", P1, limits.max_tcp_speed, limits, transit=True),
-        _move("platform_view_P2", P2, limits.max_tcp_speed, limits, transit=True),
+        _move(StepName.FACE_VIEW_P1, P1, limits.max_tcp_speed, limits, transit=True),
+        _move(StepName.PLATFORM_VIEW_P2, P2, limits.max_tcp_speed, limits, transit=True),
     ]
     pick, in_hand = plan_pick(match.grasp, cartridge_length, geometry, params, limits, R_ref=P2[:3, :3])
     chosen, rest = transfer_and_fill_steps(match.hole, in_hand, pick[-1].target, geometry, params, limits)

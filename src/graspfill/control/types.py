@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from enum import StrEnum
 from typing import Any, Literal
 
 import numpy as np
@@ -204,6 +205,47 @@ class CycleParams:
 StepAction = Literal["move", "open", "close"]
 
 
+class StepName(StrEnum):
+    """The names of the cycle's steps, as the step builders make them. Steps made at run time derive theirs from
+    these: a detour's via moves (`Step.via_of`), a joint path's base turn (`<name>_base`), the retakes of a rear
+    end (`take_further_in_<k>`)."""
+
+    ABOVE_PICK = "above_pick"
+    NEAR_PICK = "near_pick"
+    PICK = "pick"
+    LIFT = "lift"
+    OPEN_FOR_PICK = "open_for_pick"
+    CLOSE_ON_CARTRIDGE = "close_on_cartridge"
+    CLEARANCE_P3 = "clearance_P3"
+    IN_FRONT_OF_HOLE = "in_front_of_hole"
+    NEAR_HOLE = "near_hole"
+    INSERT = "insert"
+    RELEASE = "release"
+    LET_GO = "let_go"
+    BACK_OFF = "back_off"
+    OPEN_FOR_REAR = "open_for_rear"
+    TURN_FOR_REAR = "turn_for_rear"
+    BEHIND_REAR = "behind_rear"
+    TAKE_REAR = "take_rear"
+    CLOSE_ON_REAR = "close_on_rear"
+    SLIDE_IN = "slide_in"
+    RELEASE_IN_HOLE = "release_in_hole"
+    OPEN_WIDE = "open_wide"
+    CLEAR_REAR = "clear_rear"
+    CLOSE_FOR_PUSH = "close_for_push"
+    PUSH_NEAR = "push_near"
+    PUSH = "push"
+    RETRACT = "retract"
+    FACE_VIEW_P1 = "face_view_P1"
+    PLATFORM_VIEW_P2 = "platform_view_P2"
+    HOME = "home"
+    BACK_OUT = "back_out"
+    OPEN_TO_PUT_BACK = "open_to_put_back"
+    OPEN_AFTER_MISS = "open_after_miss"
+    OPEN_TO_TAKE_FURTHER_IN = "open_to_take_further_in"
+    CLOSE_FURTHER_IN = "close_further_in"
+
+
 @dataclass(frozen=True)
 class Step:
     """One step of a cycle: a straight flange move, or a gripper action."""
@@ -230,6 +272,8 @@ class Step:
     """Run as a joint move (the straight line is not followable; safety.route checked the joint path)."""
     joint_target: NDArray[np.float64] | None = None
     """For a joint move: the arm configuration to go to (chosen so the straight moves after it can be followed)."""
+    via_of: str | None = None
+    """For a via move of a detour round the base: the name of the step it leads to."""
 
     @property
     def target(self) -> Matrix4:

@@ -20,7 +20,7 @@ from graspfill.control.poses import released_cartridge
 from graspfill.control.rig import Rig
 from graspfill.control.state import CycleState
 from graspfill.control.steps import push_steps, transfer_and_fill_steps
-from graspfill.control.types import InHand, Step
+from graspfill.control.types import InHand, Step, StepName
 from graspfill.errors import SafetyViolation
 from graspfill.frames import Matrix4
 
@@ -61,7 +61,7 @@ def plan_fill(
             chosen, planned = rig.timed(
                 lambda r=roll, p=at: transfer_and_fill_steps(hole, in_hand, T_lift, geometry, p, limits, insert_roll=r)
             )
-            n_insert = next(i for i, s in enumerate(planned) if s.name == "back_off") + 1
+            n_insert = next(i for i, s in enumerate(planned) if s.name == StepName.BACK_OFF) + 1
             insertion, q_end, exc = insertion_from(rig, state, planned[1:n_insert], T_now, q_now, joint_way_in)
             error = error or exc
             if not insertion:
@@ -158,7 +158,7 @@ def checked_push(
     hand turned to its rear end); the fingers may touch it. From there on it moves with the hand."""
     feasibility = rig.feasibility
     split = next((i for i, s in enumerate(push) if s.action == "close"), len(push))
-    take = next((i for i, s in enumerate(push[:split]) if s.name == "take_rear"), split)
+    take = next((i for i, s in enumerate(push[:split]) if s.name == StepName.TAKE_REAR), split)
     platform = list(state.scene.obstacles)
     r, h, T_released = released
     # Turning to the rear end and lining up behind it, the open fingers keep off it as well, with room for its

@@ -25,7 +25,7 @@ from graspfill.control.recovery import Recovery, recoveries_for
 from graspfill.control.rig import Rig
 from graspfill.control.safety import held_ends
 from graspfill.control.state import CycleState, Hand, Interrupted
-from graspfill.control.types import InfeasiblePlan, InHand, Match, Step
+from graspfill.control.types import InfeasiblePlan, InHand, Match, Step, StepName
 from graspfill.errors import SafetyViolation, UnreachableError
 from graspfill.frames import Matrix4
 
@@ -83,13 +83,13 @@ def fill(
         state = replace(state, back_via=state.p3)
         try:
             state, steps, in_hand = approach_and_reaim(rig, state, outcome, hole, in_hand, T_lift, steps)
-            release = next(i for i, s in enumerate(steps) if s.name == "release")
-            after_release = next(i for i, s in enumerate(steps) if s.name == "back_off")
-            runner.run(steps[:release], state.hand, state.scene, check_reached=("insert",))
+            release = next(i for i, s in enumerate(steps) if s.name == StepName.RELEASE)
+            after_release = next(i for i, s in enumerate(steps) if s.name == StepName.BACK_OFF)
+            runner.run(steps[:release], state.hand, state.scene, check_reached=(StepName.INSERT,))
         except Dropped as exc:
             outcome.fail(FailureKind.DROPPED, f"fill failed: {exc}")
             state = state.with_hand(Hand.empty())
-            _leave(rig, state, [runner.move_step("clearance_P3", _p3(state))])
+            _leave(rig, state, [runner.move_step(StepName.CLEARANCE_P3, _p3(state))])
             return replace(state, back_via=None)
         except Blocked as exc:
             if isinstance(exc, ReaimRefused):
@@ -103,7 +103,7 @@ def fill(
                 outcome.fail(FailureKind.INSERTION_BLOCKED, reason)
                 return put_back(rig, state, pick)
             state, hole = redetect(rig, state, hole)
-            runner.go([runner.move_step("clearance_P3", _p3(state))], state.hand, state.scene)
+            runner.go([runner.move_step(StepName.CLEARANCE_P3, _p3(state))], state.hand, state.scene)
             in_hand, outcome.in_hand = trusted_measure(rig, in_hand)
             state = state.with_hand(Hand.holding(in_hand))
             continue
@@ -124,10 +124,10 @@ def _push(
     """Back off, take the rear end, push to depth, retract (`steps`, from the back-off on). Where the fingers
     close on nothing behind the released cartridge the rear end is looked for further in (`TAKE_FURTHER_IN`)."""
     runner = rig.runner
-    take = next((i for i, s in enumerate(steps) if s.name == "close_on_rear"), len(steps) - 1)
+    take = next((i for i, s in enumerate(steps) if s.name == StepName.CLOSE_ON_REAR), len(steps) - 1)
     width = runner.run(steps[: take + 1], state.hand, state.scene)
     rest = steps[take + 1 :]
-    if steps[take].name == "close_on_rear" and width is not None and width < rig.config.min_grasp_width / 2.0:
+    if steps[take].name == StepName.CLOSE_ON_REAR and width is not None and width < rig.config.min_grasp_width / 2.0:
         # The fingers met where the rear end should have been. Either the cartridge sat further in the hand
         # than believed, so its rear end lies deeper (held 8 mm from its rear end, the in-hand view unusable,
         # the plan's 21 mm taken), or it left the hole after the release (a 7 mm cartridge held 33 mm off its
@@ -139,8 +139,8 @@ def _push(
             outcome.fail(
                 FailureKind.LOST_AT_HOLE, "fill failed: nothing between the fingers at the hole mouth after the release"
             )
-            retract = next(s for s in steps if s.name == "retract")
-            opening = Step(name="open_after_miss", action="open", width=rig.geometry.max_opening)
+            retract = next(s for s in steps if s.name == StepName.RETRACT)
+            opening = Step(name=StepName.OPEN_AFTER_MISS, action="open", width=rig.geometry.max_opening)
             _leave(rig, state, [opening, retract])
             return state
         rest = found
@@ -156,11 +156,13 @@ def _back_out(
     there (a blocked insertion can push the cartridge along the grip, by 10 cm seen, before anything is carried
     past the arm with a wrong belief), back to P3."""
     runner = rig.runner
-    back = replace(runner.move_step("back_out", T_mouth, rig.cell.limits.approach_speed * 2), held_may_touch=True)
+    back = replace(
+        runner.move_step(StepName.BACK_OUT, T_mouth, rig.cell.limits.approach_speed * 2), held_may_touch=True
+    )
     runner.go([back], state.hand, state.scene)
     in_hand, outcome.in_hand = trusted_measure(rig, in_hand)
     state = state.with_hand(Hand.holding(in_hand))
-    runner.go([runner.move_step("clearance_P3", _p3(state))], state.hand, state.scene)
+    runner.go([runner.move_step(StepName.CLEARANCE_P3, _p3(state))], state.hand, state.scene)
     return replace(state, back_via=None), in_hand
 
 

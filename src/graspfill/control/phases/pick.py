@@ -12,7 +12,7 @@ from graspfill.control.phases.survey import Pick
 from graspfill.control.records import CartridgeOutcome, CycleEvent, Hook
 from graspfill.control.rig import Rig
 from graspfill.control.state import CycleState, Hand
-from graspfill.control.types import Match, Step
+from graspfill.control.types import Match, Step, StepName
 
 
 @dataclass(frozen=True)
@@ -58,16 +58,18 @@ def put_back(rig: Rig, state: CycleState, pick: Sequence[Step]) -> CycleState:
     # move is no good from here (seen: a joint move from P3 to it swung the wrist into the face).
     by_name = {s.name: replace(s, joint_move=False, joint_target=None) for s in pick}
     # Set down, the cartridge meets the platform: the last move may bring it there.
-    by_name["pick"] = replace(by_name["pick"], held_may_touch=True)
+    by_name[StepName.PICK] = replace(by_name[StepName.PICK], held_may_touch=True)
     runner = rig.runner
     current = rig.robot.tool_pose()
-    low = by_name["pick"].target
+    low = by_name[StepName.PICK].target
     if float(np.linalg.norm(current[:3, 3] - low[:3, 3])) > 0.01:
-        runner.go([by_name["above_pick"], by_name["near_pick"], by_name["pick"]], state.hand, state.scene)
-    open_step = Step(name="open_to_put_back", action="open", width=by_name["open_for_pick"].width)
+        runner.go(
+            [by_name[StepName.ABOVE_PICK], by_name[StepName.NEAR_PICK], by_name[StepName.PICK]], state.hand, state.scene
+        )
+    open_step = Step(name=StepName.OPEN_TO_PUT_BACK, action="open", width=by_name[StepName.OPEN_FOR_PICK].width)
     runner.run([open_step], state.hand, state.scene)
     state = state.with_hand(Hand.empty())
-    runner.go([by_name["lift"]], state.hand, state.scene)
+    runner.go([by_name[StepName.LIFT]], state.hand, state.scene)
     return state
 
 

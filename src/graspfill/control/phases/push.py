@@ -10,7 +10,7 @@ from graspfill.control.chain import BaseHole
 from graspfill.control.poses import released_cartridge
 from graspfill.control.rig import Rig
 from graspfill.control.state import CycleState
-from graspfill.control.types import InHand, Step
+from graspfill.control.types import InHand, Step, StepName
 from graspfill.errors import SafetyViolation
 
 
@@ -22,7 +22,7 @@ def take_further_in(
     end deeper than believed lies between the pads on one of them. Returns the steps still to run from the
     slide on (it pushes the cartridge in as far as a take where planned would have), or None: nothing between
     the fingers at any, or the moves are refused (the caller gives the fill up)."""
-    slid = next((i for i, s in enumerate(after_take) if s.name == "slide_in"), None)
+    slid = next((i for i, s in enumerate(after_take) if s.name == StepName.SLIDE_IN), None)
     if slid is None or take.T_base_tool is None:
         return None
     T_take, T_slid = np.asarray(take.target), np.asarray(after_take[slid].target)
@@ -51,9 +51,9 @@ def take_further_in(
             continue
         width = rig.runner.run(
             [
-                Step(name="open_to_take_further_in", action="open", width=rig.geometry.max_opening),
+                Step(name=StepName.OPEN_TO_TAKE_FURTHER_IN, action="open", width=rig.geometry.max_opening),
                 move,
-                Step(name="close_further_in", action="close", width=in_hand.diameter),
+                Step(name=StepName.CLOSE_FURTHER_IN, action="close", width=in_hand.diameter),
             ],
             state.hand,
             state.scene,

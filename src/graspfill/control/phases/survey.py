@@ -23,7 +23,7 @@ from graspfill.control.records import FailureKind
 from graspfill.control.rig import Rig, Start
 from graspfill.control.state import CycleState, PlatformView
 from graspfill.control.steps import plan_pick
-from graspfill.control.types import InfeasiblePlan, InHand, Match, Step
+from graspfill.control.types import InfeasiblePlan, InHand, Match, Step, StepName
 from graspfill.errors import InputError, SafetyViolation
 from graspfill.frames import Matrix4, invert, make_transform, rot_z
 
@@ -214,8 +214,8 @@ def choose_pick(
             except InfeasiblePlan as exc:
                 refusal = refusal or str(exc)
                 break
-            pick = next(s for s in planned if s.name == "pick")
-            width = next(s.width for s in planned if s.name == "open_for_pick") or match.grasp.opening
+            pick = next(s for s in planned if s.name == StepName.PICK)
+            width = next(s.width for s in planned if s.name == StepName.OPEN_FOR_PICK) or match.grasp.opening
             T_pick_tcp = tcp_from_tool(pick.target, geometry)
             if frame is not None and not fingers_have_room(
                 T_pick_tcp, match.grasp.opening, width, frame, rig.T_tool_camera, geometry

@@ -22,7 +22,7 @@ from graspfill.control.phases.measure import too_far_off, trusted_measure
 from graspfill.control.rig import Rig, Start
 from graspfill.control.state import CycleState, Hand
 from graspfill.control.steps import transfer_and_fill_steps
-from graspfill.control.types import CycleParams, InfeasiblePlan, InHand, Step
+from graspfill.control.types import CycleParams, InfeasiblePlan, InHand, Step, StepName
 from graspfill.errors import SafetyViolation
 from graspfill.frames import Matrix4
 
@@ -71,7 +71,7 @@ def plan_clearance(
             continue
         # On from P3 into the hole as the fill planning will go (`insertion_from`), with no detour round the
         # base: a detour swings the cartridge sticking out of the hand past the arm (seen: into it).
-        n_insert = next(i for i, s in enumerate(planned) if s.name == "back_off") + 1
+        n_insert = next(i for i, s in enumerate(planned) if s.name == StepName.BACK_OFF) + 1
         onward, _, _ = insertion_from(rig, state, planned[1:n_insert], steps[-1].target, q_p3)
         # No way on without a detour: the fill planning decides (another standoff or hole); a joint move to the
         # standoff is checked but swings the cartridge more than a straight one.

@@ -11,6 +11,7 @@ from graspfill.control.perceive import grasps_from_frame, holes_from_frame
 from graspfill.control.rig import Rig
 from graspfill.control.safety import FacePlane
 from graspfill.control.state import CycleState, PlatformView
+from graspfill.control.types import StepName
 from graspfill.errors import InputError, SafetyViolation
 from graspfill.frames import Matrix4
 
@@ -23,7 +24,7 @@ def route_to(rig: Rig, state: CycleState, name: str, T: Matrix4) -> CycleState:
     view = runner.move_step(name, T)
     ways = [[view]]
     if state.back_via is not None:
-        via_p3 = [runner.move_step("clearance_P3", state.back_via), view]
+        via_p3 = [runner.move_step(StepName.CLEARANCE_P3, state.back_via), view]
         ways = [via_p3] if state.hand.gripping else [[view], via_p3]
     for k, way in enumerate(ways):
         try:
@@ -37,7 +38,7 @@ def route_to(rig: Rig, state: CycleState, name: str, T: Matrix4) -> CycleState:
 
 def look_at_face(rig: Rig, state: CycleState) -> tuple[CycleState, list[BaseHole]]:
     """Move to P1, look at the face, return the holes in the base frame (and take the face plane from them)."""
-    state = route_to(rig, state, "face_view_P1", rig.P1)
+    state = route_to(rig, state, StepName.FACE_VIEW_P1, rig.P1)
     holes = holes_from_frame(rig, rig.camera.capture())
     if holes:
         face = FacePlane.from_holes([h.point for h in holes], [h.axis for h in holes])
@@ -50,7 +51,7 @@ def look_at_platform(rig: Rig, state: CycleState, view: Matrix4) -> tuple[CycleS
 
     A refused move (SafetyViolation) or a blinded frame (InputError) raises with nothing looked at; the way
     back through P3 is used up either way (`without_back_via`)."""
-    state = route_to(rig, state, "platform_view_P2", view)
+    state = route_to(rig, state, StepName.PLATFORM_VIEW_P2, view)
     frame = rig.camera.capture()
     grasps = grasps_from_frame(rig, frame)
     return replace(state, platform=PlatformView(frame, tuple(grasps))), grasps
@@ -64,7 +65,7 @@ def redetect(rig: Rig, state: CycleState, hole: BaseHole) -> tuple[CycleState, B
     """Look at the face again and take the detection nearest the old estimate, if close enough (the old
     estimate when P1 cannot be reached safely from here)."""
     try:
-        state = route_to(rig, state, "face_view_P1", rig.P1)
+        state = route_to(rig, state, StepName.FACE_VIEW_P1, rig.P1)
         fresh = holes_from_frame(rig, rig.camera.capture())
     except (SafetyViolation, InputError):
         return without_back_via(state), hole
@@ -81,7 +82,7 @@ def go_home(rig: Rig, state: CycleState, T_home: Matrix4, q_home: np.ndarray | N
     configuration the run started in (`q_home`), or another that reaches the home pose (seen: the arm left
     at the face after the last fill, the straight way and the way through P3 both refused)."""
     try:
-        return route_to(rig, state, "home", T_home)
+        return route_to(rig, state, StepName.HOME, T_home)
     except SafetyViolation as exc:
         refused = exc
         state = without_back_via(state)
@@ -89,7 +90,7 @@ def go_home(rig: Rig, state: CycleState, T_home: Matrix4, q_home: np.ndarray | N
     q_now = feasibility.abilities.joints()
     if q_now is None:
         raise refused
-    step = replace(rig.runner.move_step("home", T_home), joint_move=True)
+    step = replace(rig.runner.move_step(StepName.HOME, T_home), joint_move=True)
     started = [q_home] if q_home is not None else []
     for q in [*started, *feasibility.branches(T_home, q_now)]:
         if feasibility.problem_at(step, q, None, state.scene) is None and feasibility.joint_move_ok(
