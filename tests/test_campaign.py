@@ -304,3 +304,26 @@ def test_cli_campaign_without_runner_says_so(tmp_path: Path, monkeypatch: pytest
     result = CliRunner().invoke(app, ["campaign", "--scenario", str(SCENARIO), "--out", str(tmp_path / "c")])
     assert isinstance(result.exception, ConfigError)
     assert "graspfill.runner.run_job" in str(result.exception)
+
+
+def _sleep_after_reporting(pids) -> None:  # runs in a spawned worker
+    import time
+
+    pids.put(__import__("os").getpid())
+    time.sleep(60)
+
+
+def test_an_interrupted_campaign_ends_its_workers_by_the_pids_they_reported() -> None:
+    import multiprocessing
+
+    from graspfill.campaign import _terminate_workers
+
+    context = multiprocessing.get_context("spawn")
+    pids = context.Queue()
+    worker = context.Process(target=_sleep_after_reporting, args=(pids,))
+    worker.start()
+    pid = pids.get(timeout=60)
+    pids.put(pid)  # as the worker left it
+    _terminate_workers(pids)
+    worker.join(timeout=10)
+    assert not worker.is_alive() and worker.exitcode != 0

@@ -12,10 +12,13 @@ lighting. The definitions are in docs/campaign.md.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import multiprocessing
 import os
+import queue
+import signal
 import statistics
 import time
 import traceback
@@ -104,11 +107,13 @@ def load_records(out_dir: Path) -> list[Record]:
 
 
 # ----------------------------------------------------------------------------------------------------------- trials
-def _worker_init(threads: int) -> None:
-    """Runs in each fresh worker before any task is unpickled, so torch/OpenMP read these when first imported."""
+def _worker_init(threads: int, pids: Any) -> None:
+    """Runs in each fresh worker before any task is unpickled, so torch/OpenMP read these when first imported;
+    the worker's pid goes to `pids` (a queue) so that an interrupted campaign can end its workers."""
     os.environ["GRASPFILL_THREADS"] = str(threads)
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ[var] = str(threads)
+    pids.put(os.getpid())
 
 
 def _error_record(index: int, seed: int, scenario_path: str, exc: BaseException, tb: str | None = None) -> Record:
@@ -247,8 +252,12 @@ def _run_in_pool(
     pending = list(todo)
     while pending:
         broken: list[int] = []
+        pids = context.Queue()  # this pool's workers (a rebuilt pool's dead ones are not killed by pid later)
         pool = ProcessPoolExecutor(
-            max_workers=min(workers, len(pending)), mp_context=context, initializer=_worker_init, initargs=(threads,)
+            max_workers=min(workers, len(pending)),
+            mp_context=context,
+            initializer=_worker_init,
+            initargs=(threads, pids),
         )
         try:
             futures: dict[Future[Record], int] = {
@@ -270,7 +279,7 @@ def _run_in_pool(
                     bar.tally(records[i])
         except BaseException:  # Ctrl-C (or a bug here): stop now; finished trials are already on disk
             pool.shutdown(wait=False, cancel_futures=True)
-            _terminate_workers(pool)
+            _terminate_workers(pids)
             raise
         pool.shutdown(wait=True)
         pending = []
@@ -285,15 +294,16 @@ def _run_in_pool(
                 pending.append(i)
 
 
-def _terminate_workers(pool: ProcessPoolExecutor) -> None:
-    """End this pool's worker processes (queued trials would otherwise still run after an interrupt)."""
-    terminate = getattr(pool, "terminate_workers", None)  # Python >= 3.14
-    if terminate is not None:
-        terminate()
-        return
-    for process in list((getattr(pool, "_processes", None) or {}).values()):
-        if process.is_alive():
-            process.terminate()
+def _terminate_workers(pids: Any) -> None:
+    """End the pool's worker processes, named by the pids they reported (queued trials would otherwise still run
+    after an interrupt)."""
+    while True:
+        try:
+            pid = pids.get(timeout=0.2)  # (a queue's items reach the reader through a feeder thread)
+        except queue.Empty:
+            return
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.kill(pid, signal.SIGTERM)
 
 
 class _Progress:
