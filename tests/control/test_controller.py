@@ -697,3 +697,28 @@ def test_home_is_reached_by_a_checked_joint_move_when_both_straight_ways_are_ref
     monkeypatch.setattr(Feasibility, "joint_move_ok", lambda self, step, q_a, q_b, held, scene, width=None: False)
     report = cycle.finish(controller.rig, controller.initial_state(), RunReport(), 0.0, home)
     assert not ran and report.stopped == "could not return home: step 'clearance_P3': not reachable"
+
+
+def test_a_robot_that_takes_a_payload_is_told_the_cartridge_at_the_grasp_and_nothing_after_the_release() -> None:
+    payloads: list[float] = []
+
+    def prepare(robot, gripper):
+        robot.set_payload_for = payloads.append
+
+    controller, _, _ = build(make_world(1), prepare=prepare, cartridge_masses=((0.032, 0.2),), max_cycles=1)
+    assert controller.run().outcomes[0].fill_done
+    assert payloads == [0.2, 0.0]
+
+
+def test_a_grasp_put_back_clears_the_payload_again() -> None:
+    payloads: list[float] = []
+
+    def prepare(robot, gripper):
+        robot.set_payload_for = payloads.append
+
+    world = make_world(1)
+    world.turns_in_transfer_deg = 15.0  # turned in the grip: put back from the standoff
+    controller, _, _ = build(world, prepare=prepare, cartridge_masses=((0.032, 0.2),), max_cycles=1,
+                             sure_in_hand_points=100)  # fmt: skip
+    controller.run()
+    assert payloads == [0.2, 0.0]

@@ -52,6 +52,9 @@ class RobotAbilities:
     max_joint_speed: NDArray[np.float64] | float | None
     held_base_radius: float
     """How far a held cartridge's ends keep from the base axis in the pose checks (`safety.held_base_radius`)."""
+    set_payload: Callable[[float], object] | None = None
+    """Tell the controller what the hand holds (kg; 0 empty): ur_rtde's payload, whose stop thresholds and
+    dynamics depend on it (`URRobot.set_payload_for`)."""
     _stop_reason: Callable[[], object] | None = None
     _joint_positions: Callable[[], Joints] | None = None
 
@@ -70,6 +73,7 @@ class RobotAbilities:
             joint_range=_array(getattr(getattr(robot, "arm", None), "joint_range", None)),
             max_joint_speed=getattr(robot, "max_joint_speed", None),
             held_base_radius=held_base_radius(robot),
+            set_payload=_callable(robot, "set_payload_for"),
             _stop_reason=getattr(robot, "protective_stop_reason", None),
             _joint_positions=getattr(robot, "joint_positions", None),
         )

@@ -117,6 +117,11 @@ class StepRunner:
             width = self._wait()
         return width
 
+    def carry(self, mass_kg: float) -> None:
+        """Tell a robot that takes a payload what the hand now holds (at a grasp, 0 after a release)."""
+        if self.robot_abilities.set_payload is not None:
+            self.robot_abilities.set_payload(mass_kg)
+
     def _wait(self) -> float:
         assert self.gripper_abilities.wait is not None
         return self.gripper_abilities.wait()

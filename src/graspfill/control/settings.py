@@ -64,6 +64,8 @@ class ControllerConfig:
     close_force: float | None = None
     cartridge_sizes: tuple[tuple[float, float], ...] = ()
     """(diameter, length) of the cartridge kinds in the cell, metres; the length is looked up by diameter."""
+    cartridge_masses: tuple[tuple[float, float], ...] = ()
+    """(diameter m, mass kg) of the cartridge kinds: the payload the robot is told while one is held."""
     default_length: float = 0.20
     grasp_opening_margin: float = 0.0
     """The grasp network predicts the jaw opening its training labels used: the cartridge's diameter plus this
@@ -126,6 +128,7 @@ class ControllerConfig:
     def for_scenario(cls, scenario: Scenario, **overrides: Any) -> ControllerConfig:
         """Cartridge sizes and the charge depth from a scenario (task data, not ground truth)."""
         sizes = tuple((c.diameter, c.length) for c in scenario.cartridges)
+        masses = tuple((c.diameter, c.mass_g / 1000.0) for c in scenario.cartridges)
         params = overrides.pop("params", CycleParams())
         geometry = overrides.get("geometry")
         if geometry is not None and not isinstance(geometry, GripperGeometry):
@@ -140,7 +143,7 @@ class ControllerConfig:
         if depth_mm is not None:
             params = replace(params, charge_depth=depth_mm / 1000.0)
         holes = tuple(d / 1000.0 for d in scenario.face.holes.diameters_mm)
-        return cls(cartridge_sizes=sizes, hole_diameters=holes, params=params, **overrides)
+        return cls(cartridge_sizes=sizes, cartridge_masses=masses, hole_diameters=holes, params=params, **overrides)
 
     def hole_diameter_for(self, estimate: float | None) -> float | None:
         """A localised hole's diameter, snapped to the nearest drilled size when within `hole_snap_tolerance`."""
@@ -164,6 +167,12 @@ class ControllerConfig:
             if abs(nearest - diameter) <= self.snap_tolerance:
                 return nearest
         return diameter
+
+    def mass_for(self, diameter: float) -> float:
+        """The mass (kg) of the cartridge kind nearest `diameter`; 0 where the cell's kinds are not known."""
+        if not self.cartridge_masses:
+            return 0.0
+        return min(self.cartridge_masses, key=lambda m: abs(m[0] - diameter))[1]
 
     def length_for(self, diameter: float) -> float:
         if not self.cartridge_sizes:

@@ -89,6 +89,7 @@ def fill(
         except Dropped as exc:
             outcome.fail(FailureKind.DROPPED, f"fill failed: {exc}")
             state = state.with_hand(Hand.empty())
+            runner.carry(0.0)
             _leave(rig, state, [runner.move_step(StepName.CLEARANCE_P3, _p3(state))])
             return replace(state, back_via=None)
         except Blocked as exc:
@@ -109,6 +110,7 @@ def fill(
             continue
         runner.run(steps[release:after_release], state.hand, state.scene)
         state = state.with_hand(Hand.empty())
+        runner.carry(0.0)
         state = _push(rig, state, outcome, hole, in_hand, steps[after_release:])
         if outcome.failure is None:
             outcome.fill_done = True

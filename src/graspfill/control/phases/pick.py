@@ -30,6 +30,7 @@ def pick_and_verify(rig: Rig, state: CycleState, pick: Pick, outcome: CartridgeO
     width = rig.runner.run(steps[: close_at + 1], state.hand, state.scene)
     if width is not None and width >= cfg.min_grasp_width:
         state = state.with_hand(Hand.holding())
+        rig.runner.carry(cfg.mass_for(pick.match.grasp.opening))
     outcome.width_reached = width
     problem = check_width(rig, width, pick.match.grasp.opening)
     if problem is None:
@@ -69,6 +70,7 @@ def put_back(rig: Rig, state: CycleState, pick: Sequence[Step]) -> CycleState:
     open_step = Step(name=StepName.OPEN_TO_PUT_BACK, action="open", width=by_name[StepName.OPEN_FOR_PICK].width)
     runner.run([open_step], state.hand, state.scene)
     state = state.with_hand(Hand.empty())
+    runner.carry(0.0)
     runner.go([by_name[StepName.LIFT]], state.hand, state.scene)
     return state
 
