@@ -26,6 +26,7 @@ from graspfill.control.steps import plan_pick
 from graspfill.control.types import InfeasiblePlan, InHand, Match, Step, StepName
 from graspfill.errors import InputError, SafetyViolation
 from graspfill.frames import Matrix4, invert, make_transform, rot_z
+from graspfill.interfaces import RGBDFrame
 
 
 @dataclass(frozen=True)
@@ -74,9 +75,10 @@ def platform_views(rig: Rig) -> list[Matrix4]:
     return views
 
 
-# The reasons a view gives no pick that end the run when P2 gives them (nothing on the platform for a free hole).
-_EMPTY = ("no grasp detected on the platform", "no detected cartridge fits a free hole",
-          "no detected cartridge leaves room for the fingers beside it")  # fmt: skip
+# What a view shows when the platform offers nothing for the free holes (from P2: FailureKind.PLATFORM_EMPTY).
+NO_GRASP = "no grasp detected on the platform"
+NO_FITTING_CARTRIDGE = "no detected cartridge fits a free hole"
+NO_ROOM = "no detected cartridge leaves room for the fingers beside it"
 
 
 def find_pick(
@@ -114,13 +116,13 @@ def find_pick(
                 views.insert(k + 1, moved_out[-1])
             continue
         if not grasps:
-            reasons.append((FailureKind.PLATFORM_EMPTY, _EMPTY[0]))
+            reasons.append((FailureKind.PLATFORM_EMPTY, NO_GRASP))
             continue
         matches = rig.timed(
             lambda g=grasps: match_grasps_to_holes(g, holes, rig.params, rig.geometry, sorted(unavailable))
         )
         if not matches:
-            reasons.append((FailureKind.PLATFORM_EMPTY, _EMPTY[1]))
+            reasons.append((FailureKind.PLATFORM_EMPTY, NO_FITTING_CARTRIDGE))
             continue
         if all(m.grasp.extent is None for m in matches):
             if closer_looks < rig.config.closer_looks:
@@ -142,7 +144,7 @@ def find_pick(
         if choice.pick is not None:
             return state, choice.pick
         if choice.refusal is None:
-            reasons.append((FailureKind.PLATFORM_EMPTY, _EMPTY[2]))
+            reasons.append((FailureKind.PLATFORM_EMPTY, NO_ROOM))
         else:
             reasons.append((FailureKind.NO_PICK, f"pick refused before moving: {choice.refusal}"))
     if one_end_only is not None:
@@ -247,15 +249,15 @@ def _plan_pick(rig: Rig, match: Match, length: float, shift: float, approach: fl
     )
 
 
-def with_one_end(rig: Rig, matches: Sequence[Match], frame: object) -> list[Match]:
+def with_one_end(rig: Rig, matches: Sequence[Match], frame: RGBDFrame | None) -> list[Match]:
     """The matches with their extents measured from a platform frame, one end seen being enough."""
-    return [replace(m, grasp=replace(m.grasp, extent=one_end_extent(rig, m.grasp, frame))) for m in matches]  # type: ignore[arg-type]
+    return [replace(m, grasp=replace(m.grasp, extent=one_end_extent(rig, m.grasp, frame))) for m in matches]
 
 
-def middle_guess(rig: Rig, grasp: BaseGrasp, frame: object) -> NDArray[np.float64]:
+def middle_guess(rig: Rig, grasp: BaseGrasp, frame: RGBDFrame | None) -> NDArray[np.float64]:
     """Where a cartridge's middle is from the one end of it seen in a platform frame and its kind's length; the
     grasp point when no end is seen."""
-    one_end = one_end_extent(rig, grasp, frame)  # type: ignore[arg-type]
+    one_end = one_end_extent(rig, grasp, frame)
     if one_end is None:
         return np.asarray(grasp.position, dtype=float)
     back, forward = one_end
