@@ -4,7 +4,7 @@ evaluated one after another in one process on the same held-out set (so their fp
     .venv/bin/python benchmarks/hole_detector_models.py --data data/holes_test_field \
         runs/holes-yolov8n/model runs/holes-yolov8s/model runs/holes-yolo11n/model > docs/results/hole_models.json
 
-Each model folder is what `graspfill holes train` exports (`weights.pt` + `model.json`). Prints JSON: per model
+Each model folder is what `graspfill holes train` exports (`weights.safetensors` + `model.json`). Prints JSON: per model
 the parameters, mAP50, mAP50-95, precision and recall (ultralytics val), fps (one image at a time on this
 machine's CPU, after a warm-up), and the share of holes found with confidence >= 0.8 overall and per tilt bin.
 """

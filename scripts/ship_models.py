@@ -1,4 +1,7 @@
-"""Package trained runs as shipped models: models/<name>/{weights.pt, model.json, card.json}.
+"""Package trained runs as shipped models: models/<name>/{weights.pt or weights.safetensors, model.json, card.json}.
+
+Grasp models are state_dicts (`weights.pt`, loaded with weights_only=True); hole detectors are safetensors with
+their SHA-256 in model.json (what `graspfill holes train` writes in its model/ folder), never pickled checkpoints.
 
 Each card records the exact commands that made the data and the model (rebuilt from the datasets' own
 dataset.json and the run's config.json, so they are what really ran), the training time and machine, and the
@@ -199,7 +202,7 @@ def ship_holes(data: Path, runs: Path, models: Path, name: str = "holes-yolov8n"
     run = runs / name
     folder = models / name
     folder.mkdir(parents=True, exist_ok=True)
-    for f in ("weights.pt", "model.json"):
+    for f in ("weights.safetensors", "model.json"):
         shutil.copyfile(run / "model" / f, folder / f)
     model_json = json.loads((folder / "model.json").read_text())
     if conf is not None:
@@ -218,7 +221,9 @@ def ship_holes(data: Path, runs: Path, models: Path, name: str = "holes-yolov8n"
         "task": "blast-hole detection",
         "arch": model_json.get("arch"),
         "parameters": model_json.get("parameters"),
-        "weights_bytes": (folder / "weights.pt").stat().st_size,
+        "weights_file": model_json.get("weights_file"),
+        "weights_sha256": model_json.get("weights_sha256"),
+        "weights_bytes": (folder / "weights.safetensors").stat().st_size,
         "commands": [dataset_command("holes", s, p) for p, s in train_sets + test_sets]
         + [
             f"graspfill holes train --data {tr.get('data')} "

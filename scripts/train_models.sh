@@ -54,7 +54,7 @@ if has holes-compare; then
   for model in $HOLE_MODELS; do
     out="$RUNS/holes-$model"
     if [ -f "$out/ultralytics/weights/last.pt" ]; then resume=(--resume); else resume=(); fi
-    [ -f "$out/model/weights.pt" ] || step $G holes train --data "$DATA/holes_field" --model "$model.yaml" --epochs 12 --imgsz 320 --batch 16 --seed 0 --workers 1 --out "$out" "${resume[@]}" --json
+    [ -f "$out/model/weights.safetensors" ] || step $G holes train --data "$DATA/holes_field" --model "$model.yaml" --epochs 12 --imgsz 320 --batch 16 --seed 0 --workers 1 --out "$out" "${resume[@]}" --json
   done
 fi
 
@@ -63,7 +63,7 @@ if has holes-lab; then
   [ -d "$DATA/holes_test_lab" ] || step $G data holes --scenario scenarios/lab.yaml --count 100 --seed 9400 --out "$DATA/holes_test_lab" --json
   out="$RUNS/holes-yolov8n-lab"
   if [ -f "$out/ultralytics/weights/last.pt" ]; then resume=(--resume); else resume=(); fi
-  [ -f "$out/model/weights.pt" ] || step $G holes train --data "$DATA/holes_lab" --init models/holes-yolov8n --epochs 5 --imgsz 480 --batch 16 --seed 0 --workers 1 --out "$out" "${resume[@]}" --json
+  [ -f "$out/model/weights.safetensors" ] || step $G holes train --data "$DATA/holes_lab" --init models/holes-yolov8n --epochs 5 --imgsz 480 --batch 16 --seed 0 --workers 1 --out "$out" "${resume[@]}" --json
   step .venv/bin/python scripts/ship_models.py --data "$DATA" --runs "$RUNS" --archs --holes holes-yolov8n-lab
 fi
 

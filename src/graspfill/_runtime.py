@@ -97,6 +97,9 @@ def configure() -> None:
         os.environ.setdefault(var, threads)
     os.environ.setdefault("YOLO_OFFLINE", "1")
     os.environ.setdefault("YOLO_VERBOSE", "False")
+    # ultralytics then unpickles checkpoints (training's last.pt, a trusted .pt) with torch's weights_only loader
+    # and an allow-list of model classes, so a checkpoint cannot run code (read when ultralytics is imported).
+    os.environ.setdefault("ULTRALYTICS_SAFE_LOAD", "1")
     os.environ.setdefault("MUJOCO_GL", "egl")
     os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
     base = cache_dir()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import sys
 from pathlib import Path
@@ -39,7 +40,9 @@ def test_train_eval_detect_offline(no_network: None, hole_dataset: Path, tmp_pat
     )  # fmt: skip
     model_dir = Path(trained["model_dir"])
     card = json.loads((model_dir / "model.json").read_text())
-    assert (model_dir / "weights.pt").stat().st_size > 100_000
+    assert (model_dir / "weights.safetensors").stat().st_size > 100_000
+    assert not (model_dir / "weights.pt").exists()  # the pickled checkpoint stays in the ultralytics run
+    assert card["weights_sha256"] == hashlib.sha256((model_dir / "weights.safetensors").read_bytes()).hexdigest()
     assert card["arch"] == "yolov8n.yaml" and card["imgsz"] == 64 and card["names"] == ["hole"]
     assert card["thresholds"] == {"conf": 0.6, "iou": 0.45, "inclined_conf": 0.7}
     assert 2_000_000 < card["parameters"] < 4_000_000  # YOLOv8n with one class
@@ -88,7 +91,7 @@ def test_fine_tune_starts_from_a_trained_model(no_network: None, hole_dataset: P
     assert card["arch"] == "yolov8n.yaml"  # the started-from model's, not its weights file's name
     assert card["training"]["init"].endswith("base/model")
     args = yaml.safe_load((tmp_path / "tuned" / "ultralytics" / "args.yaml").read_text())
-    assert args["pretrained"] == base["weights"]  # else ultralytics trains the yaml's fresh weights
+    assert args["pretrained"] is True  # else ultralytics trains the yaml's fresh weights
     with pytest.raises(ModelError, match="no hole model there"):
         train(TrainConfig(data=hole_dataset, epochs=1, imgsz=64, workers=0, out=tmp_path / "x", init=tmp_path))
 
@@ -129,10 +132,15 @@ def test_corrupt_weights_and_empty_folder_are_model_errors(tmp_path: Path) -> No
     corrupt.parent.mkdir()
     corrupt.write_bytes(b"this is not a torch checkpoint")
     with pytest.raises(ModelError, match="cannot load") as info:
-        YoloHoleDetector.from_path(corrupt.parent)
+        YoloHoleDetector.from_path(corrupt.parent, trust_pickled=True)
     assert str(corrupt) in str(info.value) and "\n" not in str(info.value)
+    broken = tmp_path / "bad" / "weights.safetensors"
+    broken.write_bytes(b"not safetensors either")
+    with pytest.raises(ModelError, match="cannot read") as info:
+        YoloHoleDetector.from_path(broken)
+    assert str(broken) in str(info.value) and "\n" not in str(info.value)
     (tmp_path / "empty").mkdir()
-    with pytest.raises(ModelError, match=r"no weights\.pt"):
+    with pytest.raises(ModelError, match=r"no weights\.safetensors"):
         YoloHoleDetector.from_path(tmp_path / "empty")
 
 

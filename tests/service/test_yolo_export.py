@@ -20,18 +20,22 @@ def test_yolo_export_matches_torch_and_runs_offline(tmp_path: Path, no_network: 
     import ultralytics
 
     from graspfill.holes.detector import DetectorOptions, YoloHoleDetector, load_yolo
+    from graspfill.holes.weights import save_safe
     from graspfill.service.export import export_model, model_kind
 
     torch.manual_seed(0)
     yolo = ultralytics.YOLO("yolov8n.yaml", task="detect")  # untrained, built from the architecture file
-    weights = tmp_path / "tiny.pt"
-    yolo.save(str(weights))
+    weights = tmp_path / "tiny.safetensors"
+    save_safe(yolo.model, weights, "yolov8n.yaml", [str(yolo.names[k]) for k in sorted(yolo.names)])
     assert model_kind(weights) == "holes"
 
     out = tmp_path / "edge" / "holes.onnx"
     summary = export_model(weights, "onnx", out, imgsz=64)
     assert summary["kind"] == "holes" and out.is_file()
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["edge", "tiny.pt"]  # nothing written beside the weights
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "edge",
+        "tiny.safetensors",
+    ]  # nothing written beside the weights
 
     x = np.random.default_rng(0).random((1, 3, 64, 64), dtype=np.float32)
     session = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])

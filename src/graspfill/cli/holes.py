@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
-from graspfill.cli.common import console, emit_json
+from graspfill.cli.common import TRUST_PICKLED_HELP, console, emit_json, finite
 from graspfill.errors import InputError
 
 if TYPE_CHECKING:
@@ -25,17 +25,19 @@ def _progress(line: str) -> None:
 def train(
     data: Path = typer.Option(..., "--data", help="YOLO dataset folder (data.yaml, images/, labels/)."),
     model: str = typer.Option("yolov8n.yaml", "--model", help="Any ultralytics detection yaml: yolov8n/s, yolo11n..."),
-    epochs: int = typer.Option(30, "--epochs", min=1),
-    imgsz: int = typer.Option(320, "--imgsz", min=32, help="Training image size (multiple of 32)."),
+    epochs: int = typer.Option(30, "--epochs", min=1, max=10000),
+    imgsz: int = typer.Option(320, "--imgsz", min=32, max=4096, help="Training image size (multiple of 32)."),
     batch: int = typer.Option(16, "--batch", min=1),
     seed: int = typer.Option(0, "--seed"),
-    out: Path = typer.Option(..., "--out", help="Run folder: ultralytics run, model/ (weights.pt + model.json)."),
+    out: Path = typer.Option(
+        ..., "--out", help="Run folder: ultralytics run, model/ (weights.safetensors + model.json)."
+    ),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last.pt."),
     workers: int = typer.Option(2, "--workers", min=0, help="Data-loader worker processes."),
     patience: int = typer.Option(100, "--patience", min=1, help="Stop after this many epochs without improvement."),
     device: str = typer.Option("cpu", "--device", help="torch device: cpu, 0 (first CUDA GPU), mps."),
     init: Path | None = typer.Option(
-        None, "--init", help="Fine-tune this trained hole model (folder or .pt) instead of starting from --model."
+        None, "--init", help="Fine-tune this trained hole model (a model folder) instead of starting from --model."
     ),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON on stdout."),
 ) -> None:
@@ -68,11 +70,18 @@ def train(
 @app.command("eval")
 def evaluate(
     data: Path = typer.Option(..., "--data", help="YOLO dataset folder (meta.jsonl adds colour/tilt breakdowns)."),
-    weights: Path = typer.Option(..., "--weights", help="A .pt or a model folder."),
+    weights: Path = typer.Option(..., "--weights", help="A model folder or a .safetensors file."),
+    trust_pickled: bool = typer.Option(False, "--trust-pickled-weights", help=TRUST_PICKLED_HELP),
     split: str = typer.Option("val", "--split", help="Split of data.yaml to evaluate: val, train, test or all."),
-    conf: float | None = typer.Option(None, "--conf", help="Operating confidence (default: the model's, 0.6)."),
-    iou: float | None = typer.Option(None, "--iou", help="NMS and matching IoU (default: the model's, 0.45)."),
-    imgsz: int | None = typer.Option(None, "--imgsz", help="Inference size (default: the training size)."),
+    conf: float | None = typer.Option(
+        None, "--conf", callback=finite(0.0, 1.0), help="Operating confidence (default: the model's, 0.6)."
+    ),
+    iou: float | None = typer.Option(
+        None, "--iou", callback=finite(0.0, 1.0), help="NMS and matching IoU (default: the model's, 0.45)."
+    ),
+    imgsz: int | None = typer.Option(
+        None, "--imgsz", min=32, max=4096, help="Inference size (default: the training size)."
+    ),
     device: str = typer.Option("cpu", "--device", help="torch device: cpu, 0 (first CUDA GPU), mps."),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
     out: Path | None = typer.Option(None, "--out", help="Also write the JSON here."),
@@ -81,7 +90,9 @@ def evaluate(
     from graspfill.holes.detector import YoloHoleDetector
     from graspfill.holes.evaluate import evaluate as run_eval
 
-    detector = YoloHoleDetector.from_path(weights, conf=conf, iou=iou, imgsz=imgsz, device=device)
+    detector = YoloHoleDetector.from_path(
+        weights, conf=conf, iou=iou, imgsz=imgsz, device=device, trust_pickled=trust_pickled
+    )
     report = run_eval(detector, data, split=split, emit=_progress)
     if as_json:
         emit_json(report, out)
@@ -111,11 +122,14 @@ def _read_intrinsics(path: Path) -> Intrinsics:
 
 @app.command()
 def detect(
-    weights: Path = typer.Option(..., "--weights", help="A .pt or a model folder."),
+    weights: Path = typer.Option(..., "--weights", help="A model folder or a .safetensors file."),
+    trust_pickled: bool = typer.Option(False, "--trust-pickled-weights", help=TRUST_PICKLED_HELP),
     image: Path = typer.Option(..., "--image", help="RGB image file."),
     out: Path | None = typer.Option(None, "--out", help="Write an overlay PNG with boxes, centres, confidences."),
-    conf: float | None = typer.Option(None, "--conf", help="Confidence threshold (default: the model's, 0.6)."),
-    iou: float | None = typer.Option(None, "--iou", help="NMS IoU (default 0.45)."),
+    conf: float | None = typer.Option(
+        None, "--conf", callback=finite(0.0, 1.0), help="Confidence threshold (default: the model's, 0.6)."
+    ),
+    iou: float | None = typer.Option(None, "--iou", callback=finite(0.0, 1.0), help="NMS IoU (default 0.45)."),
     inclined: bool = typer.Option(False, "--inclined", help="Use the inclined-face threshold (0.7)."),
     device: str = typer.Option("cpu", "--device", help="torch device: cpu, 0 (first CUDA GPU), mps."),
     depth: Path | None = typer.Option(None, "--depth", help="Aligned float32 depth TIFF (metres) to place holes."),
@@ -134,7 +148,7 @@ def detect(
     if bgr is None:
         raise InputError(f"cannot read image {image}")
     rgb = bgr[..., ::-1].copy()
-    detector = YoloHoleDetector.from_path(weights, conf=conf, iou=iou, device=device)
+    detector = YoloHoleDetector.from_path(weights, conf=conf, iou=iou, device=device, trust_pickled=trust_pickled)
     if inclined:
         detector = detector.with_options(conf=detector.options.inclined_conf)
     detections = detector.detect(rgb)
@@ -168,3 +182,22 @@ def detect(
         for row in rows:
             u, v = row["center"]
             typer.echo(f"  conf {row['confidence']:.3f} centre ({u:.1f}, {v:.1f})")
+
+
+@app.command()
+def convert(
+    weights: Path = typer.Option(..., "--weights", help="A pickled ultralytics .pt detection model."),
+    out: Path = typer.Option(..., "--out", help="Model folder to write (weights.safetensors + model.json)."),
+    trust_pickled: bool = typer.Option(False, "--trust-pickled-weights", help=TRUST_PICKLED_HELP),
+    imgsz: int | None = typer.Option(None, "--imgsz", min=32, max=4096, help="Training size (default: the .pt's)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the new model.json as JSON on stdout."),
+) -> None:
+    """Re-store a trusted ultralytics .pt as a model folder that loads without unpickling; the two must give the
+    same detections on a test image."""
+    from graspfill.holes.detector import convert_to_model_folder
+
+    card = convert_to_model_folder(weights, out, imgsz=imgsz, trust_pickled=trust_pickled)
+    if as_json:
+        emit_json(card)
+    else:
+        typer.echo(f"wrote {out} (sha256 {card['weights_sha256'][:12]}…, same detections as {weights})")

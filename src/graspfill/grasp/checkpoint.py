@@ -11,6 +11,7 @@ Three things load with `load_model(path)`:
 from __future__ import annotations
 
 import json
+import pickle
 from pathlib import Path
 from typing import Any
 
@@ -48,8 +49,16 @@ def read_checkpoint(path: Path) -> dict[str, Any]:
         raise ModelError(f"{path}: checkpoint file is missing")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError:
+        # torch's message advises weights_only=False, i.e. running the file's code: never that.
+        raise ModelError(
+            f"{path}: not a graspfill checkpoint (it holds pickled objects other than tensors, which are never loaded)"
+        ) from None
     except Exception as exc:  # torch raises many types for corrupt files
-        raise ModelError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from exc
+        lines = str(exc).strip().splitlines()
+        raise ModelError(
+            f"{path}: not a readable checkpoint ({type(exc).__name__}: {lines[0] if lines else ''})"
+        ) from None
     if not isinstance(payload, dict):
         raise ModelError(f"{path}: not a graspfill checkpoint")
     return payload

@@ -3,7 +3,8 @@ trained models (`init`), and export a model folder.
 
 Layout of `out/`:
 - `ultralytics/`: the ultralytics run (args.yaml, results.csv, weights/last.pt and best.pt);
-- `model/weights.pt` + `model/model.json`: the best weights and what `YoloHoleDetector.from_path` needs;
+- `model/weights.safetensors` + `model/model.json`: the best weights as data (no pickle) and what
+  `YoloHoleDetector.from_path` needs, with the weights' SHA-256;
 - `data.yaml`: the dataset description with an absolute root, as the run saw it;
 - `train.log`: one line per epoch.
 """
@@ -13,7 +14,6 @@ from __future__ import annotations
 import json
 import logging
 import platform
-import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -32,7 +32,10 @@ from graspfill.holes.detector import (
     PAPER_IOU,
     WEIGHTS_FILE,
     _one_line,
+    load_yolo,
+    resolve_model_path,
 )
+from graspfill.holes.weights import save_safe, sha256_file
 
 log = logging.getLogger(__name__)
 
@@ -55,8 +58,8 @@ class TrainConfig:
     device: str = "cpu"
     plots: bool = False
     init: Path | None = None
-    """A trained hole model (folder or .pt) to start from instead of `model`'s random weights: a detector for a
-    new scale of hole (the lab bench's) is fine-tuned from the shipped one."""
+    """A trained hole model (folder or safetensors file) to start from instead of `model`'s random weights: a
+    detector for a new scale of hole (the lab bench's) is fine-tuned from the shipped one."""
 
 
 def _read_yaml(path: Path) -> dict[str, Any]:
@@ -147,6 +150,7 @@ def train(config: TrainConfig, emit: Callable[[str], None] | None = None, verbos
 
     configure_ultralytics()
     _quiet_ultralytics(verbose)
+    _require_safe_load()
 
     out = Path(config.out).expanduser().resolve()
     run_dir = out / RUN_DIR
@@ -157,19 +161,16 @@ def train(config: TrainConfig, emit: Callable[[str], None] | None = None, verbos
     if config.resume:
         if not last.is_file():
             raise ModelError(f"nothing to resume: {last} does not exist (train without --resume first)")
-        ckpt = torch.load(last, map_location="cpu", weights_only=False)
-        if int(ckpt.get("epoch", -1)) < 0:
+        epoch = int(_safe_checkpoint(last).get("epoch", -1))
+        if epoch < 0:
             raise ModelError(f"the run in {run_dir} already finished; nothing to resume")
-        model = ultralytics.YOLO(str(last))
-        emit(f"resuming {last} from epoch {int(ckpt['epoch']) + 2}")
+        model = ultralytics.YOLO(str(last))  # ultralytics' restricted loader: see _require_safe_load
+        emit(f"resuming {last} from epoch {epoch + 2}")
     else:
         if last.exists():
             raise ModelError(f"{run_dir} already holds a run: pass --resume to continue it or choose another --out")
         if start is not None:
-            try:
-                model = ultralytics.YOLO(str(start))
-            except Exception as exc:
-                raise ModelError(f"cannot load {start} to start from: {_one_line(exc)}") from exc
+            model = load_yolo(start)
             what = f"fine-tuning {start}"
         else:
             if not str(config.model).endswith((".yaml", ".yml")):
@@ -198,8 +199,8 @@ def train(config: TrainConfig, emit: Callable[[str], None] | None = None, verbos
         "project": str(out),
         "name": RUN_DIR,
         "exist_ok": True,
-        # ultralytics rebuilds the model from its yaml unless told which weights to start from.
-        "pretrained": False if start is None else str(start),
+        # ultralytics rebuilds the model from its yaml unless it has weights to start from (`load_yolo`'s ckpt).
+        "pretrained": start is not None,
         "plots": config.plots,
         "verbose": verbose,
         "amp": False,
@@ -249,11 +250,39 @@ def train(config: TrainConfig, emit: Callable[[str], None] | None = None, verbos
     return {"out": str(out), "run_dir": str(run_dir), **info, "train_seconds": train_s}
 
 
+def _require_safe_load() -> None:
+    """Training reads ultralytics checkpoints (`--resume`'s last.pt, the best.pt it exports): only with ultralytics'
+    weights_only loader, which `graspfill._runtime.configure` turns on before ultralytics is imported."""
+    from ultralytics.utils import SAFE_LOAD
+
+    if not SAFE_LOAD:
+        raise ModelError(
+            "ultralytics was imported without ULTRALYTICS_SAFE_LOAD=1, so it would unpickle checkpoints with code: "
+            "call graspfill._runtime.configure() before importing ultralytics"
+        )
+
+
+def _safe_checkpoint(path: Path) -> dict[str, Any]:
+    """An ultralytics checkpoint read with torch's weights_only loader and ultralytics' model-class allow-list."""
+    from ultralytics.nn.tasks import torch_safe_load
+
+    try:
+        ckpt, _ = torch_safe_load(str(path), safe_only=True)
+    except Exception as exc:  # pickle/torch raise many types for a refused or broken file
+        raise ModelError(f"cannot read checkpoint {path} safely: {_one_line(exc)}") from None
+    if not isinstance(ckpt, dict):
+        raise ModelError(f"{path} is not an ultralytics training checkpoint")
+    return ckpt
+
+
 def _init_weights(path: Path) -> Path:
-    """The weights file of a model folder (or the .pt itself) to fine-tune from."""
-    weights = path / WEIGHTS_FILE if path.is_dir() else path
-    if not weights.is_file() or weights.suffix != ".pt":
-        raise ModelError(f"--init {path}: no hole model there (expected a model folder with {WEIGHTS_FILE} or a .pt)")
+    """The weights of a model folder (or the safetensors file itself) to fine-tune from, checksum checked."""
+    if not path.exists():
+        raise ModelError(f"--init {path}: no hole model there (expected a model folder with {WEIGHTS_FILE})")
+    try:
+        weights, _ = resolve_model_path(path)
+    except ModelError as exc:
+        raise ModelError(f"--init {path}: no hole model there ({exc})") from None
     return weights
 
 
@@ -288,10 +317,17 @@ def export_model_folder(
     training: dict[str, Any] | None = None,
     metrics: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Copy `weights` to `folder/weights.pt` and write `folder/model.json` (read by `YoloHoleDetector.from_path`)."""
+    """Store the training checkpoint `weights` (this run's own best.pt) as `folder/weights.safetensors` and write
+    `folder/model.json` with its SHA-256 (read by `YoloHoleDetector.from_path`)."""
     folder.mkdir(parents=True, exist_ok=True)
     target = folder / WEIGHTS_FILE
-    shutil.copyfile(weights, target)
+    ckpt = _safe_checkpoint(weights)
+    net = ckpt.get("ema") or ckpt.get("model")
+    if net is None:
+        raise ModelError(f"{weights} holds no model")
+    if not Path(arch).name.endswith((".yaml", ".yml")):  # a resumed run's args name last.pt, not the yaml
+        arch = str(getattr(net, "yaml", {}).get("yaml_file", arch))
+    save_safe(net, target, Path(arch).name, names)
     card = {
         "format": MODEL_FORMAT,
         "arch": Path(arch).name,
@@ -299,6 +335,8 @@ def export_model_folder(
         "names": names,
         "parameters": parameters,
         "thresholds": {"conf": PAPER_CONFIDENCE, "iou": PAPER_IOU, "inclined_conf": PAPER_INCLINED_CONFIDENCE},
+        "weights_file": target.name,
+        "weights_sha256": sha256_file(target),
         "weights_bytes": target.stat().st_size,
         "training": training or {},
         "metrics": metrics or {},

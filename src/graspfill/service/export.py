@@ -106,20 +106,23 @@ def _compare_with_torch(model: Any, onnx_path: Path, shape: tuple[int, ...]) -> 
     return diff
 
 
-def export_yolo_onnx(model_path: str | Path, out: str | Path, imgsz: int | None = None) -> dict[str, Any]:
-    """Export the YOLO hole detector (`.pt` or model folder) to ONNX with ultralytics' exporter, offline."""
+def export_yolo_onnx(
+    model_path: str | Path, out: str | Path, imgsz: int | None = None, *, trust_pickled: bool = False
+) -> dict[str, Any]:
+    """Export the YOLO hole detector (model folder, safetensors or a trusted `.pt`) to ONNX with ultralytics'
+    exporter, offline."""
     from graspfill.holes.detector import load_yolo, resolve_model_path
 
-    weights, card = resolve_model_path(model_path)
+    weights, card = resolve_model_path(model_path, trust_pickled=trust_pickled)
     size = int(imgsz or card.get("imgsz") or 320)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     # ultralytics writes the .onnx next to the weights: export from a scratch copy so models/ stays untouched.
     with tempfile.TemporaryDirectory(prefix="graspfill-export-") as tmp:
-        scratch = Path(tmp) / "weights.pt"
+        scratch = Path(tmp) / f"weights{weights.suffix}"
         shutil.copyfile(weights, scratch)
-        model = load_yolo(scratch)
+        model = load_yolo(scratch, trust_pickled=trust_pickled)
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", category=DeprecationWarning)  # ultralytics uses the legacy exporter
@@ -204,9 +207,15 @@ class OnnxGraspDetector:
 
 
 def export_model(
-    model: str | Path, fmt: str, out: str | Path | None = None, imgsz: int | None = None
+    model: str | Path,
+    fmt: str,
+    out: str | Path | None = None,
+    imgsz: int | None = None,
+    *,
+    trust_pickled: bool = False,
 ) -> dict[str, Any]:
-    """Export a grasp or a hole model (told apart by their files) to `fmt` (only "onnx" for now)."""
+    """Export a grasp or a hole model (told apart by their files) to `fmt` (only "onnx" for now); a pickled
+    ultralytics `.pt` only with `trust_pickled`."""
     if fmt != "onnx":
         raise InputError(f"export format must be 'onnx', got {fmt!r} (build TensorRT engines from the ONNX file)")
     path = Path(model)
@@ -217,7 +226,7 @@ def export_model(
     target = Path(out) if out is not None else default_out
     if kind == "grasp":
         return export_grasp_onnx(path, target)
-    return export_yolo_onnx(path, target, imgsz=imgsz)
+    return export_yolo_onnx(path, target, imgsz=imgsz, trust_pickled=trust_pickled)
 
 
 def model_kind(path: Path) -> str:
@@ -236,6 +245,8 @@ def model_kind(path: Path) -> str:
                 return "grasp"
     if path.is_dir() and ((path / "best.pt").is_file() or (path / "last.pt").is_file()):
         return "grasp"
+    if path.is_file() and path.suffix == ".safetensors":
+        return "holes"
     if path.is_file() and path.suffix == ".pt":
         _runtime.configure_torch()
         import torch
