@@ -12,7 +12,7 @@ import math
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -26,6 +26,9 @@ from graspfill.config import CalibrationResult, Scenario, load_model, load_scena
 from graspfill.errors import SimulationError  # noqa: E402
 from graspfill.interfaces import RGBDFrame  # noqa: E402
 from graspfill.wiring import Devices, perception, scenario_models, simulated_devices  # noqa: E402
+
+if TYPE_CHECKING:
+    from graspfill.service.client import Remote
 
 Progress = Callable[[str], None]
 
@@ -145,7 +148,7 @@ def run_job(
     out_dir: str | Path = "runs/run",
     *,
     calib: str | Path | None = None,
-    remote: str | None = None,
+    remote: str | Remote | None = None,
     token: str | None = None,
     grasp_model: str | Path | None = None,
     hole_model: str | Path | None = None,
@@ -329,7 +332,7 @@ def dry_run_job(
     seed: int = 0,
     *,
     calib: str | Path | None = None,
-    remote: str | None = None,
+    remote: str | Remote | None = None,
     token: str | None = None,
     grasp_model: str | Path | None = None,
     hole_model: str | Path | None = None,

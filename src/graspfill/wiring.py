@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from graspfill.config import Scenario
 from graspfill.errors import ConfigError, HardwareError
@@ -23,6 +23,9 @@ from graspfill.interfaces import (
     RGBDFrame,
     Robot,
 )
+
+if TYPE_CHECKING:
+    from graspfill.service.client import Remote
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 MODELS_DIR = REPO_ROOT / "models"
@@ -122,11 +125,12 @@ def perception(
     grasp_model: Path | str = DEFAULT_GRASP_MODEL,
     hole_model: Path | str = DEFAULT_HOLE_MODEL,
     *,
-    remote: str | None = None,
+    remote: str | Remote | None = None,
     token: str | None = None,
     inclined: bool = False,
 ) -> Perception:
-    """The grasp and hole detectors, in process from model folders or through the inference service at `remote`."""
+    """The grasp and hole detectors, in process from model folders or through the inference service at `remote`
+    (an address with `token`, or a `Remote` with its token file and TLS settings)."""
     from graspfill.holes.localize import HoleLocalizer
 
     localiser = HoleLocalizer().localize
@@ -135,7 +139,8 @@ def perception(
 
         grasp = RemoteGraspDetector(remote, token=token)
         holes = RemoteHoleDetector(remote, token=token)
-        p = Perception(grasp, holes, localiser, {"grasp": f"remote {remote}", "holes": f"remote {remote}"})
+        where = remote if isinstance(remote, str) else remote.address
+        p = Perception(grasp, holes, localiser, {"grasp": f"remote {where}", "holes": f"remote {where}"})
         for thing in (grasp, holes):
             close = getattr(thing, "close", None)
             if close is not None:

@@ -101,13 +101,35 @@ def _bad_frames() -> dict[str, tuple[pb.Frame, str]]:
             if key == "T_base_tool":
                 del msg.T_base_tool[:]
                 msg.T_base_tool.extend(value)  # type: ignore[arg-type]
+            elif key == "intrinsics":
+                msg.intrinsics.CopyFrom(value)  # type: ignore[arg-type]
             else:
                 setattr(msg, key, value)
         return msg
 
     nan_depth = np.full((h, w), 0.3, np.float32)
     nan_depth[3, 3] = np.nan
+    k = good.intrinsics
+
+    def intrinsics(**changes: float) -> pb.Frame:
+        fields = {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "width": k.width, "height": k.height, **changes}
+        return variant(intrinsics=pb.Intrinsics(**fields))  # type: ignore[arg-type]
+
+    far = np.full((h, w), 0.3, np.float32)
+    far[5, 5] = 3e38
+    far_pose = [1.0, 0, 0, 1e6, 0, 1.0, 0, 0, 0, 0, 1.0, 0, 0, 0, 0, 1.0]
     return {
+        "fx inf": (intrinsics(fx=float("inf")), "fx"),
+        "fx negative": (intrinsics(fx=-500.0), "fx"),
+        "fy NaN": (intrinsics(fy=float("nan")), "fy"),
+        "cx NaN": (intrinsics(cx=float("nan")), "cx"),
+        "cy inf": (intrinsics(cy=float("inf")), "cy"),
+        "cx outside the image": (intrinsics(cx=w + 10.0), "inside"),
+        "depth 3e38": (variant(depth=far.tobytes()), "depth must lie in"),
+        "depth inf": (variant(depth=np.full((h, w), np.inf, np.float32).tobytes()), "infinite"),
+        "negative depth": (variant(depth=np.full((h, w), -0.3, np.float32).tobytes()), "depth must lie in"),
+        "NaN timestamp": (variant(timestamp=float("nan")), "timestamp"),
+        "pose 1000 km away": (variant(T_base_tool=far_pose), "translation"),
         "wrong shape": (variant(height=h + 1), "bytes"),
         "float64 depth": (variant(depth=np.full((h, w), 0.3, np.float64).tobytes()), "float32"),
         "rgb as float32": (variant(rgb=np.zeros((h, w, 3), np.float32).tobytes()), "uint8"),

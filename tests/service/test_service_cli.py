@@ -47,6 +47,7 @@ def test_graspfill_serve_answers_another_process_and_stops_on_ctrl_c(tiny_model:
             assert health.grasps and not health.holes
             (card,) = client.model_info().models
             assert card.role == "grasps" and card.backend == "torch" and card.details["arch"] == "simam-grcnn"
+            assert card.name == tiny_model.name and len(card.details["sha256"]) == 64  # a name, not a path
         assert isinstance(RemoteGraspDetector(address, token="edge-board-token").detect_grasps(make_frame()), list)
         with pytest.raises(ServiceError, match="UNAUTHENTICATED"):
             RemoteGraspDetector(address, token="guess").detect_grasps(make_frame())

@@ -8,7 +8,16 @@ from typing import Any
 
 import typer
 
-from graspfill.cli.common import console, emit_json
+from graspfill.cli.common import (
+    REMOTE_HELP,
+    TLS_CA_HELP,
+    TLS_CERT_HELP,
+    TLS_KEY_HELP,
+    TOKEN_FILE_HELP,
+    console,
+    emit_json,
+    remote_service,
+)
 from graspfill.errors import ConfigError, GraspfillError, InputError
 
 
@@ -92,12 +101,16 @@ def _print_summary(summary: dict[str, Any]) -> None:
 
 def campaign(
     scenario: Path = typer.Option(Path("scenarios/field.yaml"), "--scenario", help="Scenario YAML file."),
-    trials: int = typer.Option(10, "--trials", min=1, help="Number of randomised runs."),
+    trials: int = typer.Option(10, "--trials", min=1, max=100_000, help="Number of randomised runs."),
     seed: int = typer.Option(0, "--seed", help="Seed of trial 0; trial i uses seed + i."),
-    workers: int = typer.Option(1, "--workers", min=0, help="Worker processes (0: run in this process)."),
+    workers: int = typer.Option(1, "--workers", min=0, max=256, help="Worker processes (0: run in this process)."),
     out: Path = typer.Option(Path("runs/campaign"), "--out", help="Campaign folder (resumed if it has trials)."),
     calib: Path | None = typer.Option(None, "--calib", help="Hand-eye calibration YAML passed to every run."),
-    remote: str | None = typer.Option(None, "--remote", help="HOST:PORT of a graspfill inference service."),
+    remote: str | None = typer.Option(None, "--remote", help=REMOTE_HELP),
+    token_file: Path | None = typer.Option(None, "--token-file", help=TOKEN_FILE_HELP),
+    tls_ca: Path | None = typer.Option(None, "--tls-ca", help=TLS_CA_HELP),
+    tls_cert: Path | None = typer.Option(None, "--tls-cert", help=TLS_CERT_HELP),
+    tls_key: Path | None = typer.Option(None, "--tls-key", help=TLS_KEY_HELP),
     grasp_model: Path | None = typer.Option(None, "--grasp-model", help="Grasp model folder or checkpoint."),
     hole_model: Path | None = typer.Option(None, "--hole-model", help="Hole detector model folder or .pt."),
     retry_errors: bool = typer.Option(False, "--retry-errors", help="On resume, run again trials that raised."),
@@ -113,11 +126,12 @@ def campaign(
         raise ConfigError(f"calibration file not found: {calib}")
     if remote is not None and (remote.count(":") != 1 or not remote.rsplit(":", 1)[1].isdigit()):
         raise InputError(f"--remote must be HOST:PORT, got {remote!r}")
+    service = remote_service(remote, token_file, tls_ca, tls_cert, tls_key)
     run_kwargs: dict[str, Any] = {}
     if calib is not None:
         run_kwargs["calib"] = calib
-    if remote is not None:
-        run_kwargs["remote"] = remote
+    if service is not None:
+        run_kwargs["remote"] = service  # paths only: each worker reads the token file itself
     for name, model in (("grasp_model", grasp_model), ("hole_model", hole_model)):
         if model is not None:
             if not model.exists():

@@ -3,10 +3,20 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import typer
 
-from graspfill.cli.common import console, emit_json
+from graspfill.cli.common import (
+    REMOTE_HELP,
+    TLS_CA_HELP,
+    TLS_CERT_HELP,
+    TLS_KEY_HELP,
+    TOKEN_FILE_HELP,
+    console,
+    emit_json,
+    remote_service,
+)
 from graspfill.errors import ConfigError
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[3] / "scenarios" / "field.yaml"
@@ -26,9 +36,12 @@ def run(
     calib: Path | None = typer.Option(None, "--calib", help="Use this calib.yaml instead of calibrating first."),
     grasp_model: Path | None = typer.Option(None, "--grasp-model", help="Grasp model folder or checkpoint."),
     hole_model: Path | None = typer.Option(None, "--hole-model", help="Hole detector model folder or .pt."),
-    remote: str | None = typer.Option(None, "--remote", help="HOST:PORT of `graspfill serve`: detect remotely."),
-    token_file: Path | None = typer.Option(None, "--token-file", help="Bearer token for the remote service."),
-    max_cycles: int | None = typer.Option(None, "--max-cycles", help="Stop after this many cycles."),
+    remote: str | None = typer.Option(None, "--remote", help=REMOTE_HELP),
+    token_file: Path | None = typer.Option(None, "--token-file", help=TOKEN_FILE_HELP),
+    tls_ca: Path | None = typer.Option(None, "--tls-ca", help=TLS_CA_HELP),
+    tls_cert: Path | None = typer.Option(None, "--tls-cert", help=TLS_CERT_HELP),
+    tls_key: Path | None = typer.Option(None, "--tls-key", help=TLS_KEY_HELP),
+    max_cycles: int | None = typer.Option(None, "--max-cycles", min=1, help="Stop after this many cycles."),
     robot: str = typer.Option("sim", "--robot", help="sim (default) or ur (a real UR over ur_rtde)."),
     robot_host: str | None = typer.Option(None, "--robot-host", help="IP of the UR controller (with --robot ur)."),
     camera: str = typer.Option("sim", "--camera", help="sim (default) or realsense (with --robot ur)."),
@@ -37,9 +50,9 @@ def run(
     json_out: bool = typer.Option(False, "--json", help="Print run.json on stdout."),
 ) -> None:
     """Charge every detected hole: calibrate, detect holes and grasps, pick, insert, push, retract; score each."""
-    token = token_file.read_text(encoding="utf-8").strip() if token_file else None
+    service = remote_service(remote, token_file, tls_ca, tls_cert, tls_key)
     if robot != "sim":
-        _run_hardware(robot, robot_host, camera, execute, calib, grasp_model, hole_model, remote, token, scenario)
+        _run_hardware(robot, robot_host, camera, execute, calib, grasp_model, hole_model, service, scenario)
         return
     from graspfill.report import render_run_summary
     from graspfill.runner import dry_run_job, run_job
@@ -49,8 +62,7 @@ def run(
             scenario,
             seed,
             calib=calib,
-            remote=remote,
-            token=token,
+            remote=service,
             grasp_model=grasp_model,
             hole_model=hole_model,
         )
@@ -68,8 +80,7 @@ def run(
         seed,
         out,
         calib=calib,
-        remote=remote,
-        token=token,
+        remote=service,
         grasp_model=grasp_model,
         hole_model=hole_model,
         video=video,
@@ -91,8 +102,7 @@ def _run_hardware(
     calib: Path | None,
     grasp_model: Path | None,
     hole_model: Path | None,
-    remote: str | None,
-    token: str | None,
+    remote: Any,
     scenario: Path,
 ) -> None:
     """The same controller on a real cell. Without --execute it plans, checks and prints, and moves nothing."""
@@ -115,7 +125,7 @@ def _run_hardware(
     spec = load_scenario(scenario)
     calibration = load_model(calib, CalibrationResult)
     devices = hardware_devices(robot_host, camera, execute=execute, limits=spec.cell.limits)
-    senses = perception(*scenario_models(spec, grasp_model, hole_model), remote=remote, token=token)
+    senses = perception(*scenario_models(spec, grasp_model, hole_model), remote=remote)
     try:
         controller = build_controller(devices, senses, calibration, spec, geometry=ROBOTIQ_2F85_ON_UR)
         if not execute:
@@ -133,7 +143,7 @@ def _run_hardware(
 def calibrate(
     scenario: Path = typer.Option(DEFAULT_SCENARIO, "--scenario", help="Scenario YAML of the simulated cell."),
     seed: int = typer.Option(0, "--seed", help="Seed of the cell (it also perturbs the true camera mount)."),
-    poses: int = typer.Option(15, "--poses", help="Number of views over the ChArUco board."),
+    poses: int = typer.Option(15, "--poses", min=3, max=200, help="Number of views over the ChArUco board."),
     method: str = typer.Option("park", "--method", help="tsai | park | horaud | andreff | daniilidis | all."),
     out: Path = typer.Option(Path("calib.yaml"), "--out", help="Where to write the calibration (YAML)."),
     json_out: bool = typer.Option(False, "--json", help="Print the result and its error as JSON."),

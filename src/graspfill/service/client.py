@@ -3,7 +3,9 @@ the in-process networks, so the controller does not know whether a model runs he
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import grpc
@@ -13,7 +15,7 @@ from graspfill.interfaces import HoleDetection, HoleEstimate, ImageGrasp, RGBDFr
 from graspfill.service import codec
 from graspfill.service._generated import graspfill_pb2 as pb
 from graspfill.service._generated import graspfill_pb2_grpc as pb_grpc
-from graspfill.service.server import MAX_MESSAGE_BYTES
+from graspfill.service.server import MAX_MESSAGE_BYTES, read_pem, read_token_file
 
 DEFAULT_TIMEOUT_S = 10.0
 
@@ -35,20 +37,70 @@ def parse_address(address: str) -> str:
     return address
 
 
-class ServiceClient:
-    """A connection to one inference server. Every call has a deadline and raises ServiceError on failure."""
+@dataclass(frozen=True)
+class Remote:
+    """How to reach one inference service: `HOST:PORT`, a token file, and for TLS the CA that signed the server's
+    certificate (and, for mutual TLS, this client's certificate and key). Paths, not secrets: it is safe to record
+    and to pass to worker processes; `fingerprint()` names the service without the token."""
 
-    def __init__(self, address: str, token: str | None = None, timeout: float = DEFAULT_TIMEOUT_S) -> None:
+    address: str
+    token_file: Path | None = None
+    tls_ca: Path | None = None
+    tls_cert: Path | None = None
+    tls_key: Path | None = None
+
+    def __post_init__(self) -> None:
+        parse_address(self.address)
+        if (self.tls_cert is None) != (self.tls_key is None):
+            raise ServiceError("--tls-cert and --tls-key go together")
+        if self.tls_cert is not None and self.tls_ca is None:
+            raise ServiceError("a client certificate (--tls-cert) needs --tls-ca: mutual TLS is TLS first")
+
+    def token(self) -> str | None:
+        return read_token_file(self.token_file) if self.token_file is not None else None
+
+    def credentials(self) -> grpc.ChannelCredentials | None:
+        if self.tls_ca is None:
+            return None
+        key = read_pem(self.tls_key, "TLS key") if self.tls_key is not None else None
+        cert = read_pem(self.tls_cert, "TLS certificate") if self.tls_cert is not None else None
+        return grpc.ssl_channel_credentials(read_pem(self.tls_ca, "TLS CA"), key, cert)
+
+    def fingerprint(self) -> dict[str, str | None]:
+        """The address and the SHA-256 of the CA and client certificate (what decides which service answers)."""
+
+        def digest(path: Path | None) -> str | None:
+            return hashlib.sha256(path.read_bytes()).hexdigest() if path is not None and path.is_file() else None
+
+        return {"address": self.address, "tls_ca": digest(self.tls_ca), "tls_cert": digest(self.tls_cert)}
+
+    def client(self, timeout: float = DEFAULT_TIMEOUT_S) -> ServiceClient:
+        return ServiceClient(self.address, self.token(), timeout, credentials=self.credentials())
+
+
+class ServiceClient:
+    """A connection to one inference server. Every call has a deadline and raises ServiceError on failure. With
+    `credentials` (grpc.ssl_channel_credentials) the channel is TLS."""
+
+    def __init__(
+        self,
+        address: str,
+        token: str | None = None,
+        timeout: float = DEFAULT_TIMEOUT_S,
+        *,
+        credentials: grpc.ChannelCredentials | None = None,
+    ) -> None:
         self.address = parse_address(address)
         self.timeout = timeout
         self._metadata = (("authorization", f"Bearer {token}"),) if token else ()
-        self._channel = grpc.insecure_channel(
-            self.address,
-            options=[
-                ("grpc.max_receive_message_length", MAX_MESSAGE_BYTES),
-                ("grpc.max_send_message_length", MAX_MESSAGE_BYTES),
-            ],
-        )
+        options = [
+            ("grpc.max_receive_message_length", MAX_MESSAGE_BYTES),
+            ("grpc.max_send_message_length", MAX_MESSAGE_BYTES),
+        ]
+        if credentials is not None:
+            self._channel = grpc.secure_channel(self.address, credentials, options=options)
+        else:
+            self._channel = grpc.insecure_channel(self.address, options=options)
         self._stub = pb_grpc.InferenceStub(self._channel)
 
     def _call(self, name: str, request: Any) -> Any:
@@ -103,13 +155,21 @@ class ServiceClient:
         self.close()
 
 
+def _client(address: str | Remote | ServiceClient, token: str | None, timeout: float) -> ServiceClient:
+    if isinstance(address, ServiceClient):
+        return address
+    if isinstance(address, Remote):
+        return address.client(timeout)
+    return ServiceClient(address, token, timeout)
+
+
 class RemoteGraspDetector:
     """`GraspDetector` over the service: image grasps, best first."""
 
     def __init__(
-        self, address: str | ServiceClient, token: str | None = None, timeout: float = DEFAULT_TIMEOUT_S
+        self, address: str | Remote | ServiceClient, token: str | None = None, timeout: float = DEFAULT_TIMEOUT_S
     ) -> None:
-        self.client = address if isinstance(address, ServiceClient) else ServiceClient(address, token, timeout)
+        self.client = _client(address, token, timeout)
 
     def detect_grasps(self, frame: RGBDFrame) -> list[ImageGrasp]:
         return [g.grasp for g in self.client.detect_grasps(frame)]
@@ -120,9 +180,9 @@ class RemoteHoleDetector:
     server's camera-frame placement when it has a localiser."""
 
     def __init__(
-        self, address: str | ServiceClient, token: str | None = None, timeout: float = DEFAULT_TIMEOUT_S
+        self, address: str | Remote | ServiceClient, token: str | None = None, timeout: float = DEFAULT_TIMEOUT_S
     ) -> None:
-        self.client = address if isinstance(address, ServiceClient) else ServiceClient(address, token, timeout)
+        self.client = _client(address, token, timeout)
 
     def detect_holes(self, frame: RGBDFrame) -> list[HoleDetection]:
         return [det for det, _ in self.client.detect_holes(frame)]

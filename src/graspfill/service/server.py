@@ -1,13 +1,16 @@
 """The gRPC inference server: any `GraspDetector` / `HoleDetector` behind the `graspfill.v1.Inference` service.
 
-The paper runs the networks on a Jetson board and the controller on a PC; this is that link. Frames are checked
-before they reach a model (shape, dtype, NaN or empty depth, size) and refused with INVALID_ARGUMENT; an optional
-bearer token is checked on every call (UNAUTHENTICATED). A failing request never takes the server down.
+The paper runs the networks on a Jetson board and the controller on a PC; this is that link. Requests are decoded
+and checked before they reach a model (bytes that are no message, shape, dtype, every number finite and in range)
+and refused with INVALID_ARGUMENT; replies carry only finite numbers. A bearer token is checked on every call
+(UNAUTHENTICATED), TLS or mutual TLS protects the channel, and the server refuses to listen beyond loopback with
+neither a token nor mutual TLS. A failing request never takes the server down.
 """
 
 from __future__ import annotations
 
 import hmac
+import ipaddress
 import logging
 import signal
 import threading
@@ -20,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import grpc
+from google.protobuf.message import DecodeError
 
 from graspfill import __version__
 from graspfill.errors import GraspfillError, InputError, LocalizationError, ServiceError
@@ -38,9 +42,60 @@ MAX_MESSAGE_BYTES = 64 * 1024 * 1024
 """gRPC message cap: a 1920x1200 frame is 16 MiB (RGB + float32 depth), so this leaves room and refuses junk."""
 
 
+@dataclass(frozen=True)
+class ServerTLS:
+    """PEM bytes of the server's certificate chain and key, and of the CA that client certificates must chain to
+    (None: any client may connect, TLS only)."""
+
+    cert_chain: bytes
+    private_key: bytes
+    client_ca: bytes | None = None
+
+    def credentials(self) -> grpc.ServerCredentials:
+        return grpc.ssl_server_credentials(
+            [(self.private_key, self.cert_chain)],
+            root_certificates=self.client_ca,
+            require_client_auth=self.client_ca is not None,
+        )
+
+
+def read_pem(path: str | Path, what: str) -> bytes:
+    """A PEM file's bytes; a missing, empty or non-PEM file is a ServiceError naming it."""
+    p = Path(path)
+    if not p.is_file():
+        raise ServiceError(f"{what} file {p} not found")
+    data = p.read_bytes()
+    if b"-----BEGIN " not in data:
+        raise ServiceError(f"{what} file {p} is not PEM (no -----BEGIN line)")
+    return data
+
+
+def server_tls(cert: Path | None, key: Path | None, client_ca: Path | None = None) -> ServerTLS | None:
+    """TLS settings from `--tls-cert/--tls-key/--tls-client-ca` (None without a certificate)."""
+    if (cert is None) != (key is None):
+        raise ServiceError("--tls-cert and --tls-key go together")
+    if cert is None or key is None:
+        if client_ca is not None:
+            raise ServiceError("--tls-client-ca needs --tls-cert and --tls-key (mutual TLS is TLS first)")
+        return None
+    ca = read_pem(client_ca, "client CA") if client_ca is not None else None
+    return ServerTLS(read_pem(cert, "TLS certificate"), read_pem(key, "TLS key"), ca)
+
+
+def is_loopback(host: str) -> bool:
+    """Whether a listening address is reachable from this machine only (127.0.0.0/8, ::1, localhost)."""
+    name = host.strip("[]")
+    if name == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(name).is_loopback
+    except ValueError:  # a host name other than localhost may resolve to anything
+        return False
+
+
 @dataclass
 class ModelCard:
-    """What ModelInfo reports about one loaded model."""
+    """What ModelInfo reports about one loaded model: a name and checksums, never a path on the server."""
 
     role: str
     name: str
@@ -106,6 +161,36 @@ class InferenceServicer(pb_grpc.InferenceServicer):
             context.abort(grpc.StatusCode.INVALID_ARGUMENT, f"bad frame: {exc}")
             raise  # abort raises; this line only tells type checkers we never return
 
+    def handler(self) -> grpc.GenericRpcHandler:
+        """The service's methods, taking the request's raw bytes: grpc's own decoding would answer bytes that are
+        no message with INTERNAL, and the client's mistake must read as INVALID_ARGUMENT."""
+        methods = {
+            "Health": (pb.HealthRequest, self.Health),
+            "ModelInfo": (pb.ModelInfoRequest, self.ModelInfo),
+            "DetectHoles": (pb.Frame, self.DetectHoles),
+            "DetectGrasps": (pb.Frame, self.DetectGrasps),
+        }
+
+        def decoded(message: Any, method: Callable[[Any, grpc.ServicerContext], Any]) -> Callable[..., Any]:
+            def call(raw: bytes, context: grpc.ServicerContext) -> Any:
+                try:
+                    request = message.FromString(raw)
+                except (DecodeError, RuntimeWarning, ValueError) as exc:
+                    context.abort(grpc.StatusCode.INVALID_ARGUMENT, f"request is not a {message.__name__}: {exc}")
+                return method(request, context)
+
+            return call
+
+        return grpc.method_handlers_generic_handler(
+            "graspfill.v1.Inference",
+            {
+                name: grpc.unary_unary_rpc_method_handler(
+                    decoded(message, method), response_serializer=lambda reply: reply.SerializeToString()
+                )
+                for name, (message, method) in methods.items()
+            },
+        )
+
     def _served(self) -> None:
         with self._count_lock:
             self.requests_served += 1
@@ -149,7 +234,9 @@ class InferenceServicer(pb_grpc.InferenceServicer):
                 start = time.perf_counter()
                 grasps = self.grasp_detector.detect_grasps(frame)  # type: ignore[union-attr]
                 reply.compute_s = time.perf_counter() - start
-            reply.grasps.extend(codec.grasp_to_message(g, frame) for g in grasps)
+            # A grasp with a non-finite number is a model fault: never sent (a robot would be sent there).
+            messages = [codec.grasp_to_message(g, frame) for g in grasps]
+            reply.grasps.extend(m for m in messages if m is not None)
         self._served()
         return reply
 
@@ -170,7 +257,9 @@ class InferenceServicer(pb_grpc.InferenceServicer):
                         estimate = self.hole_localizer(det, frame)
                     except LocalizationError as exc:  # one hole without depth must not drop the others
                         error = str(exc)
-                reply.holes.append(codec.detection_to_message(det, estimate, error))
+                message = codec.detection_to_message(det, estimate, error)
+                if message is not None:
+                    reply.holes.append(message)
         self._served()
         return reply
 
@@ -192,14 +281,18 @@ class InferenceServer:
         host: str = "127.0.0.1",
         port: int = 50051,
         token: str | None = None,
+        tls: ServerTLS | None = None,
         models: list[ModelCard] | None = None,
         max_workers: int = 8,
         max_pixels: int = codec.DEFAULT_MAX_PIXELS,
     ) -> None:
         if grasp_detector is None and hole_detector is None:
             raise ServiceError("the server needs at least one of a grasp detector and a hole detector")
+        self.check_exposure(host, token, tls)
         self.host = host
         self.requested_port = port
+        self.token = token
+        self.tls = tls
         self.servicer = InferenceServicer(grasp_detector, hole_detector, hole_localizer, models, max_pixels)
         interceptors = [_TokenInterceptor(token)] if token else []
         self._server = grpc.server(
@@ -211,8 +304,29 @@ class InferenceServer:
                 ("grpc.so_reuseport", 0),  # a second server on the same port must fail, not share it
             ],
         )
-        pb_grpc.add_InferenceServicer_to_server(self.servicer, self._server)
+        self._server.add_generic_rpc_handlers((self.servicer.handler(),))
         self.port = 0
+
+    @staticmethod
+    def check_exposure(host: str, token: str | None, tls: ServerTLS | None) -> None:
+        """Refuse to listen beyond loopback with neither a token nor mutual TLS: anyone on the network could use
+        the models and learn what runs. A token without TLS crosses the network in clear: warn."""
+        if is_loopback(host):
+            return
+        if token is None and (tls is None or tls.client_ca is None):
+            raise ServiceError(
+                f"refusing to listen on {host}, beyond this machine, without authentication: give --token-file "
+                "(with --tls-cert/--tls-key) or mutual TLS (--tls-client-ca), or listen on 127.0.0.1"
+            )
+        if tls is None:
+            log.warning("listening on %s with a token but no TLS: the token crosses the network in clear", host)
+
+    def protection(self) -> list[str]:
+        """What guards the calls, in words: token, TLS, mutual TLS."""
+        out = ["token required"] if self.token else []
+        if self.tls is not None:
+            out.append("mutual TLS" if self.tls.client_ca is not None else "TLS")
+        return out
 
     @property
     def address(self) -> str:
@@ -220,8 +334,12 @@ class InferenceServer:
 
     def start(self) -> int:
         """Bind and start serving; returns the bound port (useful with port 0)."""
+        address = f"{self.host}:{self.requested_port}"
         try:
-            self.port = self._server.add_insecure_port(f"{self.host}:{self.requested_port}")
+            if self.tls is not None:
+                self.port = self._server.add_secure_port(address, self.tls.credentials())
+            else:
+                self.port = self._server.add_insecure_port(address)
         except RuntimeError as exc:
             raise ServiceError(f"cannot listen on {self.host}:{self.requested_port}: {exc}") from None
         if self.port == 0:
