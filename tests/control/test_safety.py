@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -162,3 +164,73 @@ def test_a_held_end_already_near_the_face_may_move_away_but_not_nearer() -> None
     check_steps([move("back_away", (0.15, 0.0, 0.2), R=np.eye(3))], start, CellSpec(), GEOMETRY, face=face, held=held)
     with pytest.raises(SafetyViolation, match=r"held cartridge's front end .* within 5 mm of the face"):
         check_steps([move("nearer", (0.205, 0.0, 0.2), R=np.eye(3))], start, CellSpec(), GEOMETRY, face=face, held=held)
+
+
+def _routes(steps: list[Step], start, robot: Reach, face: FacePlane | None = None) -> list:
+    """Both entry points, check_steps and route, each of which must refuse before anything moves."""
+    return [
+        lambda: check_steps(steps, start, CellSpec(), GEOMETRY, robot, face=face),
+        lambda: route(steps, start, CellSpec(), GEOMETRY, robot, face=face),
+    ]
+
+
+@pytest.mark.parametrize("where", ["start", "target"])
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_a_non_finite_pose_is_refused_before_anything_moves(where: str, bad: float) -> None:
+    robot = Reach()
+    broken = START.copy()
+    broken[0, 3 if where == "start" else 0] = bad  # a position, or a rotation entry
+    start = broken if where == "start" else START
+    steps = [move("a", (0.2, -0.2, 0.3))]
+    if where == "target":
+        steps = [replace(steps[0], T_base_tool=broken)]
+    for check in _routes(steps, start, robot):
+        with pytest.raises(SafetyViolation, match="not a finite 4x4 pose"):
+            check()
+    assert robot.moves == 0 and robot.queries == 0  # refused before even the reach queries
+
+
+@pytest.mark.parametrize(
+    "R",
+    [
+        DOWN * 1.01,  # scaled
+        DOWN @ np.array([[1.0, 0.05, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]),  # sheared
+        np.diag([1.0, 1.0, -1.0]),  # a reflection: orthonormal, det -1
+    ],
+    ids=["scaled", "sheared", "reflected"],
+)
+def test_a_rotation_that_is_not_rigid_is_refused_before_anything_moves(R: np.ndarray) -> None:
+    robot = Reach()
+    target = START.copy()
+    target[:3, :3] = R
+    for steps, start in (
+        ([move("a", (0.2, -0.2, 0.3))], target),
+        ([replace(move("a", (0.2, -0.2, 0.3)), T_base_tool=target)], START),
+    ):
+        for check in _routes(steps, start, robot):
+            with pytest.raises(SafetyViolation, match="not a rigid pose"):
+                check()
+    assert robot.moves == 0 and robot.queries == 0
+    # Float round-off on a real rotation passes.
+    wobble = START.copy()
+    wobble[:3, :3] = DOWN @ rot_z(1e-3)[:3, :3] + 1e-9
+    check_steps([move("a", (0.2, -0.2, 0.3))], wobble, CellSpec(), GEOMETRY, robot)
+
+
+@pytest.mark.parametrize(
+    ("point", "normal", "words"),
+    [
+        ((0.4, 0.0, 0.2), (np.nan, 0.0, 0.0), "not a finite"),
+        ((np.nan, 0.0, 0.2), (1.0, 0.0, 0.0), "not a finite"),
+        ((0.4, np.inf, 0.2), (1.0, 0.0, 0.0), "not a finite"),
+        ((0.4, 0.0, 0.2), (2.0, 0.0, 0.0), "length 2"),
+        ((0.4, 0.0, 0.2), (0.0, 0.0, 0.0), "length 0"),
+    ],
+)
+def test_a_face_plane_that_is_not_finite_and_unit_is_refused(point, normal, words: str) -> None:
+    robot = Reach()
+    face = FacePlane(point=np.array(point, dtype=float), normal=np.array(normal, dtype=float))
+    for check in _routes([move("a", (0.2, -0.2, 0.3))], START, robot, face):
+        with pytest.raises(SafetyViolation, match=words):
+            check()
+    assert robot.moves == 0 and robot.queries == 0

@@ -46,6 +46,44 @@ def held_base_radius(robot: object) -> float:
     return 0.0 if "held_cylinder" in parameters else BASE_RADIUS
 
 
+ROTATION_TOLERANCE = 1e-6
+"""Largest |R Rᵀ - I| entry and |det R - 1| of a pose's rotation: what float arithmetic leaves on a rigid pose,
+far below any shear or scale that would mean the pose is not one."""
+UNIT_TOLERANCE = 1e-6
+"""Largest | |n| - 1 | of a face plane's normal."""
+
+
+def _require_rigid(T: object, what: str) -> NDArray[np.float64]:
+    """The pose as a float 4x4, or SafetyViolation when it is not a finite rigid transform: NaN would slip past
+    every comparison below, and a sheared rotation is no pose a robot can take."""
+    M = np.asarray(T, dtype=float)
+    if M.shape != (4, 4) or not np.all(np.isfinite(M)):
+        raise SafetyViolation(f"{what} is not a finite 4x4 pose")
+    R = M[:3, :3]
+    err = max(float(np.abs(R @ R.T - np.eye(3)).max()), abs(float(np.linalg.det(R)) - 1.0))
+    if err > ROTATION_TOLERANCE or not np.allclose(M[3], [0.0, 0.0, 0.0, 1.0], rtol=0.0, atol=1e-9):
+        raise SafetyViolation(
+            f"{what} is not a rigid pose: its rotation is off orthonormal with det 1 by {err:.2g} "
+            f"(tolerance {ROTATION_TOLERANCE:g})"
+        )
+    return M
+
+
+def _require_face(face: FacePlane | None) -> None:
+    """A face plane with a NaN normal would switch the face check off (every depth comparison false)."""
+    if face is None:
+        return
+    point, normal = np.asarray(face.point, dtype=float), np.asarray(face.normal, dtype=float)
+    if point.shape != (3,) or normal.shape != (3,) or not (np.all(np.isfinite(point)) and np.all(np.isfinite(normal))):
+        raise SafetyViolation("the face plane's point or normal is not a finite 3-vector")
+    if abs(float(np.linalg.norm(normal)) - 1.0) > UNIT_TOLERANCE:
+        raise SafetyViolation(f"the face plane's normal has length {np.linalg.norm(normal):.6g}, not 1")
+    if not (np.isfinite(face.margin) and face.margin >= 0.0):
+        raise SafetyViolation(f"the face plane's margin must be finite and >= 0, got {face.margin}")
+    if face.half_width is not None and not (np.isfinite(face.half_width) and face.half_width > 0.0):
+        raise SafetyViolation(f"the face plane's half width must be finite and > 0, got {face.half_width}")
+
+
 def _fmt(p: NDArray[np.float64]) -> str:
     return "(" + ", ".join(f"{v:.3f}" for v in p) + ") m"
 
@@ -120,6 +158,9 @@ def check_poses(
     the keep-out zones and in front of the face, and the ends of a held cartridge clear of the robot's base axis;
     raise SafetyViolation naming the step."""
     name = step.name
+    _require_face(face)
+    if len(poses) and not np.all(np.isfinite(np.asarray(poses, dtype=float))):
+        raise SafetyViolation(f"step '{name}': a pose along the move is not finite")
     T_tool_tcp = np.asarray(geometry.T_tool_tcp)
     # A held end already too near the face where the move starts (a reading in the hand found the cartridge
     # further out than believed when the move there was planned) may move away from it, not nearer.
@@ -188,9 +229,9 @@ def check_move(
     T_to = step.T_base_tool
     if T_to is None:
         raise SafetyViolation(f"step '{name}': a move without a target pose")
-    T_to = np.asarray(T_to, dtype=float)
-    if not np.all(np.isfinite(T_to)):
-        raise SafetyViolation(f"step '{name}': the target pose is not finite")
+    T_to = _require_rigid(T_to, f"step '{name}': the target pose")
+    T_from = _require_rigid(T_from, f"step '{name}': the pose it starts from")
+    _require_face(face)
     limits = cell.limits
     if not (0 < step.speed <= limits.max_tcp_speed + _EPS):
         raise SafetyViolation(
@@ -239,7 +280,8 @@ def check_steps(
     held: InHand | None = None,
 ) -> None:
     """Check a whole sequence, starting from the flange pose `T_start`, before any of it runs."""
-    T_prev = np.asarray(T_start, dtype=float)
+    T_prev = _require_rigid(T_start, "the start pose")
+    _require_face(face)
     for step in steps:
         if step.action == "move":
             check_move(step, T_prev, cell, geometry, robot, resolution, reach_samples, face, held)
@@ -320,7 +362,8 @@ def route(
         return limit_rotation_rate(moves, T_from, max_rotation_rate, rotation_radius)
 
     out: list[Step] = []
-    T_prev = np.asarray(T_start, dtype=float)
+    T_prev = _require_rigid(T_start, "the start pose")
+    _require_face(face)
     q_prev = q_start
     for step in steps:
         if step.action != "move":
