@@ -97,3 +97,69 @@ def test_the_lab_scenario_s_models_are_shipped() -> None:
     lab = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "lab.yaml")
     for model in scenario_models(lab):
         assert (Path(model) / "model.json").is_file(), model
+
+
+def _every_float_path(model: object, prefix: tuple = ()) -> list[tuple]:
+    """The key path of every float in a loaded scenario (tuples by index), to poison one at a time."""
+    from pydantic import BaseModel
+
+    out: list[tuple] = []
+    if isinstance(model, BaseModel):
+        for name in type(model).model_fields:
+            out += _every_float_path(getattr(model, name), (*prefix, name))
+    elif isinstance(model, list | tuple):
+        for i, item in enumerate(model):
+            out += _every_float_path(item, (*prefix, i))
+    elif isinstance(model, float):
+        out.append(prefix)
+    return out
+
+
+def _poisoned(data: dict, path: tuple, value: float) -> dict:
+    import copy
+
+    data = copy.deepcopy(data)
+    node = data
+    for key in path[:-1]:
+        node = node[key]
+    node[path[-1]] = value
+    return data
+
+
+def test_every_float_of_a_scenario_refuses_nan_and_inf(tmp_path: Path) -> None:
+    import yaml
+
+    field = Path(__file__).resolve().parents[1] / "scenarios" / "field.yaml"
+    scenario = load_scenario(field)
+    data = scenario.model_dump(mode="json")
+    paths = _every_float_path(scenario)
+    assert len(paths) > 40  # every section of the scenario is covered, not a few fields
+    for path in paths:
+        for value in (float("nan"), float("inf"), float("-inf")):
+            f = tmp_path / "poisoned.yaml"
+            f.write_text(yaml.safe_dump(_poisoned(data, path, value)))
+            with pytest.raises(ConfigError) as info:
+                load_scenario(f)
+            message = str(info.value)
+            assert str(f) in message and "\n" not in message, (path, message)
+            assert str(path[0]) in message, (path, message)
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "needle"),
+    [
+        (("cell", "face_center"), [4200.0, 0.0, 200.0], "face_center"),  # millimetres where metres belong
+        (("cell", "workspace", "max"), [0.6, 0.55, 750.0], "workspace"),
+        (("face", "holes", "spacing_mm"), 1e9, "spacing_mm"),
+        (("face", "relief_mm"), [0.0, 400.0], "relief_mm"),
+        (("cell", "platform_half"), [-0.3, 0.2], "platform_half"),
+    ],
+)
+def test_physical_ranges(tmp_path: Path, key: tuple, value: object, needle: str) -> None:
+    import yaml
+
+    data = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "field.yaml").model_dump(mode="json")
+    f = tmp_path / "s.yaml"
+    f.write_text(yaml.safe_dump(_poisoned(data, key, value)))
+    with pytest.raises(ConfigError, match=needle):
+        load_scenario(f)

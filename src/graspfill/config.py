@@ -19,6 +19,8 @@ from graspfill.errors import ConfigError
 
 Range = float | tuple[float, float]
 """A fixed value, or a `[min, max]` pair sampled uniformly per run."""
+Metres = Annotated[float, Field(ge=-5.0, le=5.0)]
+"""A coordinate in the robot base frame: a UR3 cell is about a metre across; 5 m catches a unit mistake (mm)."""
 
 NAMED_COLORS: dict[str, tuple[int, int, int]] = {
     "yellow": (222, 190, 40),
@@ -54,9 +56,11 @@ def range_bounds(value: Range) -> tuple[float, float]:
 
 
 class StrictModel(BaseModel):
-    """Unknown keys are errors, so a typo in a YAML file is caught instead of silently ignored."""
+    """Unknown keys are errors, so a typo in a YAML file is caught instead of silently ignored; every float is
+    finite (`.nan` and `.inf` in YAML are refused: they pass every range check, since comparisons with NaN are
+    false)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 def _check_range(value: Range, lo: float | None = None, hi: float | None = None) -> Range:
@@ -102,8 +106,8 @@ class HoleGrid(StrictModel):
     depth_mm: Annotated[float, Field(gt=0, le=2000)]
     rows: Annotated[int, Field(ge=1, le=8)] = 1
     cols: Annotated[int, Field(ge=1, le=8)] = 1
-    spacing_mm: Annotated[float, Field(gt=0)]
-    charge_depth_mm: Annotated[float, Field(ge=0)] | None = None
+    spacing_mm: Annotated[float, Field(gt=0, le=1000)]
+    charge_depth_mm: Annotated[float, Field(ge=0, le=2000)] | None = None
     """Target depth of the cartridge's rear face below the face surface; default: cartridge fully inside + 5 mm."""
 
     @field_validator("diameter_mm")
@@ -143,6 +147,11 @@ class FaceSpec(StrictModel):
     def _tilt(cls, v: Range) -> Range:
         return _check_range(v, 0.0, 60.0)
 
+    @field_validator("relief_mm")
+    @classmethod
+    def _relief(cls, v: Range) -> Range:
+        return _check_range(v, 0.0, 50.0)
+
 
 class LightingSpec(StrictModel):
     lux: Range = (90.0, 120.0)
@@ -175,8 +184,8 @@ class ModelsSpec(StrictModel):
 class Box(StrictModel):
     """An axis-aligned box in the robot base frame, metres."""
 
-    min: tuple[float, float, float]
-    max: tuple[float, float, float]
+    min: tuple[Metres, Metres, Metres]
+    max: tuple[Metres, Metres, Metres]
 
     @model_validator(mode="after")
     def _ordered(self) -> Box:
@@ -209,8 +218,8 @@ class CharucoSpec(StrictModel):
 
     squares: tuple[int, int] = (7, 5)
     """Squares along x and y. Keep the row count odd: even counts trip OpenCV's legacy-pattern flag."""
-    square_mm: Annotated[float, Field(gt=0)] = 30.0
-    marker_mm: Annotated[float, Field(gt=0)] = 22.0
+    square_mm: Annotated[float, Field(gt=0, le=500)] = 30.0
+    marker_mm: Annotated[float, Field(gt=0, le=500)] = 22.0
     dictionary: str = "DICT_5X5_100"
 
     @model_validator(mode="after")
@@ -223,11 +232,11 @@ class CharucoSpec(StrictModel):
 class CellSpec(StrictModel):
     """Where things are in the robot base frame, and the safety envelope."""
 
-    platform_center: tuple[float, float, float] = (0.0, -0.30, 0.0)
+    platform_center: tuple[Metres, Metres, Metres] = (0.0, -0.30, 0.0)
     """Centre of the platform's top surface, where the cartridges lie."""
-    platform_half: tuple[float, float] = (0.30, 0.20)
+    platform_half: tuple[Annotated[float, Field(gt=0, le=2.0)], Annotated[float, Field(gt=0, le=2.0)]] = (0.30, 0.20)
     """Half the platform top's size along base x and y, metres."""
-    face_center: tuple[float, float, float] = (0.42, 0.0, 0.20)
+    face_center: tuple[Metres, Metres, Metres] = (0.42, 0.0, 0.20)
     """Centre of the hole grid on the face surface; the face normal points back at the robot (-x) before tilt."""
     face_yaw_deg: Annotated[float, Field(ge=-180, le=180)] = 0.0
     """Direction the holes are drilled (the face's inward normal before tilt), degrees about base z from +x. Turned
@@ -237,7 +246,7 @@ class CellSpec(StrictModel):
     keep_out: list[Box] = Field(default_factory=list)
     limits: MotionLimits = MotionLimits()
     board: CharucoSpec = CharucoSpec()
-    board_center: tuple[float, float, float] = (0.20, -0.25, 0.0)
+    board_center: tuple[Metres, Metres, Metres] = (0.20, -0.25, 0.0)
     """Where the calibration board lies (face up) in the base frame."""
     view_distance: Annotated[float, Field(gt=0.1, le=1.0)] = 0.30
     """Camera distance from the platform / the face at the viewing points (the paper: about 0.3 m)."""
@@ -279,9 +288,9 @@ class CalibrationResult(StrictModel):
 
     T_tool_camera: list[list[float]]
     method: str
-    n_views: int
-    residual_translation_mm: float | None = None
-    residual_rotation_deg: float | None = None
+    n_views: Annotated[int, Field(ge=1)]
+    residual_translation_mm: Annotated[float, Field(ge=0)] | None = None
+    residual_rotation_deg: Annotated[float, Field(ge=0, le=180)] | None = None
 
     @field_validator("T_tool_camera")
     @classmethod

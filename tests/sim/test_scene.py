@@ -108,6 +108,11 @@ def test_bad_hole_spacing_is_a_config_error() -> None:
     bad = scenario.model_copy(update={"face": scenario.face.model_copy(update={"holes": holes})})
     with pytest.raises(ConfigError, match="spacing_mm"):
         build_cell(bad, seed=0, with_arm=False)
+    # A grid wider than the simulated face is refused before shapely builds the face.
+    wide = scenario.face.holes.model_copy(update={"spacing_mm": 900.0})
+    bad = scenario.model_copy(update={"face": scenario.face.model_copy(update={"holes": wide})})
+    with pytest.raises(ConfigError, match="does not fit on the simulated face"):
+        build_cell(bad, seed=0, with_arm=False)
 
 
 def test_board_pose_matches_charuco_detection() -> None:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from graspfill.cli.common import console, emit_json
+from graspfill.cli.common import console, emit_json, finite
 
 app = typer.Typer(
     help="Generate synthetic datasets in the simulated cell (grasps: Jacquard format; holes: YOLO).",
@@ -30,11 +30,13 @@ def _report(summary: dict[str, object], json_out: bool) -> None:
 @app.command("grasp")
 def grasp_command(
     scenario: Path = typer.Option(..., "--scenario", help=SCENARIO_HELP),
-    count: int = typer.Option(500, "--count", help="Number of images."),
+    count: int = typer.Option(500, "--count", min=1, help="Number of images."),
     seed: int = typer.Option(0, "--seed", help="Seed: the same seed writes the same files."),
     out: Path = typer.Option(..., "--out", help="Output folder (Jacquard layout: ID_RGB.png, ID_grasps.txt, ...)."),
-    workers: int = typer.Option(1, "--workers", help=WORKERS_HELP),
-    size: int = typer.Option(320, "--size", help="Square image side in pixels (rendered at the camera's fovy)."),
+    workers: int = typer.Option(1, "--workers", min=0, help=WORKERS_HELP),
+    size: int = typer.Option(
+        320, "--size", min=32, max=2048, help="Square image side in pixels (rendered at the camera's fovy)."
+    ),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
 ) -> None:
     """A grasp dataset in the Jacquard format, seen from above the platform (see docs/sim.md)."""
@@ -47,15 +49,15 @@ def grasp_command(
 @app.command("holes")
 def holes_command(
     scenario: Path = typer.Option(..., "--scenario", help=SCENARIO_HELP),
-    count: int = typer.Option(500, "--count", help="Number of images."),
+    count: int = typer.Option(500, "--count", min=1, help="Number of images."),
     seed: int = typer.Option(0, "--seed", help="Seed: the same seed writes the same files."),
     out: Path = typer.Option(..., "--out", help="Output folder (YOLO layout: images/, labels/, data.yaml)."),
-    workers: int = typer.Option(1, "--workers", help=WORKERS_HELP),
+    workers: int = typer.Option(1, "--workers", min=0, help=WORKERS_HELP),
     vary_color: bool = typer.Option(
         True, "--vary-color/--no-vary-color", help="Draw the face colour from yellow | reddish-brown | silver-gray."
     ),
     augment_prob: float = typer.Option(
-        0.5, "--augment-prob", help="Share of images augmented (rotation, crop, brightness)."
+        0.5, "--augment-prob", callback=finite(0.0, 1.0), help="Share of images augmented (rotation, crop, brightness)."
     ),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
 ) -> None:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from graspfill.cli.common import console, emit_json
+from graspfill.cli.common import console, emit_json, finite
 
 app = typer.Typer(
     help="Grasp detection with the GR-ConvNet family (grcnn, cbam-grcnn, simam-grcnn): info, train, eval, predict, "
@@ -64,11 +64,15 @@ WEIGHTS_HELP = "A training run folder, a checkpoint .pt, or a shipped model fold
 @app.command("info")
 def info_command(
     arch: Arch = typer.Option(Arch.simam_grcnn, "--arch", help=ARCH_HELP),
-    in_channels: int = typer.Option(4, "--in-channels", help="Input channels: 1 (depth), 3 (RGB) or 4 (RGB-D)."),
-    channels: int = typer.Option(
-        32, "--channels", help="Channel width of the first layer (32 gives ~1.9 M parameters)."
+    in_channels: int = typer.Option(
+        4, "--in-channels", min=1, max=4, help="Input channels: 1 (depth), 3 (RGB) or 4 (RGB-D)."
     ),
-    input_size: int = typer.Option(224, "--input-size", help="Square input side in pixels at which MACs are counted."),
+    channels: int = typer.Option(
+        32, "--channels", min=1, max=512, help="Channel width of the first layer (32 gives ~1.9 M parameters)."
+    ),
+    input_size: int = typer.Option(
+        224, "--input-size", min=32, max=2048, help="Square input side in pixels at which MACs are counted."
+    ),
     json_out: bool = typer.Option(False, "--json", help="Print the result as JSON on stdout."),
 ) -> None:
     """Parameters, size in KB (float32) and multiply-accumulates of a network at an input size."""
@@ -101,33 +105,50 @@ def train_command(
     out: Path = typer.Option(..., "--out", help="Run folder: config.json, log.csv, best.pt, last.pt go here."),
     arch: Arch = typer.Option(Arch.simam_grcnn, "--arch", help=ARCH_HELP),
     depth: Depth = typer.Option(Depth.perfect, "--depth", help=DEPTH_HELP),
-    in_channels: int = typer.Option(4, "--in-channels", help="Input channels: 1 (depth), 3 (RGB) or 4 (RGB-D)."),
-    channels: int = typer.Option(32, "--channels", help="Channel width of the first layer."),
-    dropout: float = typer.Option(0.1, "--dropout", help="Dropout probability before the four output heads."),
-    input_size: int = typer.Option(224, "--input-size", help="Network input side: the square view is resized to it."),
-    epochs: int = typer.Option(30, "--epochs", help="Number of epochs (validation and checkpoints after each)."),
-    batches_per_epoch: int = typer.Option(1000, "--batches-per-epoch", help="Training batches per epoch (all ranks)."),
-    batch_size: int = typer.Option(8, "--batch-size", help="Images per batch (per process under torchrun)."),
+    in_channels: int = typer.Option(
+        4, "--in-channels", min=1, max=4, help="Input channels: 1 (depth), 3 (RGB) or 4 (RGB-D)."
+    ),
+    channels: int = typer.Option(32, "--channels", min=1, max=512, help="Channel width of the first layer."),
+    dropout: float = typer.Option(
+        0.1, "--dropout", callback=finite(0.0, 1.0), help="Dropout probability before the four output heads."
+    ),
+    input_size: int = typer.Option(
+        224, "--input-size", min=32, max=2048, help="Network input side: the square view is resized to it."
+    ),
+    epochs: int = typer.Option(30, "--epochs", min=1, help="Number of epochs (validation and checkpoints after each)."),
+    batches_per_epoch: int = typer.Option(
+        1000, "--batches-per-epoch", min=1, help="Training batches per epoch (all ranks)."
+    ),
+    batch_size: int = typer.Option(8, "--batch-size", min=1, help="Images per batch (per process under torchrun)."),
     optimizer: Optimizer = typer.Option(Optimizer.adam, "--optimizer", help="adam or sgd (momentum 0.9)."),
-    lr: float = typer.Option(1e-3, "--lr", help="Initial learning rate."),
-    weight_decay: float = typer.Option(0.0, "--weight-decay", help="L2 weight decay."),
+    lr: float = typer.Option(1e-3, "--lr", callback=finite(hi=10.0, above=0.0), help="Initial learning rate."),
+    weight_decay: float = typer.Option(0.0, "--weight-decay", callback=finite(0.0, 1.0), help="L2 weight decay."),
     lr_schedule: Schedule = typer.Option(
         Schedule.cosine, "--lr-schedule", help="LR decay per epoch: cosine (to 1% of --lr), step, or none."
     ),
-    lr_step: int = typer.Option(10, "--lr-step", help="With --lr-schedule step: epochs between decays."),
-    lr_gamma: float = typer.Option(0.5, "--lr-gamma", help="With --lr-schedule step: factor at each decay."),
+    lr_step: int = typer.Option(10, "--lr-step", min=1, help="With --lr-schedule step: epochs between decays."),
+    lr_gamma: float = typer.Option(
+        0.5, "--lr-gamma", callback=finite(hi=1.0, above=0.0), help="With --lr-schedule step: factor at each decay."
+    ),
     seed: int = typer.Option(123, "--seed", help="Seed of the split, the initial weights and the augmentation."),
     split: SplitMode = typer.Option(
         SplitMode.image, "--split", help="image: random images; object: every image of an object on one side."
     ),
-    val_fraction: float = typer.Option(0.1, "--val-fraction", help="Fraction of images held out for validation."),
+    val_fraction: float = typer.Option(
+        0.1, "--val-fraction", callback=finite(0.0, 0.9), help="Fraction of images held out for validation."
+    ),
     augment: bool = typer.Option(
         True, "--augment/--no-augment", help="Random rotation, zoom and shift of training images (never validation)."
     ),
     val_images: int = typer.Option(
-        0, "--val-images", help="Validate each epoch on the first N held-out images only (0 = all; for large sets)."
+        0,
+        "--val-images",
+        min=0,
+        help="Validate each epoch on the first N held-out images only (0 = all; for large sets).",
     ),
-    workers: int = typer.Option(0, "--workers", help="DataLoader worker processes (0 = load in the main process)."),
+    workers: int = typer.Option(
+        0, "--workers", min=0, help="DataLoader worker processes (0 = load in the main process)."
+    ),
     device: str = typer.Option("auto", "--device", help="auto (CUDA if present), cpu, cuda or cuda:N."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last.pt."),
     json_out: bool = typer.Option(False, "--json", help="Print the run summary as JSON on stdout."),
@@ -184,11 +205,14 @@ def eval_command(
         None, "--split-mode", help="image or object split (default: the run's setting, else image)."
     ),
     val_fraction: float | None = typer.Option(
-        None, "--val-fraction", help="Validation fraction (default: the run's setting, else 0.1)."
+        None,
+        "--val-fraction",
+        callback=finite(0.0, 0.9),
+        help="Validation fraction (default: the run's setting, else 0.1).",
     ),
     seed: int | None = typer.Option(None, "--seed", help="Split seed (default: the run's seed, else 123)."),
-    top_k: int = typer.Option(1, "--top-k", help="Success if any of the k best grasps matches a ground truth."),
-    batch_size: int = typer.Option(8, "--batch-size", help="Images per forward pass."),
+    top_k: int = typer.Option(1, "--top-k", min=1, help="Success if any of the k best grasps matches a ground truth."),
+    batch_size: int = typer.Option(8, "--batch-size", min=1, help="Images per forward pass."),
     device: str = typer.Option("cpu", "--device", help="cpu, cuda or cuda:N."),
     json_out: bool = typer.Option(False, "--json", help="Print the metrics as one JSON object on stdout."),
 ) -> None:
@@ -226,9 +250,13 @@ def predict_command(
     ),
     weights: Path = typer.Option(..., "--weights", help=WEIGHTS_HELP),
     out: Path | None = typer.Option(None, "--out", help="Write the image with the ranked grasps drawn on it."),
-    max_grasps: int = typer.Option(5, "--max-grasps", help="Most grasps to report."),
-    threshold: float = typer.Option(0.2, "--threshold", help="Smallest quality a grasp may have."),
-    min_distance: int = typer.Option(5, "--min-distance", help="Smallest distance between grasps, in network pixels."),
+    max_grasps: int = typer.Option(5, "--max-grasps", min=1, max=1000, help="Most grasps to report."),
+    threshold: float = typer.Option(
+        0.2, "--threshold", callback=finite(0.0, 1.0), help="Smallest quality a grasp may have."
+    ),
+    min_distance: int = typer.Option(
+        5, "--min-distance", min=1, help="Smallest distance between grasps, in network pixels."
+    ),
     json_out: bool = typer.Option(False, "--json", help="Print the grasps as JSON on stdout."),
 ) -> None:
     """Detect grasps on one RGB-D image: ranked list (full-image pixels) and an overlay picture."""

@@ -112,12 +112,27 @@ def evaluate(
 def _read_intrinsics(path: Path) -> Intrinsics:
     from graspfill.frames import Intrinsics
 
+    need = "a JSON object with numbers fx, fy, cx, cy and integers width, height"
     try:
         raw = json.loads(path.read_text(encoding="utf-8"))
-        raw = raw.get("intrinsics", raw)
-        return Intrinsics(**{k: raw[k] for k in ("fx", "fy", "cx", "cy", "width", "height")})
-    except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
-        raise InputError(f"cannot read intrinsics from {path} (need fx, fy, cx, cy, width, height): {exc}") from exc
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"cannot read intrinsics from {path} ({need}): {exc}") from None
+    raw = raw.get("intrinsics", raw) if isinstance(raw, dict) else raw
+    if not isinstance(raw, dict) or any(k not in raw for k in ("fx", "fy", "cx", "cy", "width", "height")):
+        raise InputError(f"intrinsics in {path} must be {need}")
+    numbers = [raw[k] for k in ("fx", "fy", "cx", "cy")]
+    sizes = [raw["width"], raw["height"]]
+    if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in numbers) or not all(
+        isinstance(v, int) and not isinstance(v, bool) for v in sizes
+    ):
+        raise InputError(f"intrinsics in {path} must be {need}")
+    try:
+        camera = Intrinsics(*map(float, numbers), *sizes)
+    except ValueError as exc:
+        raise InputError(f"intrinsics in {path}: {exc}") from None
+    if not (0 <= camera.cx < camera.width and 0 <= camera.cy < camera.height):
+        raise InputError(f"intrinsics in {path}: the principal point ({camera.cx}, {camera.cy}) is outside the image")
+    return camera
 
 
 @app.command()
@@ -148,15 +163,10 @@ def detect(
     if bgr is None:
         raise InputError(f"cannot read image {image}")
     rgb = bgr[..., ::-1].copy()
-    detector = YoloHoleDetector.from_path(weights, conf=conf, iou=iou, device=device, trust_pickled=trust_pickled)
-    if inclined:
-        detector = detector.with_options(conf=detector.options.inclined_conf)
-    detections = detector.detect(rgb)
-    rows: list[dict[str, Any]] = [
-        {"box": list(d.box), "center": list(d.center), "confidence": d.confidence} for d in detections
-    ]
+    # Everything the user gave is read before the model loads, so a bad file fails at once.
     if (depth is None) != (intrinsics is None):
         raise InputError("--depth and --intrinsics go together")
+    placement = None
     if depth is not None and intrinsics is not None:
         depth_image = cv2.imread(str(depth), cv2.IMREAD_UNCHANGED)
         if depth_image is None or depth_image.ndim != 2:
@@ -164,10 +174,18 @@ def detect(
         if method not in ("plane", "paper"):
             raise InputError(f"--method must be plane or paper, got {method}")
         options = LocalizerOptions(method="plane" if method == "plane" else "paper")
-        camera = _read_intrinsics(intrinsics)
+        placement = (depth_image.astype("float32"), _read_intrinsics(intrinsics), options)
+    detector = YoloHoleDetector.from_path(weights, conf=conf, iou=iou, device=device, trust_pickled=trust_pickled)
+    if inclined:
+        detector = detector.with_options(conf=detector.options.inclined_conf)
+    detections = detector.detect(rgb)
+    rows: list[dict[str, Any]] = [
+        {"box": list(d.box), "center": list(d.center), "confidence": d.confidence} for d in detections
+    ]
+    if placement is not None:
         for row, det in zip(rows, detections, strict=True):
             try:
-                est = localize(det, depth_image.astype("float32"), camera, options)
+                est = localize(det, *placement)
                 row.update(point_m=est.point, axis=est.axis, diameter_m=est.diameter, method=est.method)
             except LocalizationError as exc:
                 row["localization_error"] = str(exc)

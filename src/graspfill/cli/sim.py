@@ -16,8 +16,8 @@ def view_command(
     scenario: Path = typer.Option(..., "--scenario", help="Scenario YAML file (see scenarios/field.yaml)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the randomised cell (same seed, same cell and images)."),
     out: Path = typer.Option(Path("sim_view"), "--out", help="Folder for the PNGs."),
-    width: int = typer.Option(640, "--width", help="Image width in pixels."),
-    height: int = typer.Option(480, "--height", help="Image height in pixels."),
+    width: int = typer.Option(640, "--width", min=16, max=4096, help="Image width in pixels."),
+    height: int = typer.Option(480, "--height", min=16, max=4096, help="Image height in pixels."),
     board: bool = typer.Option(False, "--board/--no-board", help="Put the ChArUco calibration board in the cell."),
     json_out: bool = typer.Option(False, "--json", help="Print the result as JSON on stdout."),
 ) -> None:

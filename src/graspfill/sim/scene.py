@@ -231,6 +231,12 @@ def _hole_layout(scenario: Scenario) -> list[tuple[int, int, float, float, float
             x = (c - (grid.cols - 1) / 2.0) * spacing
             y = ((grid.rows - 1) / 2.0 - r) * spacing
             out.append((r, c, x, y, diameters[k % len(diameters)] / 1000.0))
+    W, H = FACE_HALF
+    if any(abs(x) + d / 2 > W - 0.02 or abs(y) + d / 2 > H - 0.02 for _, _, x, y, d in out):
+        raise ConfigError(
+            f"face.holes: a {grid.rows}x{grid.cols} grid at {grid.spacing_mm} mm spacing does not fit on the "
+            f"simulated face ({2 * W * 1000:.0f} x {2 * H * 1000:.0f} mm, 20 mm border); reduce spacing_mm or the grid"
+        )
     return out
 
 
