@@ -172,3 +172,38 @@ def test_evaluation_refuses_an_augmenting_dataset(jacquard_set) -> None:
     augmented = GraspMapDataset(JacquardReader(root), [0, 1], input_size=32, augmentation=Augmentation())
     with pytest.raises(DatasetError, match="must not be augmented"):
         evaluate_model(build_model("grcnn", channels=4), augmented)
+
+
+@pytest.mark.parametrize(
+    ("line", "needle"),
+    [
+        ("10;10;0;-20;5", "opening"),
+        ("10;10;0;20;0", "jaw size"),
+        ("10;10;0;1e9;5", "opening"),
+        ("10;10;0;inf;5", "finite"),
+        ("nan;10;0;20;5", "finite"),
+        ("10;10;inf;20;5", "finite"),
+    ],
+)
+def test_jacquard_rectangles_with_bad_sizes_name_the_file_and_line(tmp_path: Path, line: str, needle: str) -> None:
+    path = tmp_path / "0_a_grasps.txt"
+    path.write_text(f"5;5;0;10;4\n\n{line}\n")
+    with pytest.raises(DatasetError, match=needle) as info:
+        read_jacquard_grasps(path)
+    assert f"{path}:3:" in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("corners", "needle"),
+    [
+        ("1 1\n1 1\n3 2\n1 2\n", "opening"),  # corners 0 and 1 coincide: no opening
+        ("1 1\n3 1\n3 1\n1 2\n", "jaw size"),
+        ("1 1\ninf 1\n3 2\n1 2\n", "infinite"),
+    ],
+)
+def test_cornell_rectangles_with_bad_sizes_name_the_file_and_line(tmp_path: Path, corners: str, needle: str) -> None:
+    path = tmp_path / "pcd0001cpos.txt"
+    path.write_text("1 1\n3 1\n3 2\n1 2\n" + corners)
+    with pytest.raises(DatasetError, match=needle) as info:
+        read_cornell_grasps(path)
+    assert f"{path}:5:" in str(info.value)

@@ -8,7 +8,14 @@ import pytest
 from holes_synth import make_hole_dataset
 
 from graspfill.errors import DatasetError
-from graspfill.holes.evaluate import image_to_label_path, list_images, match_detections, read_meta, tilt_bin
+from graspfill.holes.evaluate import (
+    image_to_label_path,
+    list_images,
+    match_detections,
+    read_labels,
+    read_meta,
+    tilt_bin,
+)
 from graspfill.holes.train import resolve_dataset
 from graspfill.interfaces import HoleDetection
 
@@ -50,3 +57,14 @@ def test_dataset_without_yaml_or_split_is_a_dataset_error(tmp_path: Path) -> Non
     (tmp_path / "data.yaml").write_text("train: images/train\nval: images/val\nnames: [hole]\n")
     with pytest.raises(DatasetError, match="does not exist"):
         resolve_dataset(tmp_path)
+
+
+@pytest.mark.parametrize(
+    "line", ["0 0.5 0.5 -0.1 0.2", "0 0.5 0.5 0.1 0", "0 0.5 0.5 nan 0.2", "0 inf 0.5 0.1 0.2", "0 0.5 0.5 1.5 0.2"]
+)
+def test_a_label_with_a_bad_box_names_the_file_and_line(tmp_path: Path, line: str) -> None:
+    path = tmp_path / "img.txt"
+    path.write_text(f"0 0.5 0.5 0.1 0.2\n{line}\n")
+    with pytest.raises(DatasetError, match="finite numbers and a width and height") as info:
+        read_labels(path, 128, 128)
+    assert f"{path}:2:" in str(info.value)

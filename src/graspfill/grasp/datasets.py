@@ -133,6 +133,21 @@ def read_pcd_depth(path: Path, shape: tuple[int, int]) -> NDArray[np.float32]:
     return _millimetres_to_metres(depth)
 
 
+MAX_RECTANGLE_PX = 10_000.0
+"""Largest grasp-rectangle side accepted, pixels (larger than any camera image)."""
+
+
+def _check_size(path: Path, line: int, width: float, height: float) -> None:
+    """A rectangle with no area, a negative side or one larger than any image is a labelling error: read as
+    valid it would change the metrics."""
+    for name, value in (("opening", width), ("jaw size", height)):
+        if not (math.isfinite(value) and 0.0 < value <= MAX_RECTANGLE_PX):
+            raise DatasetError(
+                f"{path}:{line}: rectangle {name} must be a positive finite size up to {MAX_RECTANGLE_PX:g} px, "
+                f"got {value}"
+            )
+
+
 def read_jacquard_grasps(path: Path) -> list[GraspRectangle]:
     """`x;y;theta_deg;opening;jaw_size` per line (see the module docstring for the theta convention)."""
     if not path.is_file():
@@ -147,7 +162,8 @@ def read_jacquard_grasps(path: Path) -> list[GraspRectangle]:
         except ValueError as exc:
             raise DatasetError(f"{path}:{number}: expected 'x;y;theta;opening;jaw_size', got {line.strip()!r}") from exc
         if not all(math.isfinite(v) for v in (x, y, theta, opening, jaw)):
-            continue
+            raise DatasetError(f"{path}:{number}: every value must be a finite number, got {line.strip()!r}")
+        _check_size(path, number, opening, jaw)
         rectangles.append(GraspRectangle(center=(x, y), angle=math.radians(theta), width=opening, height=jaw))
     if not rectangles:
         raise DatasetError(f"{path}: grasp file has no rectangle")
@@ -171,9 +187,13 @@ def read_cornell_grasps(path: Path) -> list[GraspRectangle]:
             raise DatasetError(f"{path}:{start + 1}: corner lines must be 'x y' numbers") from exc
         if corners.shape != (4, 2):
             raise DatasetError(f"{path}:{start + 1}: each corner line must hold exactly two numbers 'x y'")
-        if np.isnan(corners).any():
+        if np.isnan(corners).any():  # the Cornell set itself has a few such rectangles
             continue
-        rectangles.append(GraspRectangle.from_corners(corners))
+        if not np.isfinite(corners).all():
+            raise DatasetError(f"{path}:{start + 1}: a corner is infinite")
+        rectangle = GraspRectangle.from_corners(corners)
+        _check_size(path, start + 1, rectangle.width, rectangle.height)
+        rectangles.append(rectangle)
     if not rectangles:
         raise DatasetError(f"{path}: every rectangle has a NaN corner")
     return rectangles

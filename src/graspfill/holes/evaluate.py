@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import tempfile
 import time
 from collections import defaultdict
@@ -85,7 +86,15 @@ def read_labels(label_path: Path, width: int, height: int) -> list[tuple[float, 
             continue
         if len(fields) != 5:
             raise DatasetError(f"{label_path}:{n}: expected 'class cx cy w h', got {line!r}")
-        cx, cy, w, h = (float(v) for v in fields[1:])
+        try:
+            cx, cy, w, h = (float(v) for v in fields[1:])
+        except ValueError:
+            raise DatasetError(f"{label_path}:{n}: expected 'class cx cy w h' numbers, got {line!r}") from None
+        if not all(math.isfinite(v) for v in (cx, cy, w, h)) or not (0.0 < w <= 1.0 and 0.0 < h <= 1.0):
+            raise DatasetError(
+                f"{label_path}:{n}: a box needs finite numbers and a width and height in (0, 1] (normalised), "
+                f"got {line!r}"
+            )
         boxes.append(((cx - w / 2) * width, (cy - h / 2) * height, (cx + w / 2) * width, (cy + h / 2) * height))
     return boxes
 
