@@ -35,6 +35,8 @@ def fake_run(
     log_dir: str,
     fail_seed: int | None = None,
     interrupt_flag: str | None = None,
+    fail_flag: str | None = None,
+    **run_options: Any,
 ) -> dict[str, Any]:
     """A deterministic stand-in for graspfill.runner.run_job; every call is logged to a file (one line per call)."""
     with open(Path(log_dir) / "calls.log", "a", encoding="utf-8") as log:
@@ -42,7 +44,7 @@ def fake_run(
     if interrupt_flag is not None and Path(interrupt_flag).exists():
         Path(interrupt_flag).unlink()
         raise KeyboardInterrupt
-    if seed == fail_seed:
+    if seed == fail_seed and (fail_flag is None or Path(fail_flag).exists()):
         raise ValueError(f"simulated failure at seed {seed}")
     cartridges = [
         {
@@ -103,7 +105,9 @@ def test_interrupted_campaign_resumes_without_redoing_finished_trials(tmp_path: 
 
 def test_failed_trial_is_recorded_and_the_rest_finish(tmp_path: Path) -> None:
     out = tmp_path / "camp"
-    failing = {"log_dir": str(tmp_path), "fail_seed": 11}
+    flag = tmp_path / "fail"
+    flag.touch()
+    failing = {"log_dir": str(tmp_path), "fail_seed": 11, "fail_flag": str(flag)}
     summary = run_campaign(SCENARIO, 3, 10, 0, out, fake_run, failing, progress=False)
     failed = read_record(trial_dir(out, 1) / "run.json")
     assert failed is not None and failed["error"] == "ValueError: simulated failure at seed 11"
@@ -111,11 +115,10 @@ def test_failed_trial_is_recorded_and_the_rest_finish(tmp_path: Path) -> None:
     assert summary["n_trials"] == 3 and summary["n_errors"] == 1 and summary["n_attempts"] == 4
     assert summary["errors"] == [{"trial": 1, "seed": 11, "error": failed["error"]}]
     # Error records are kept on resume unless asked to retry them.
-    run_campaign(SCENARIO, 3, 10, 0, out, fake_run, {"log_dir": str(tmp_path)}, progress=False)
+    run_campaign(SCENARIO, 3, 10, 0, out, fake_run, failing, progress=False)
     assert _calls(tmp_path) == [10, 11, 12]
-    summary = run_campaign(
-        SCENARIO, 3, 10, 0, out, fake_run, {"log_dir": str(tmp_path)}, retry_errors=True, progress=False
-    )
+    flag.unlink()  # whatever made trial 1 fail is fixed
+    summary = run_campaign(SCENARIO, 3, 10, 0, out, fake_run, failing, retry_errors=True, progress=False)
     assert _calls(tmp_path) == [10, 11, 12, 11] and summary["n_errors"] == 0
 
 
@@ -308,3 +311,102 @@ def test_cli_campaign_without_runner_says_so(tmp_path: Path, monkeypatch: pytest
     result = CliRunner().invoke(app, ["campaign", "--scenario", str(SCENARIO), "--out", str(tmp_path / "c")])
     assert isinstance(result.exception, ConfigError)
     assert "graspfill.runner.run_job" in str(result.exception)
+
+
+def _resume_refused(out: Path, kwargs: dict[str, Any], scenario: Path = SCENARIO) -> str:
+    with pytest.raises(ConfigError, match="other inputs") as info:
+        run_campaign(scenario, 2, 5, 0, out, fake_run, kwargs, progress=False)
+    return str(info.value)
+
+
+def test_resume_refuses_to_mix_trials_run_with_other_inputs(tmp_path: Path) -> None:
+    """Same folder, seed and scenario file name, but something else that decides the trials changed."""
+    scenario = tmp_path / "field.yaml"
+    scenario.write_text(SCENARIO.read_text())
+    calib = tmp_path / "calib.yaml"
+    calib.write_text("T_tool_camera: [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]\nmethod: park\nn_views: 10\n")
+    model = tmp_path / "grasp-model"
+    model.mkdir()
+    (model / "weights.pt").write_bytes(b"weights v1")
+    kwargs = {"log_dir": str(tmp_path), "calib": calib, "grasp_model": model}
+    out = tmp_path / "camp"
+    run_campaign(scenario, 2, 5, 0, out, fake_run, kwargs, progress=False)
+    run_campaign(scenario, 2, 5, 0, out, fake_run, kwargs, progress=False)  # unchanged: resumes, runs nothing
+    assert _calls(tmp_path) == [5, 6]
+    key = read_record(trial_dir(out, 0) / "run.json")["trial_key"]
+    assert len(key) == 64 and key != read_record(trial_dir(out, 1) / "run.json")["trial_key"]
+
+    calib.write_text(calib.read_text().replace("n_views: 10", "n_views: 12"))  # another calibration, same file
+    _resume_refused(out, kwargs, scenario)
+    calib.write_text(calib.read_text().replace("n_views: 12", "n_views: 10"))
+    (model / "weights.pt").write_bytes(b"weights v2")  # retrained model, same folder
+    _resume_refused(out, kwargs, scenario)
+    (model / "weights.pt").write_bytes(b"weights v1")
+    scenario.write_text(SCENARIO.read_text().replace("lux:", "lux:  ", 1) + "\n# another cell\n")
+    _resume_refused(out, kwargs, scenario)
+    scenario.write_text(SCENARIO.read_text())
+    _resume_refused(out, {**kwargs, "hole_model": model})  # another model named
+    run_campaign(scenario, 2, 5, 0, out, fake_run, kwargs, progress=False)  # all restored: resumes again
+    assert _calls(tmp_path) == [5, 6]
+
+    record = read_record(trial_dir(out, 1) / "run.json")
+    del record["trial_key"]
+    (trial_dir(out, 1) / "run.json").write_text(json.dumps(record))
+    assert "records none" in _resume_refused(out, kwargs, scenario)
+
+
+class _FakeRemote:
+    """What the campaign asks of a remote service (graspfill.service.client.Remote): who it is, what it runs."""
+
+    def __init__(self, address: str, sha256: str) -> None:
+        self.address, self.sha256 = address, sha256
+
+    def fingerprint(self) -> dict[str, Any]:
+        return {"address": self.address, "tls_ca": None}
+
+    def model_checksums(self) -> list[dict[str, str]]:
+        return [{"role": "grasps", "name": "m", "sha256": self.sha256}]
+
+    def __str__(self) -> str:
+        return self.address
+
+
+def test_resume_refuses_another_remote_service_or_its_other_models(tmp_path: Path) -> None:
+    out = tmp_path / "camp"
+    kwargs = {"log_dir": str(tmp_path), "remote": _FakeRemote("jetson:50051", "a" * 64)}
+    run_campaign(SCENARIO, 2, 5, 0, out, fake_run, kwargs, progress=False)
+    _resume_refused(out, {**kwargs, "remote": _FakeRemote("other:50051", "a" * 64)})
+    _resume_refused(out, {**kwargs, "remote": _FakeRemote("jetson:50051", "b" * 64)})
+    run_campaign(SCENARIO, 2, 5, 0, out, fake_run, kwargs, progress=False)
+    assert _calls(tmp_path) == [5, 6]
+
+
+def test_cli_campaign_passes_the_remote_with_its_token_file_and_ca(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from graspfill.cli.main import app
+    from graspfill.service.client import Remote
+
+    seen: list[Any] = []
+    runner_module = types.ModuleType("graspfill.runner")
+
+    def run_job(scenario_path: str, seed: int, out_dir: Path, remote: Any = None) -> dict[str, Any]:
+        seen.append(remote)
+        return fake_run(scenario_path, seed, out_dir, log_dir=str(tmp_path))
+
+    runner_module.run_job = run_job  # type: ignore[attr-defined]
+    monkeypatch.setitem(sys.modules, "graspfill.runner", runner_module)
+    monkeypatch.setattr(Remote, "model_checksums", lambda self: [{"role": "grasps", "sha256": "c" * 64}])
+    token, ca = tmp_path / "token", tmp_path / "ca.pem"
+    token.write_text("very-secret-token\n")
+    ca.write_text("-----BEGIN CERTIFICATE-----\nMIIB\n-----END CERTIFICATE-----\n")
+    out = tmp_path / "camp"
+    args = ["campaign", "--scenario", str(SCENARIO), "--trials", "1", "--workers", "0", "--out", str(out)]
+    remote = ["--remote", "127.0.0.1:50051", "--token-file", str(token), "--tls-ca", str(ca)]
+    result = CliRunner().invoke(app, [*args, *remote])
+    assert result.exit_code == 0, result.output
+    assert seen == [Remote("127.0.0.1:50051", token, ca)]
+    written = (out / "summary.json").read_text() + (trial_dir(out, 0) / "run.json").read_text()
+    assert "very-secret-token" not in written  # paths are recorded, never the token
+    result = CliRunner().invoke(app, [*args, "--token-file", str(token)])
+    assert result.exit_code != 0 and "--remote" in str(result.exception)

@@ -12,6 +12,7 @@ lighting. The definitions are in docs/campaign.md.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import multiprocessing
@@ -125,10 +126,13 @@ def _worker_init(threads: int) -> None:
         os.environ[var] = str(threads)
 
 
-def _error_record(index: int, seed: int, scenario_path: str, exc: BaseException, tb: str | None = None) -> Record:
+def _error_record(
+    index: int, seed: int, scenario_path: str, exc: BaseException, tb: str | None = None, trial_key: str | None = None
+) -> Record:
     return {
         "trial": index,
         "seed": seed,
+        "trial_key": trial_key,
         "scenario_path": scenario_path,
         "error": f"{type(exc).__name__}: {exc}",
         "traceback": tb if tb is not None else "".join(traceback.format_exception(exc)),
@@ -137,9 +141,16 @@ def _error_record(index: int, seed: int, scenario_path: str, exc: BaseException,
 
 
 def run_trial(
-    run_fn: RunFn, index: int, scenario_path: str, seed: int, out_dir: str, run_kwargs: dict[str, Any]
+    run_fn: RunFn,
+    index: int,
+    scenario_path: str,
+    seed: int,
+    out_dir: str,
+    run_kwargs: dict[str, Any],
+    trial_key: str | None = None,
 ) -> Record:
-    """Run one trial and write its record; an exception becomes an error record instead of escaping."""
+    """Run one trial and write its record (with its `trial_key`); an exception becomes an error record instead of
+    escaping."""
     folder = trial_dir(Path(out_dir), index)
     folder.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
@@ -153,17 +164,59 @@ def run_trial(
         record.setdefault("wall_s", time.perf_counter() - started)
         record.setdefault("cartridges", [])
         record["trial"] = index
+        record["trial_key"] = trial_key
         if not is_valid_record(record):
             raise InputError("the run record's 'cartridges' is not a list of dicts")
     except Exception as exc:  # one failed trial must not stop the campaign: record why and go on
-        record = _error_record(index, seed, scenario_path, exc)
+        record = _error_record(index, seed, scenario_path, exc, trial_key=trial_key)
         record["wall_s"] = time.perf_counter() - started
     write_json_atomic(folder / RUN_FILE, record)
     return record
 
 
-def _check_resumable(record: Record, index: int, seed: int, scenario_path: str) -> None:
-    """Refuse to mix trials of a different campaign into this one (same folder, other seed or scenario)."""
+def _file_digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _fingerprint(value: Any) -> Any:
+    """What decides a run in one run_kwargs value: a file or folder by the SHA-256 of its contents (a model folder:
+    every file in it), a remote service by its address, CA and the models it reports, anything else as text."""
+    if isinstance(value, Path):
+        if value.is_file():
+            return {"file": value.name, "sha256": _file_digest(value)}
+        if value.is_dir():
+            files = sorted(p for p in value.rglob("*") if p.is_file())
+            return {"folder": value.name, "files": {str(p.relative_to(value)): _file_digest(p) for p in files}}
+        return {"missing": str(value)}
+    if hasattr(value, "fingerprint"):  # graspfill.service.client.Remote (not imported: no grpc needed here)
+        return {**value.fingerprint(), "models": value.model_checksums()}
+    return str(value)
+
+
+def campaign_inputs(scenario_path: str | Path, run_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """Everything but the seed that determines a trial: the scenario file's content, the run options (calibration,
+    models, remote) by content, and, run in process, the models the scenario charges with by default."""
+    inputs: dict[str, Any] = {"scenario_sha256": _file_digest(Path(scenario_path))}
+    inputs["run_kwargs"] = {k: _fingerprint(v) for k, v in sorted(run_kwargs.items())}
+    if "remote" not in run_kwargs:
+        from graspfill.config import load_scenario
+        from graspfill.wiring import scenario_models
+
+        grasp, holes = scenario_models(
+            load_scenario(scenario_path), run_kwargs.get("grasp_model"), run_kwargs.get("hole_model")
+        )
+        inputs["models"] = {"grasp": _fingerprint(Path(grasp)), "holes": _fingerprint(Path(holes))}
+    return inputs
+
+
+def trial_key(inputs: dict[str, Any], seed: int) -> str:
+    """SHA-256 of a trial's inputs and seed: two trials with the same key ran the same experiment."""
+    return hashlib.sha256(json.dumps({"inputs": inputs, "seed": seed}, sort_keys=True).encode()).hexdigest()
+
+
+def _check_resumable(record: Record, index: int, seed: int, scenario_path: str, key: str) -> None:
+    """Refuse to mix trials of a different campaign into this one (same folder, other seed, scenario, models,
+    calibration or remote: another trial key)."""
     got_seed = record.get("seed")
     if got_seed is not None and got_seed != seed:
         raise ConfigError(
@@ -175,6 +228,12 @@ def _check_resumable(record: Record, index: int, seed: int, scenario_path: str) 
         raise ConfigError(
             f"trial {index:04d} was run on scenario {got_path}, this campaign is {scenario_path}: "
             "use a new --out folder"
+        )
+    if record.get("trial_key") != key:
+        raise ConfigError(
+            f"trial {index:04d} was run with other inputs than this campaign's (the scenario's content, the models "
+            "or their weights, the calibration or the remote service differ, or it records none): resuming would "
+            "mix results; use a new --out folder"
         )
 
 
@@ -207,13 +266,15 @@ def run_campaign(
     out.mkdir(parents=True, exist_ok=True)
     scenario = str(scenario_path)
     kwargs = dict(run_kwargs or {})
+    inputs = campaign_inputs(scenario_path, kwargs)
+    keys = {i: trial_key(inputs, seed + i) for i in range(trials)}
 
     records: dict[int, Record] = {}
     todo: list[int] = []
     for i in range(trials):
         record = read_record(trial_dir(out, i) / RUN_FILE)
         if record is not None:
-            _check_resumable(record, i, seed + i, scenario)
+            _check_resumable(record, i, seed + i, scenario, keys[i])
         if record is None or (retry_errors and "error" in record):
             todo.append(i)
         else:
@@ -224,10 +285,10 @@ def run_campaign(
             bar.tally(record, advance=False)
         if workers == 0:
             for i in todo:
-                records[i] = run_trial(run_fn, i, scenario, seed + i, str(out), kwargs)
+                records[i] = run_trial(run_fn, i, scenario, seed + i, str(out), kwargs, keys[i])
                 bar.tally(records[i])
         elif todo:
-            _run_in_pool(run_fn, todo, scenario, seed, out, kwargs, workers, records, bar)
+            _run_in_pool(run_fn, todo, scenario, seed, out, kwargs, workers, records, bar, keys)
 
     ordered = [records[i] for i in sorted(records)]
     summary = summarize(ordered)
@@ -238,6 +299,7 @@ def run_campaign(
         "workers": workers,
         "resumed_trials": trials - len(todo),
         "run_kwargs": {k: str(v) for k, v in kwargs.items()},
+        "inputs": inputs,
     }
     write_json_atomic(out / SUMMARY_FILE, summary)
     return summary
@@ -253,6 +315,7 @@ def _run_in_pool(
     workers: int,
     records: dict[int, Record],
     bar: _Progress,
+    keys: dict[int, str],
 ) -> None:
     """Run `todo` in spawned workers; a dead worker breaks the pool, so rebuild it and retry its trials once."""
     threads = max(1, cpu_threads() // workers)
@@ -266,7 +329,7 @@ def _run_in_pool(
         )
         try:
             futures: dict[Future[Record], int] = {
-                pool.submit(run_trial, run_fn, i, scenario, seed + i, str(out), kwargs): i for i in pending
+                pool.submit(run_trial, run_fn, i, scenario, seed + i, str(out), kwargs, keys[i]): i for i in pending
             }
             not_done = set(futures)
             while not_done:
@@ -279,7 +342,7 @@ def _run_in_pool(
                         broken.append(i)
                         continue
                     except Exception as exc:  # e.g. the record could not be pickled back
-                        records[i] = _error_record(i, seed + i, scenario, exc)
+                        records[i] = _error_record(i, seed + i, scenario, exc, trial_key=keys[i])
                         write_json_atomic(trial_dir(out, i) / RUN_FILE, records[i])
                     bar.tally(records[i])
         except BaseException:  # Ctrl-C (or a bug here): stop now; finished trials are already on disk
@@ -292,7 +355,7 @@ def _run_in_pool(
             crashes[i] += 1
             if crashes[i] >= 2:  # died twice (the second time maybe beside fewer others): it is this trial
                 exc = RuntimeError("the worker process died while running this trial (a crash in native code?)")
-                records[i] = _error_record(i, seed + i, scenario, exc, tb="")
+                records[i] = _error_record(i, seed + i, scenario, exc, tb="", trial_key=keys[i])
                 write_json_atomic(trial_dir(out, i) / RUN_FILE, records[i])
                 bar.tally(records[i])
             else:

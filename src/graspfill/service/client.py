@@ -74,6 +74,15 @@ class Remote:
 
         return {"address": self.address, "tls_ca": digest(self.tls_ca), "tls_cert": digest(self.tls_cert)}
 
+    def model_checksums(self) -> list[dict[str, str]]:
+        """Role, name, backend and weights SHA-256 of each model the service reports (ModelInfo)."""
+        with self.client() as client:
+            models = client.model_info().models
+        return [
+            {"role": m.role, "name": m.name, "backend": m.backend, "sha256": m.details.get("sha256", "")}
+            for m in models
+        ]
+
     def client(self, timeout: float = DEFAULT_TIMEOUT_S) -> ServiceClient:
         return ServiceClient(self.address, self.token(), timeout, credentials=self.credentials())
 
