@@ -49,6 +49,8 @@ def held_base_radius(robot: object) -> float:
 ROTATION_TOLERANCE = 1e-6
 """Largest |R Rᵀ - I| entry and |det R - 1| of a pose's rotation: what float arithmetic leaves on a rigid pose,
 far below any shear or scale that would mean the pose is not one."""
+MAX_POSITION = 10.0
+"""Largest |coordinate| of a pose, metres: a UR3 reaches half a metre; beyond this no pose is one in the cell."""
 UNIT_TOLERANCE = 1e-6
 """Largest | |n| - 1 | of a face plane's normal."""
 
@@ -59,8 +61,13 @@ def _require_rigid(T: object, what: str) -> NDArray[np.float64]:
     M = np.asarray(T, dtype=float)
     if M.shape != (4, 4) or not np.all(np.isfinite(M)):
         raise SafetyViolation(f"{what} is not a finite 4x4 pose")
+    if float(np.abs(M[:3, 3]).max()) > MAX_POSITION:
+        raise SafetyViolation(f"{what} lies {np.abs(M[:3, 3]).max():.3g} m from the base, beyond {MAX_POSITION:g} m")
     R = M[:3, :3]
-    err = max(float(np.abs(R @ R.T - np.eye(3)).max()), abs(float(np.linalg.det(R)) - 1.0))
+    # Entries of a rotation are at most 1: a larger one is refused before squaring it could overflow.
+    err = float(np.abs(R).max()) - 1.0
+    if err <= ROTATION_TOLERANCE:
+        err = max(float(np.abs(R @ R.T - np.eye(3)).max()), abs(float(np.linalg.det(R)) - 1.0))
     if err > ROTATION_TOLERANCE or not np.allclose(M[3], [0.0, 0.0, 0.0, 1.0], rtol=0.0, atol=1e-9):
         raise SafetyViolation(
             f"{what} is not a rigid pose: its rotation is off orthonormal with det 1 by {err:.2g} "
@@ -76,8 +83,11 @@ def _require_face(face: FacePlane | None) -> None:
     point, normal = np.asarray(face.point, dtype=float), np.asarray(face.normal, dtype=float)
     if point.shape != (3,) or normal.shape != (3,) or not (np.all(np.isfinite(point)) and np.all(np.isfinite(normal))):
         raise SafetyViolation("the face plane's point or normal is not a finite 3-vector")
-    if abs(float(np.linalg.norm(normal)) - 1.0) > UNIT_TOLERANCE:
-        raise SafetyViolation(f"the face plane's normal has length {np.linalg.norm(normal):.6g}, not 1")
+    if float(np.abs(point).max()) > MAX_POSITION:
+        raise SafetyViolation(f"the face plane's point lies beyond {MAX_POSITION:g} m of the base")
+    length = float(np.linalg.norm(normal)) if float(np.abs(normal).max()) <= 2.0 else float("inf")
+    if abs(length - 1.0) > UNIT_TOLERANCE:
+        raise SafetyViolation(f"the face plane's normal has length {length:.6g}, not 1")
     if not (np.isfinite(face.margin) and face.margin >= 0.0):
         raise SafetyViolation(f"the face plane's margin must be finite and >= 0, got {face.margin}")
     if face.half_width is not None and not (np.isfinite(face.half_width) and face.half_width > 0.0):
