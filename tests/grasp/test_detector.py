@@ -70,6 +70,32 @@ def test_from_path_errors_name_the_path(tmp_path) -> None:
         GrcnnGraspDetector.from_path(tmp_path / "nope")
 
 
+class _Payload:
+    def __init__(self, marker) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        import os
+        import shlex
+
+        return (os.system, (f"touch {shlex.quote(str(self.marker))}",))
+
+
+def test_corrupt_or_pickled_checkpoints_are_one_line_without_torch_s_advice(tmp_path) -> None:
+    corrupt = tmp_path / "corrupt" / "best.pt"
+    corrupt.parent.mkdir()
+    corrupt.write_bytes(b"PK\x03\x04 this is no checkpoint")
+    pickled = tmp_path / "pickled" / "best.pt"
+    pickled.parent.mkdir()
+    torch.save({"state_dict": _Payload(tmp_path / "ran")}, pickled)
+    for path, words in ((corrupt, "not a readable checkpoint"), (pickled, "pickled objects")):
+        with pytest.raises(ModelError, match=words) as info:
+            GrcnnGraspDetector.from_path(path.parent)
+        message = str(info.value)
+        assert str(path) in message and "\n" not in message and "weights_only" not in message
+    assert not (tmp_path / "ran").exists()
+
+
 def test_bad_frames_are_input_errors(tiny_run) -> None:
     _, run, _ = tiny_run
     detector = GrcnnGraspDetector.from_path(run)
