@@ -211,3 +211,22 @@ def test_model_info_names_and_checksums_not_paths(tiny_model: Path) -> None:
     assert holes.details["weights"] == "weights.safetensors"
     reply = pb.ModelInfoReply(models=[pb.ModelDescription(role=holes.role, name=holes.name, details=holes.details)])
     assert str(models) not in str(reply)
+
+
+def test_the_controller_s_perception_reaches_a_tls_service_with_a_token(
+    pki: dict[str, Path], tmp_path: Path, no_network: None
+) -> None:
+    """What `graspfill run --remote A --token-file F --tls-ca C` builds: the wiring's remote detectors."""
+    from graspfill.wiring import perception
+
+    token_file = tmp_path / "token"
+    token_file.write_text("run-token")
+    tls = server_tls(pki["server_cert"], pki["server_key"])
+    with InferenceServer(BrightestGraspDetector(), DarkBlobHoleDetector(), port=0, tls=tls, token="run-token") as srv:
+        senses = perception(remote=Remote(srv.address, token_file, pki["ca"]))
+        try:
+            assert len(senses.grasp_detector.detect_grasps(make_frame())) == 3
+            assert len(senses.hole_detector.detect_holes(make_frame())) == 1
+            assert senses.description["grasp"] == f"remote {srv.address}"
+        finally:
+            senses.close()
