@@ -49,11 +49,16 @@ def read_checkpoint(path: Path) -> dict[str, Any]:
         raise ModelError(f"{path}: checkpoint file is missing")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError:
-        # torch's message advises weights_only=False, i.e. running the file's code: never that.
-        raise ModelError(
-            f"{path}: not a graspfill checkpoint (it holds pickled objects other than tensors, which are never loaded)"
-        ) from None
+    except pickle.UnpicklingError as exc:
+        # torch's message advises weights_only=False, i.e. running the file's code: keep only its reason.
+        lines = [line for line in str(exc).splitlines() if line.strip()]
+        reason = next((line for line in lines[1:] if not line.startswith(("Check the", "Please file"))), "")
+        if "GLOBAL" in reason:
+            raise ModelError(
+                f"{path}: not a graspfill checkpoint (it holds pickled objects other than tensors, which are never "
+                f"loaded: {reason.strip()})"
+            ) from None
+        raise ModelError(f"{path}: not a readable checkpoint (UnpicklingError: {reason.strip()})") from None
     except Exception as exc:  # torch raises many types for corrupt files
         lines = str(exc).strip().splitlines()
         raise ModelError(
