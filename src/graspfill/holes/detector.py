@@ -21,11 +21,11 @@ from graspfill.holes.weights import (
     SAFE_SUFFIX,
     _one_line,
     check_sha256,
-    convert_pickled,
     detection_difference,
     load_pickled,
     load_safe,
     sha256_file,
+    store_safe,
 )
 from graspfill.interfaces import HoleDetection, RGBDFrame
 
@@ -251,8 +251,8 @@ def convert_to_model_folder(
         raise ModelError(f"{weights} is not a pickled .pt: nothing to convert")
     out = Path(out)
     target = out / WEIGHTS_FILE
-    info = convert_pickled(source, target, arch=card.get("arch"))
     old = load_pickled(source)
+    info = store_safe(old, target, arch=card.get("arch"))
     size = int(imgsz or card.get("imgsz") or old.overrides.get("imgsz") or 320)
     diff = detection_difference(old, load_safe(target), size)
     if not diff <= 1e-4:

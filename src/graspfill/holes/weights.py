@@ -109,18 +109,29 @@ def _read_safe(path: Path) -> tuple[dict[str, Any], str, list[str]]:
 
 def load_safe(path: Path) -> Any:
     """An ultralytics YOLO detection model built from its yaml with the tensors of a safetensors file."""
+    import tempfile
+
+    import yaml
+
     state, arch, names = _read_safe(path)
     ultralytics = _ultralytics()
-    from ultralytics.nn.tasks import DetectionModel, yaml_model_load
+    from ultralytics.nn.tasks import yaml_model_load
 
     try:
-        yolo = ultralytics.YOLO(arch, task="detect")
-        net = DetectionModel(yaml_model_load(arch), nc=len(names), verbose=False)
-        net.load_state_dict(state, strict=True)
+        # ultralytics' own yaml with this model's class count, under the same name (the scale letter is read from
+        # it): the network is built once, at its real size.
+        cfg = {k: v for k, v in yaml_model_load(arch).items() if k not in ("scale", "yaml_file")}
+        with tempfile.TemporaryDirectory(prefix="graspfill-yolo-") as tmp:
+            spec = Path(tmp) / arch
+            spec.write_text(yaml.safe_dump({**cfg, "nc": len(names)}), encoding="utf-8")
+            yolo = ultralytics.YOLO(str(spec), task="detect")
+        yolo.model.load_state_dict(state, strict=True)
     except (FileNotFoundError, RuntimeError, KeyError, ValueError, TypeError) as exc:
         raise ModelError(f"{path} does not fit {arch} with {len(names)} classes: {_one_line(exc)}") from None
+    net = yolo.model
     net.names = dict(enumerate(names))
-    net.args, net.task = yolo.model.args, "detect"
+    net.yaml["yaml_file"] = arch
+    yolo.cfg = yolo.model_name = yolo.overrides["model"] = net.args["model"] = arch  # not the deleted temp file
     net.pt_path = str(path)  # ultralytics' exporter names its output after this (else after the yaml, in the cwd)
     yolo.model = net.float().eval()
     yolo.ckpt = {"model": yolo.model}  # what ultralytics' train() fine-tunes from (else it rebuilds the yaml)
@@ -136,11 +147,11 @@ def load_pickled(path: Path) -> Any:
         raise ModelError(f"cannot load YOLO weights {path}: {_one_line(exc)}") from None
 
 
-def convert_pickled(weights: Path, out: Path, arch: str | None = None) -> dict[str, Any]:
-    """Re-store a trusted ultralytics `.pt` as safetensors at `out`; returns arch, names, sha256 and size."""
-    yolo = load_pickled(weights)
+def store_safe(yolo: Any, out: Path, arch: str | None = None) -> dict[str, Any]:
+    """Store a loaded ultralytics detection model's tensors as safetensors at `out` (before any predict: ultralytics
+    fuses the layers in place then); returns arch, names, sha256 and size."""
     if getattr(yolo, "task", None) != "detect":
-        raise ModelError(f"{weights} is a YOLO '{yolo.task}' model, the hole detector needs a detection model")
+        raise ModelError(f"a YOLO '{getattr(yolo, 'task', None)}' model: the hole detector needs a detection model")
     net = yolo.model
     arch = arch or Path(str(getattr(net, "yaml", {}).get("yaml_file", "yolov8n.yaml"))).name
     names_map = net.names
