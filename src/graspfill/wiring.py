@@ -28,6 +28,7 @@ from graspfill.interfaces import (
 if TYPE_CHECKING:
     from graspfill.control.controller import TaskController
     from graspfill.control.records import Hooks
+    from graspfill.service.client import Remote
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 MODELS_DIR = REPO_ROOT / "models"
@@ -158,11 +159,12 @@ def perception(
     grasp_model: Path | str = DEFAULT_GRASP_MODEL,
     hole_model: Path | str = DEFAULT_HOLE_MODEL,
     *,
-    remote: str | None = None,
+    remote: str | Remote | None = None,
     token: str | None = None,
     inclined: bool = False,
 ) -> Perception:
-    """The grasp and hole detectors, in process from model folders or through the inference service at `remote`."""
+    """The grasp and hole detectors, in process from model folders or through the inference service at `remote`
+    (an address with `token`, or a `Remote` with its token file and TLS settings)."""
     from graspfill.holes.localize import HoleLocalizer
 
     localiser = HoleLocalizer().localize
@@ -171,7 +173,8 @@ def perception(
 
         grasp = RemoteGraspDetector(remote, token=token)
         holes = RemoteHoleDetector(remote, token=token)
-        p = Perception(grasp, holes, localiser, {"grasp": f"remote {remote}", "holes": f"remote {remote}"})
+        where = remote if isinstance(remote, str) else remote.address
+        p = Perception(grasp, holes, localiser, {"grasp": f"remote {where}", "holes": f"remote {where}"})
         for thing in (grasp, holes):
             close = getattr(thing, "close", None)
             if close is not None:

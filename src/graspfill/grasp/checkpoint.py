@@ -11,6 +11,7 @@ Three things load with `load_model(path)`:
 from __future__ import annotations
 
 import json
+import pickle
 from pathlib import Path
 from typing import Any
 
@@ -48,8 +49,21 @@ def read_checkpoint(path: Path) -> dict[str, Any]:
         raise ModelError(f"{path}: checkpoint file is missing")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        # torch's message advises weights_only=False, i.e. running the file's code: keep only its reason.
+        lines = [line for line in str(exc).splitlines() if line.strip()]
+        reason = next((line for line in lines[1:] if not line.startswith(("Check the", "Please file"))), "")
+        if "GLOBAL" in reason:
+            raise ModelError(
+                f"{path}: not a graspfill checkpoint (it holds pickled objects other than tensors, which are never "
+                f"loaded: {reason.strip()})"
+            ) from None
+        raise ModelError(f"{path}: not a readable checkpoint (UnpicklingError: {reason.strip()})") from None
     except Exception as exc:  # torch raises many types for corrupt files
-        raise ModelError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from exc
+        lines = str(exc).strip().splitlines()
+        raise ModelError(
+            f"{path}: not a readable checkpoint ({type(exc).__name__}: {lines[0] if lines else ''})"
+        ) from None
     if not isinstance(payload, dict):
         raise ModelError(f"{path}: not a graspfill checkpoint")
     return payload
