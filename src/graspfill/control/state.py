@@ -1,7 +1,7 @@
 """The cycle's state: what the controller believes about the hand and the cell, passed from phase to phase.
 
 Every phase takes a `CycleState` and returns it changed (`dataclasses.replace`); nothing about the cycle is kept
-anywhere else. What does not change during a run (devices, settings, the planner) is in `phases.rig.Rig`.
+anywhere else. What does not change during a run (devices, settings, the planner) is in `control.rig.Rig`.
 """
 
 from __future__ import annotations

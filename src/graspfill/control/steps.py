@@ -288,8 +288,8 @@ def push_steps(
     release_width, clear_width = _release_widths(in_hand, geometry, params)
 
     # The released cartridge lies on the bore's lower wall: the closed fingertips push nearer its axis than the
-    # hole's (a field cartridge pushed at the hole's axis jammed at 159 N, field seed 123, on the bore's seams
-    # that the simulated cell has since lost: see docs/control.md).
+    # hole's (a field cartridge pushed at the hole's axis jammed in the bore at 159 N, field seed 123: see
+    # docs/control.md, "Push").
     drop = push_drop(hole, in_hand, geometry, params)
 
     def at(
@@ -384,7 +384,7 @@ def plan_cycle(
 ) -> CyclePlan:
     """The whole cycle for one matched grasp and hole, with the cartridge assumed held as planned.
 
-    P1 face view -> P2 platform view -> pick -> P3 -> fill; the executor re-plans the fill after measuring the
+    P1 face view -> P2 platform view -> pick -> P3 -> fill; the cycle re-plans the fill after measuring the
     cartridge in the hand, and the safety check runs on every step before anything moves.
     """
     limits = cell.limits

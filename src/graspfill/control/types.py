@@ -110,7 +110,7 @@ class CycleParams:
     """Distance of the TCP in front of the face before insertion (the paper: 0.2 m), at least the held cartridge's
     front length plus `slow_distance`, so its tip is clear of the face."""
     standoff_fallbacks: tuple[float, ...] = (0.15, 0.10, 0.06)
-    """Shorter standoffs the executor tries, in turn, where the arm cannot reach the paper's."""
+    """Shorter standoffs the fill planning tries, in turn, where the arm cannot reach the paper's."""
     slow_distance: float = 0.03
     """The last part of a pick or an insertion that is run at the approach speed."""
     open_margin: float = 0.010
@@ -144,7 +144,7 @@ class CycleParams:
     """m/s of the moves at the hole that carry or take the cartridge without pushing it to depth: the insertion,
     taking its rear end, sliding it in and the pads backing off it (capped by the cell's `max_tcp_speed`). The
     hole leaves a field cartridge 6.5 mm a side: at 0.15 m/s the 12 field cells of seeds 100-111 had no stop in
-    these moves (session 4 ran them at 0.05 m/s)."""
+    these moves (three times the 0.05 m/s they were measured at first)."""
     hand_out_speed: float = 0.20
     """m/s of the open hand's moves along the hole axis clear of the cartridge: backing off after the first
     release, and lining up behind the rear end."""
@@ -155,7 +155,7 @@ class CycleParams:
     push_slow_speed: float = 0.02
     """The last `push_slow_distance` of the push runs at this speed: a fast tip kicks a light cartridge past the
     target depth (at 0.01 m/s the 12 field cells' fills ended -0.32 to +0.01 mm from it, well inside the judge's
-    2 mm, so session 7 went to 0.02 m/s: 0.5 s a cycle; the last 5 mm at 0.03 m/s wedged the cartridge under a
+    2 mm, and 0.02 m/s saves 0.5 s a cycle; the last 5 mm at 0.03 m/s wedged the cartridge under a
     finger at 171 N once)."""
     push_drop: float = 0.5
     """The push runs this share of the way from the hole's axis down to where a released cartridge lying on the
@@ -266,7 +266,7 @@ class Step:
     not checked against the face and the platform on this step, only against the arm."""
     overlap: bool = False
     """For an `open` step: the fingers open while the next move runs, where the gripper can (`start_open` and
-    `wait`: the simulated 2F-85 and the Robotiq driver); the executor waits for them at that move's end. The
+    `wait`: the simulated 2F-85 and the Robotiq driver); the step runner waits for them at that move's end. The
     checks count the fingers open from this step on."""
     joint_move: bool = False
     """Run as a joint move (the straight line is not followable; safety.route checked the joint path)."""
