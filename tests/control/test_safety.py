@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from graspfill.config import Box, CellSpec, MotionLimits
-from graspfill.control.safety import FacePlane, check_steps, route
+from graspfill.control.routing import route
+from graspfill.control.safety import FacePlane, check_steps
 from graspfill.control.types import GripperGeometry, InHand, Step
 from graspfill.errors import SafetyViolation
 from graspfill.frames import make_transform, rot_z

@@ -19,7 +19,8 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from graspfill.config import CellSpec
-from graspfill.control.safety import FacePlane, check_steps, route
+from graspfill.control.routing import route
+from graspfill.control.safety import FacePlane, check_steps
 from graspfill.control.types import GripperGeometry, Step
 from graspfill.errors import InputError, SafetyViolation
 from graspfill.frames import make_transform

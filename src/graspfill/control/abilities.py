@@ -16,7 +16,8 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from graspfill.control.safety import held_base_radius, joint_solver
+from graspfill.control.routing import joint_solver
+from graspfill.control.safety import held_base_radius
 from graspfill.frames import Matrix4
 from graspfill.interfaces import Gripper, Robot
 
@@ -38,7 +39,7 @@ class RobotAbilities:
     inverse_kinematics: Callable[[Matrix4, Joints], Joints | None] | None
     """IK seeded at a configuration, following the seed (used to follow a straight move sample by sample)."""
     joint_ik: Callable[[Matrix4, Joints], Joints | None] | None
-    """IK for a joint move's target, in the seed's arm configuration (`safety.joint_solver`)."""
+    """IK for a joint move's target, in the seed's arm configuration (`routing.joint_solver`)."""
     forward_kinematics: Callable[[Joints], Matrix4] | None
     ik_branches: Callable[[Matrix4, Joints], Sequence[Joints]] | None
     collision_free: CollisionCheck | None

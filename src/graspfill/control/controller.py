@@ -29,7 +29,8 @@ from graspfill.control.phases.survey import choose_pick, platform_views, with_on
 from graspfill.control.phases.transfer import plan_clearance
 from graspfill.control.records import DryRun, Hooks, RunReport
 from graspfill.control.rig import Localiser, Rig, Start
-from graspfill.control.safety import FacePlane, route
+from graspfill.control.routing import route
+from graspfill.control.safety import FacePlane
 from graspfill.control.settings import ControllerConfig
 from graspfill.control.state import CycleState, Hand, PlatformView
 from graspfill.control.types import CyclePlan, InfeasiblePlan, Match, Step, StepName

@@ -17,7 +17,8 @@ from numpy.typing import NDArray
 from graspfill.control.abilities import GripperAbilities, RobotAbilities
 from graspfill.control.feasibility import Feasibility, Scene
 from graspfill.control.pacing import Pacing
-from graspfill.control.safety import check_steps, detour_candidates
+from graspfill.control.routing import detour_candidates
+from graspfill.control.safety import check_steps
 from graspfill.control.settings import ControllerConfig
 from graspfill.control.state import Hand
 from graspfill.control.steps import limit_rotation_rate
@@ -239,5 +240,5 @@ class StepRunner:
 
 
 def is_detour(steps: Sequence[Step]) -> bool:
-    """Whether checked steps go through a detour round the base (`safety.route`'s via moves)."""
+    """Whether checked steps go through a detour round the base (`routing.route`'s via moves)."""
     return any(s.via_of is not None for s in steps)

@@ -19,7 +19,8 @@ from graspfill.config import CellSpec
 from graspfill.control.abilities import Joints, RobotAbilities
 from graspfill.control.pacing import Clock, Pacing
 from graspfill.control.poses import held_cylinder
-from graspfill.control.safety import FacePlane, check_poses, interpolate_poses, joint_path_poses, route
+from graspfill.control.routing import joint_path_poses, route
+from graspfill.control.safety import FacePlane, check_poses, interpolate_poses
 from graspfill.control.settings import ControllerConfig
 from graspfill.control.types import InHand, Step
 from graspfill.errors import SafetyViolation
@@ -67,7 +68,7 @@ class Feasibility:
         q_start: Joints | None = None,
     ) -> list[Step]:
         """Slow rotation-heavy moves and safety-check the steps from `start`, with `held` in the hand, before any
-        motion (`safety.route`: a refused transit may become a joint move or a detour)."""
+        motion (`routing.route`: a refused transit may become a joint move or a detour)."""
         with self.clock.timing():
             return route(
                 steps,

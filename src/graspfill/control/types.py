@@ -260,7 +260,7 @@ class Step:
     enters_hole: bool = False
     """The fingers enter the hole mouth on purpose (keep-out zones do not apply to the TCP on this step)."""
     transit: bool = False
-    """A move between work areas whose exact path does not matter: it may go round the base (see safety.route)."""
+    """A move between work areas whose exact path does not matter: it may go round the base (see routing.route)."""
     held_may_touch: bool = False
     """A held cartridge meets the static cell on purpose (going into the hole, set down on the platform): it is
     not checked against the face and the platform on this step, only against the arm."""
@@ -269,7 +269,7 @@ class Step:
     `wait`: the simulated 2F-85 and the Robotiq driver); the step runner waits for them at that move's end. The
     checks count the fingers open from this step on."""
     joint_move: bool = False
-    """Run as a joint move (the straight line is not followable; safety.route checked the joint path)."""
+    """Run as a joint move (the straight line is not followable; routing.route checked the joint path)."""
     joint_target: NDArray[np.float64] | None = None
     """For a joint move: the arm configuration to go to (chosen so the straight moves after it can be followed)."""
     via_of: str | None = None
