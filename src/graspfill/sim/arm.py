@@ -28,13 +28,8 @@ from numpy.typing import NDArray
 from graspfill.config import Scenario
 from graspfill.frames import Matrix4, make_transform, rot_y, rot_z, rotation_about
 from graspfill.sim.truth import body_pose
+from graspfill.ur3 import UR3_A, UR3_ALPHA, UR3_D, dh_link, ur3_forward_kinematics  # noqa: F401 (the arm's chain)
 
-# --- UR3 standard DH parameters (Universal Robots' published values), metres and radians ---------------------
-UR3_D = (0.1519, 0.0, 0.0, 0.11235, 0.08535, 0.0819)
-UR3_A = (0.0, -0.24365, -0.21325, 0.0, 0.0, 0.0)
-UR3_ALPHA = (np.pi / 2, 0.0, 0.0, np.pi / 2, -np.pi / 2, 0.0)
-_COS_ALPHA = np.cos(UR3_ALPHA)
-_SIN_ALPHA = np.sin(UR3_ALPHA)
 UR3_JOINTS = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
 # UR3 maximum joint speeds: 180 deg/s for base, shoulder and elbow, 360 deg/s for the wrists.
 UR3_MAX_JOINT_SPEED = np.deg2rad([180.0, 180.0, 180.0, 360.0, 360.0, 360.0])
@@ -176,25 +171,6 @@ class ArmInfo:
     camera_width: int = 640
     camera_height: int = 480
     camera_fovy_deg: float = 42.5
-
-
-def dh_link(i: int, theta: float) -> Matrix4:
-    """The UR3's link `i` (0 to 5) at joint angle `theta`: the standard DH transform Rz(theta) Tz(d) Tx(a) Rx(alpha),
-    written out (it is the IK's inner loop). The one DH chain: the model, `ur3_forward_kinematics` and the IK."""
-    ct, st = np.cos(theta), np.sin(theta)
-    ca, sa = _COS_ALPHA[i], _SIN_ALPHA[i]
-    a, d = UR3_A[i], UR3_D[i]
-    return np.array(
-        [[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0.0, sa, ca, d], [0.0, 0.0, 0.0, 1.0]]
-    )
-
-
-def ur3_forward_kinematics(q: NDArray[np.float64]) -> Matrix4:
-    """T_base_tool0 from the DH chain alone (independent of MuJoCo; used to check the model)."""
-    T = np.eye(4)
-    for i in range(6):
-        T = T @ dh_link(i, float(q[i]))
-    return T
 
 
 def _quat(R: NDArray[np.float64]) -> list[float]:
