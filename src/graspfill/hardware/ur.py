@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from graspfill import ur3
 from graspfill.config import MotionLimits
 from graspfill.errors import ConnectionLost, HardwareError, InputError, SafetyViolation, UnreachableError
 from graspfill.frames import Matrix4, check_transform, invert, pose_to_transform, transform_to_pose
@@ -39,6 +40,10 @@ InterfaceFactory = Callable[[str], Any]
 """Builds an ur_rtde interface for a host (tests pass the RTDE stand-in)."""
 
 SAFETY_MODES = ur_state.SAFETY_MODES
+UR3_JOINT_RANGE = 2 * np.pi
+"""rad each side of zero: the UR3's joint ranges."""
+SAME_CONFIGURATION = 0.1
+"""rad: the controller's IK seeded at a nominal solution and this close to it is the same configuration."""
 
 
 def _connect(module: str, cls: str, what: str) -> InterfaceFactory:
@@ -234,6 +239,41 @@ class URRobot:
         if not hasattr(self._control, "getInverseKinematicsHasSolution"):
             return True
         return bool(self._ctl("getInverseKinematicsHasSolution", pose))
+
+    # ----- kinematics: the controller's own, over RTDE -----
+    def inverse_kinematics(self, T_base_tool: Matrix4, q_seed: ArrayLike | None = None) -> NDArray[np.float64] | None:
+        """Joint angles that put the flange at `T_base_tool`, the solution nearest `q_seed` (default: the actual
+        joints), from the controller's IK of the TCP pose (`getInverseKinematics`); None when it has none (asked
+        first with `getInverseKinematicsHasSolution`: URScript's IK is a script error without a solution)."""
+        if not hasattr(self._control, "getInverseKinematics"):
+            return None
+        pose = self._tcp_target(check_transform(T_base_tool, "T_base_tool"))
+        seed = [float(x) for x in (self.joint_positions() if q_seed is None else np.asarray(q_seed, dtype=float))]
+        if not self._ctl("getInverseKinematicsHasSolution", pose, seed):
+            return None
+        return np.asarray(self._ctl("getInverseKinematics", pose, seed), dtype=float)
+
+    def ik_branches(self, T_base_tool: Matrix4, q_seed: ArrayLike | None = None) -> list[NDArray[np.float64]]:
+        """Every IK configuration (shoulder, elbow, wrist sides) of the flange pose within the joint ranges, those
+        in `q_seed`'s configuration first, nearest first. The UR3's nominal chain (`graspfill.ur3`) names the
+        configurations; the controller's own IK (its calibrated kinematics) seeded at each gives the angles, and a
+        configuration the controller does not confirm is left out. The controller plans joint moves with these, so
+        that a joint move keeps the arm's configuration (ur_rtde's IK alone returns the solution nearest its seed,
+        which may be another configuration)."""
+        T = check_transform(T_base_tool, "T_base_tool")
+        seed = self.joint_positions() if q_seed is None else np.asarray(q_seed, dtype=float)
+        lo, hi = np.full(6, -UR3_JOINT_RANGE), np.full(6, UR3_JOINT_RANGE)
+        confirmed = []
+        for q in ur3.ranked_branches(T, seed, lo, hi):
+            q_ctl = self.inverse_kinematics(T, q)
+            if q_ctl is not None and float(np.abs(q_ctl - q).max()) < SAME_CONFIGURATION:
+                confirmed.append(q_ctl)
+        return confirmed
+
+    def forward_kinematics(self, q: ArrayLike) -> Matrix4:
+        """`T_base_tool` of the flange at joint angles `q`, from the controller's forward kinematics."""
+        joints = [float(x) for x in np.asarray(q, dtype=float).reshape(-1)]
+        return pose_to_transform(self._ctl("getForwardKinematics", joints, self.tool.tcp_pose)) @ self._T_tcp_flange
 
     def _cap(self, value: float, cap: float, what: str) -> float:
         if not np.isfinite(value) or value <= 0:
