@@ -13,7 +13,9 @@ relies on, so that `graspfill.hardware.ur.URRobot` runs against it unchanged.
   `drop_connection()` freezes the receive state, as a real network drop does, and fails control calls.
 
 The arm here has no kinematics: moveL moves the TCP pose (straight line, rotation interpolated), moveJ the
-joints, each leaving the other as it was; reach and safety limits are a sphere of `reach` around the base.
+joints, each leaving the other as it was; reach and safety limits are a sphere of `reach` around the base. The
+arm is a handful of `Controller` methods (`actual_tcp`, `start_linear`, `inverse_kinematics`, ...) so that a
+controller with a real arm behind it (`sim_rtde.SimArmController`, the MuJoCo UR3) replaces just those.
 """
 
 from __future__ import annotations
@@ -30,6 +32,10 @@ from graspfill.frames import pose_to_transform, transform_to_pose
 from graspfill.motion import trapezoid_duration
 
 SCRIPT_GONE = "RTDE control script is not running!"
+
+
+class MoveRefused(Exception):
+    """The controller cannot plan a move (no IK along the path): moveL/moveJ return False, as ur_rtde's do."""
 
 
 def trapezoid_fraction(length: float, speed: float, acceleration: float, t: float) -> float:
@@ -131,24 +137,28 @@ class Controller:
 
     # ----- time -----
     def advance(self) -> None:
+        now = self.clock()  # when the call came: waiting for the lock is no lateness of the caller's
         with self.lock:
-            now = self.clock()
-            dt, self._t = now - self._t, now
+            dt, self._t = max(now - self._t, 0.0), max(now, self._t)
             if self.watchdog_hz > 0 and self.script_running and now - self.last_kick > 1.0 / self.watchdog_hz:
                 self._halt("watchdog")
                 self.script_running = False
-            if self.motion is None or not self.running or self.stall:
-                return
-            m = self.motion
-            m.elapsed += dt * self.slider * self.speed_scaling
-            if self.protective_stop_at is not None and m.elapsed >= self.protective_stop_at * m.duration:
-                self._place(m)
-                self.protective_stop_at = None
-                self.trigger_protective_stop()
-                return
+            self.run_for(dt)
+
+    def run_for(self, dt: float) -> None:
+        """Let `dt` seconds of wall time pass for the arm (under the lock)."""
+        if self.motion is None or not self.running or self.stall:
+            return
+        m = self.motion
+        m.elapsed += dt * self.slider * self.speed_scaling
+        if self.protective_stop_at is not None and m.elapsed >= self.protective_stop_at * m.duration:
             self._place(m)
-            if m.elapsed >= m.duration:
-                self._finish()
+            self.protective_stop_at = None
+            self.trigger_protective_stop()
+            return
+        self._place(m)
+        if m.elapsed >= m.duration:
+            self._finish()
 
     def _place(self, m: Motion) -> None:
         t = m.elapsed
@@ -212,13 +222,54 @@ class Controller:
         return word
 
     def start(self, segments: list[Segment]) -> None:
+        self.begin(Motion(segments))
+
+    def begin(self, motion: Motion) -> None:
+        """A new asynchronous operation: a new operation id, running until `motion` has covered its duration."""
         self.op_id = (self.op_id + 1) & 0x7F
         self.change_count += 1
-        self.motion, self.running = Motion(segments), True
+        self.motion, self.running = motion, True
         self._t = self.clock()
+
+    # ----- the arm (what a subclass with kinematics replaces) -----
+    def actual_tcp(self) -> list[float]:
+        return list(self.tcp)
+
+    def actual_q(self) -> list[float]:
+        return list(self.q)
+
+    def start_linear(self, targets: list[tuple[list[float], float, float]]) -> None:
+        """Start straight TCP moves through `targets` ((pose, speed, acceleration) each)."""
+        segments, start = [], np.asarray(self.tcp, dtype=float)
+        for target, v, a in targets:
+            end = np.asarray(target, dtype=float)
+            T0, T1 = pose_to_transform(start), pose_to_transform(end)
+            angle = float(np.arccos(np.clip((np.trace(T0[:3, :3].T @ T1[:3, :3]) - 1) / 2, -1.0, 1.0)))
+            length = max(float(np.linalg.norm(end[:3] - start[:3])), 0.1 * angle)
+            segments.append(Segment("tcp", start, end, length, v, a))
+            start = end
+        self.start(segments)
+
+    def start_joints(self, q: list[float], speed: float, acceleration: float) -> None:
+        start, end = np.asarray(self.q, dtype=float), np.asarray(q, dtype=float)
+        length = float(np.max(np.abs(end - start)))
+        self.start([Segment("q", start, end, length, float(speed), float(acceleration))])
 
     def within_reach(self, pose: Sequence[float]) -> bool:
         return float(np.linalg.norm(np.asarray(pose[:3], dtype=float))) <= self.reach
+
+    def joints_within_limits(self, q: Sequence[float]) -> bool:
+        return bool(np.all(np.abs(np.asarray(q)) <= 2 * math.pi))
+
+    def has_ik_solution(self, pose: Sequence[float], qnear: Sequence[float] | None) -> bool:
+        return self.within_reach(pose)
+
+    def inverse_kinematics(self, pose: Sequence[float], qnear: Sequence[float] | None) -> list[float] | None:
+        """Joint angles for a TCP pose, nearest `qnear`; this arm has no kinematics, so none."""
+        return None
+
+    def forward_kinematics(self, q: Sequence[float], tcp_offset: Sequence[float] | None) -> list[float] | None:
+        return None
 
 
 def _slerp(R0: np.ndarray, R1: np.ndarray, u: float) -> np.ndarray:
@@ -285,11 +336,33 @@ class RtdeControlStandIn(_Interface):
         return self._live("isPoseWithinSafetyLimits", list(pose)).within_reach(pose)
 
     def isJointsWithinSafetyLimits(self, q: list[float]) -> bool:
-        self._live("isJointsWithinSafetyLimits", list(q))
-        return bool(np.all(np.abs(np.asarray(q)) <= 2 * math.pi))
+        return self._live("isJointsWithinSafetyLimits", list(q)).joints_within_limits(q)
 
-    def getInverseKinematicsHasSolution(self, pose: list[float]) -> bool:
-        return self._live("getInverseKinematicsHasSolution", list(pose)).within_reach(pose)
+    def getInverseKinematicsHasSolution(
+        self, pose: list[float], qnear: list[float] | None = None, max_position_error: float = 1e-10,
+        max_orientation_error: float = 1e-10,
+    ) -> bool:  # fmt: skip
+        return self._live("getInverseKinematicsHasSolution", list(pose)).has_ik_solution(pose, qnear or None)
+
+    def getInverseKinematics(
+        self, pose: list[float], qnear: list[float] | None = None, max_position_error: float = 1e-10,
+        max_orientation_error: float = 1e-10,
+    ) -> list[float]:  # fmt: skip
+        """Joint angles for a TCP pose (the active TCP offset), nearest `qnear` (default: the actual joints). As
+        URScript's get_inverse_kin, no solution is a script error: ask getInverseKinematicsHasSolution first."""
+        c = self._live("getInverseKinematics", list(pose), list(qnear or []))
+        q = c.inverse_kinematics(pose, qnear or None)
+        if q is None:
+            raise RuntimeError(f"getInverseKinematics: no solution for {list(pose)}")
+        return q
+
+    def getForwardKinematics(self, q: list[float] | None = None, tcp_offset: list[float] | None = None) -> list[float]:
+        """The TCP pose at joints `q` (default: the actual joints) with `tcp_offset` (default: the active one)."""
+        c = self._live("getForwardKinematics", list(q or []), list(tcp_offset or []))
+        pose = c.forward_kinematics(q or c.actual_q(), tcp_offset or None)
+        if pose is None:
+            raise RuntimeError("getForwardKinematics: this controller has no kinematics")
+        return pose
 
     def moveL(
         self, pose: list, speed: object = 0.25, acceleration: float | None = 1.2, asynchronous: bool = False
@@ -304,27 +377,22 @@ class RtdeControlStandIn(_Interface):
             targets = [(list(map(float, pose)), float(speed), float(acceleration))]  # type: ignore[arg-type]
         if c.running:
             return False  # one asynchronous operation at a time
-        segments, start = [], np.asarray(c.tcp, dtype=float)
-        for target, v, a in targets:
-            end = np.asarray(target, dtype=float)
-            T0, T1 = pose_to_transform(start), pose_to_transform(end)
-            angle = float(np.arccos(np.clip((np.trace(T0[:3, :3].T @ T1[:3, :3]) - 1) / 2, -1.0, 1.0)))
-            length = max(float(np.linalg.norm(end[:3] - start[:3])), 0.1 * angle)
-            segments.append(Segment("tcp", start, end, length, v, a))
-            start = end
-        return self._run(c, segments, asynchronous)
+        return self._run(c, lambda: c.start_linear(targets), asynchronous)
 
     def moveJ(self, q: list[float], speed: float = 1.05, acceleration: float = 1.4, asynchronous: bool = False) -> bool:
         c = self._live("moveJ", list(q), speed, acceleration, asynchronous)
         if c.running:
             return False
-        start, end = np.asarray(c.q, dtype=float), np.asarray(q, dtype=float)
-        length = float(np.max(np.abs(end - start)))
-        return self._run(c, [Segment("q", start, end, length, float(speed), float(acceleration))], asynchronous)
+        return self._run(
+            c, lambda: c.start_joints(list(map(float, q)), float(speed), float(acceleration)), asynchronous
+        )
 
-    def _run(self, c: Controller, segments: list[Segment], asynchronous: bool) -> bool:
+    def _run(self, c: Controller, begin: Callable[[], None], asynchronous: bool) -> bool:
         with c.lock:
-            c.start(segments)
+            try:
+                begin()
+            except MoveRefused:
+                return False
         if asynchronous:
             return True
         while c.running:
@@ -379,10 +447,10 @@ class RtdeReceiveStandIn(_Interface):
         return self.c.connected
 
     def getActualTCPPose(self) -> list[float]:
-        return list(self._read("getActualTCPPose").tcp)
+        return self._read("getActualTCPPose").actual_tcp()
 
     def getActualQ(self) -> list[float]:
-        return list(self._read("getActualQ").q)
+        return self._read("getActualQ").actual_q()
 
     def getTimestamp(self) -> float:
         return self._read("getTimestamp").timestamp()
