@@ -7,9 +7,9 @@ sees the judge's answers.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
@@ -21,55 +21,21 @@ configure()
 
 from graspfill import __version__  # noqa: E402
 from graspfill.config import CalibrationResult, Scenario, load_model, load_scenario, save_model  # noqa: E402
-from graspfill.errors import SimulationError  # noqa: E402
-from graspfill.interfaces import RGBDFrame  # noqa: E402
+from graspfill.drawing import DetectionImages  # noqa: E402
+from graspfill.errors import ConfigError, SimulationError  # noqa: E402
+from graspfill.hw_runner import TRACE_FILE, state_trace  # noqa: E402
 from graspfill.jsonsafe import jsonable, to_json  # noqa: E402
 from graspfill.rates import count, is_attempt  # noqa: E402
-from graspfill.wiring import Devices, build_controller, perception, scenario_models, simulated_devices  # noqa: E402
+from graspfill.wiring import (  # noqa: E402
+    Devices,
+    build_controller,
+    hil_devices,
+    perception,
+    scenario_models,
+    simulated_devices,
+)
 
 Progress = Callable[[str], None]
-
-
-def _draw_detections(kind: str, frame: RGBDFrame, detections: list[Any], path: Path) -> None:
-    import cv2
-
-    image = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR)
-    for rank, det in enumerate(detections):
-        if kind == "holes":
-            x1, y1, x2, y2 = (round(v) for v in det.box)
-            cv2.rectangle(image, (x1, y1), (x2, y2), (0, 255, 0), 2)
-            cv2.putText(
-                image,
-                f"{det.confidence:.2f}",
-                (x1, max(0, y1 - 4)),
-                cv2.FONT_HERSHEY_SIMPLEX,
-                0.45,
-                (0, 255, 0),
-                1,
-                cv2.LINE_AA,
-            )
-        else:
-            c, s = math.cos(det.angle), math.sin(det.angle)
-            half_w = det.width / 2.0
-            half_h = max(det.length, det.width * 0.4) / 2.0
-            corners = np.array([[-half_w, -half_h], [half_w, -half_h], [half_w, half_h], [-half_w, half_h]])
-            R = np.array([[c, -s], [s, c]])
-            pts = (corners @ R.T + [det.x, det.y]).astype(np.int32)
-            colour = (0, 0, 255) if rank == 0 else (255, 160, 0)
-            cv2.polylines(image, [pts], True, colour, 2 if rank == 0 else 1, cv2.LINE_AA)
-            if rank < 5:
-                cv2.putText(
-                    image,
-                    f"{det.quality:.2f}",
-                    (int(det.x) + 4, int(det.y) - 4),
-                    cv2.FONT_HERSHEY_SIMPLEX,
-                    0.4,
-                    colour,
-                    1,
-                    cv2.LINE_AA,
-                )
-    path.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(path), image)
 
 
 def calibrate_in_cell(
@@ -120,8 +86,14 @@ def run_job(
     calib_method: str = "park",
     save_images: bool = True,
     progress: Progress | None = None,
+    backend: str = "sim",
+    hil_time_scale: float = 1.0,
 ) -> dict[str, Any]:
-    """Run the whole job once and return (and write) the run record `run.json`."""
+    """Run the whole job once and return (and write) the run record `run.json`.
+
+    `backend` "sim" drives the cell through SimRobot, SimGripper and SimCamera; "hil" through the hardware
+    backends (URRobot, RobotiqGripper, RealSenseCamera) on the same cell (`wiring.hil_devices`), its world running
+    at `hil_time_scale` times the wall clock."""
     from graspfill.control.records import Hooks
     from graspfill.sim import judge
 
@@ -134,9 +106,10 @@ def run_job(
     # Load the networks before the cell's first render: torch's lazily imported triton crashes the process
     # when its bundled LLVM loads after Mesa's (which the EGL/OSMesa renderer brings in).
     senses = perception(grasp_model, hole_model, remote=remote, token=token)
-    say(f"building the cell ({scenario.name}, seed {seed})")
-    devices = simulated_devices(scenario, seed, calibration_board=True)
+    say(f"building the cell ({scenario.name}, seed {seed}, {backend} backends)")
+    devices = _devices(backend, scenario, seed, hil_time_scale)
     cell = devices.sim_cell
+    truth = devices.truth_lock
     recorder = None
     try:
         if video:
@@ -168,38 +141,46 @@ def run_job(
         in_hand: dict[int, str | None] = {}
 
         def after_lift(event: Any) -> dict[str, Any]:
-            verdict = judge.judge_grasp(cell)
+            with truth:
+                verdict = judge.judge_grasp(cell)
             in_hand[event.index] = verdict.cartridge
             return {"judge_grasp": verdict.to_dict()}
 
         def on_outcome(outcome: Any) -> None:
             body = in_hand.get(outcome.index)
             entry: dict[str, Any] = {"cartridge": body}
-            if body is None:  # nothing was lifted: was anything left to lift?
-                entry["platform_empty"] = not judge.cartridges_on_platform(cell)
-            if body is not None and outcome.hole is not None and outcome.fill_done:
-                point = np.asarray(outcome.hole["point"], dtype=float)
-                nearest = min(cell.truth.holes, key=lambda h: float(np.linalg.norm(h.rim_center - point)))
-                entry["hole"] = nearest.name
-                entry["fill"] = judge.judge_fill(cell, body, nearest.name).to_dict()
+            with truth:
+                if body is None:  # nothing was lifted: was anything left to lift?
+                    entry["platform_empty"] = not judge.cartridges_on_platform(cell)
+                if body is not None and outcome.hole is not None and outcome.fill_done:
+                    point = np.asarray(outcome.hole["point"], dtype=float)
+                    nearest = min(cell.truth.holes, key=lambda h: float(np.linalg.norm(h.rim_center - point)))
+                    entry["hole"] = nearest.name
+                    entry["fill"] = judge.judge_fill(cell, body, nearest.name).to_dict()
             judged[outcome.index] = entry
             say(_progress_line(outcome, entry))
-
-        def on_detections(kind: str, frame: RGBDFrame, detections: list[Any]) -> None:
-            if save_images:
-                n = len(list((out / "detections").glob(f"{kind}_*.png"))) if (out / "detections").is_dir() else 0
-                _draw_detections(kind, frame, detections, out / "detections" / f"{kind}_{n:02d}.png")
 
         controller = build_controller(
             devices,
             senses,
             calibration,
             scenario,
-            Hooks(after_lift=after_lift, on_outcome=on_outcome, on_detections=on_detections),
+            Hooks(
+                after_lift=after_lift,
+                on_outcome=on_outcome,
+                on_detections=DetectionImages(out / "detections") if save_images else None,
+            ),
         )
         say("charging")
-        report = controller.run(max_cycles=max_cycles)
+        with ExitStack() as stack:
+            trace = state_trace(devices, out / TRACE_FILE, stack)  # on the HIL path: the arm as hardware shows it
+            report = controller.run(max_cycles=max_cycles)
         record = _record(scenario, scenario_path, seed, cell, report, judged, calib_info, senses.description)
+        record["backend"] = backend
+        if trace is not None:
+            record["trace"] = trace.summary()
+        if devices.stand_ins is not None:
+            record["hil"] = devices.stand_ins.summary()
         record["wall_s"] = time.perf_counter() - wall0
         if recorder is not None:
             record["video"] = str(recorder.save(out / "overview.mp4"))
@@ -210,6 +191,14 @@ def run_job(
         devices.close()
     (out / "run.json").write_text(to_json(record) + "\n", encoding="utf-8")
     return record
+
+
+def _devices(backend: str, scenario: Scenario, seed: int, time_scale: float = 1.0) -> Devices:
+    if backend == "sim":
+        return simulated_devices(scenario, seed, calibration_board=True)
+    if backend == "hil":
+        return hil_devices(scenario, seed, calibration_board=True, time_scale=time_scale)
+    raise ConfigError(f"unknown backend {backend!r}: use sim or hil")
 
 
 def _progress_line(outcome: Any, entry: dict[str, Any]) -> str:
@@ -312,14 +301,7 @@ def dry_run_job(
     scenario = load_scenario(scenario_path)
     grasp_model, hole_model = scenario_models(scenario, grasp_model, hole_model)
     senses = perception(grasp_model, hole_model, remote=remote, token=token)  # before any render: see run_job
-    if calib is not None:
-        calibration = load_model(calib, CalibrationResult)
-    else:
-        scratch = simulated_devices(scenario, seed, calibration_board=True)
-        try:
-            calibration, _info = calibrate_in_cell(scratch, scenario, seed, views=calib_views, method=calib_method)
-        finally:
-            scratch.close()
+    calibration = _calibration_apart(scenario, seed, calib, calib_views, calib_method)
     devices = simulated_devices(scenario, seed, calibration_board=True)
     try:
         robot = devices.robot
@@ -343,4 +325,49 @@ def dry_run_job(
         devices.close()
 
 
-__all__ = ["calibrate_in_cell", "dry_run_job", "run_job"]
+def _calibration_apart(
+    scenario: Scenario, seed: int, calib: str | Path | None, views: int, method: str
+) -> CalibrationResult:
+    """The calibration file, or a calibration in a separate copy of the cell (so the planned cell never moves)."""
+    if calib is not None:
+        return load_model(calib, CalibrationResult)
+    scratch = simulated_devices(scenario, seed, calibration_board=True)
+    try:
+        calibration, _info = calibrate_in_cell(scratch, scenario, seed, views=views, method=method)
+    finally:
+        scratch.close()
+    return calibration
+
+
+def hil_dry_run_job(
+    scenario_path: str | Path = "scenarios/field.yaml",
+    seed: int = 0,
+    out_dir: str | Path = "runs/dry-run",
+    *,
+    calib: str | Path | None = None,
+    remote: str | None = None,
+    token: str | None = None,
+    grasp_model: str | Path | None = None,
+    hole_model: str | Path | None = None,
+    calib_views: int = 15,
+    calib_method: str = "park",
+) -> tuple[Any, dict[str, Any]]:
+    """The hardware dry run (`hw_runner.dry_run_here`) through the hardware backends on the simulated cell:
+    one frame where the arm stands, perception, every cycle planned and checked, nothing moved, no gripper
+    register set. Returns the plan and what the stand-ins received (`HilCell.summary`)."""
+    from graspfill.hw_runner import dry_run_here
+
+    scenario = load_scenario(scenario_path)
+    grasp_model, hole_model = scenario_models(scenario, grasp_model, hole_model)
+    senses = perception(grasp_model, hole_model, remote=remote, token=token)  # before any render: see run_job
+    calibration = _calibration_apart(scenario, seed, calib, calib_views, calib_method)
+    devices = hil_devices(scenario, seed, execute=False, calibration_board=True)
+    try:
+        plan = dry_run_here(devices, senses, calibration, scenario, Path(out_dir))
+        return plan, devices.stand_ins.summary()
+    finally:
+        senses.close()
+        devices.close()
+
+
+__all__ = ["calibrate_in_cell", "dry_run_job", "hil_dry_run_job", "run_job"]

@@ -7,6 +7,7 @@ Used by the CLI, the runner and the service. It is the only module that imports 
 from __future__ import annotations
 
 from collections.abc import Callable
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -53,6 +54,14 @@ class Devices:
     """A flange pose to start and end at (None: wherever the robot is)."""
     sim_cell: Any = None
     """The simulated cell (graspfill.sim.scene.Cell) when simulated; None on hardware. Only scoring code reads it."""
+    truth_lock: AbstractContextManager[Any] = field(default_factory=nullcontext)
+    """Held while scoring code reads `sim_cell` (on the HIL path the physics steps from the backends' threads)."""
+    backend: str = "sim"
+    """sim, hil or hardware: which objects were built."""
+    stand_ins: Any = None
+    """On the HIL path, the stand-ins behind the backends (graspfill.hil.cell.HilCell): for tests and records."""
+    open_receive: Callable[[], Any] | None = None
+    """Opens another RTDE receive interface to the arm, for the state trace (hardware and HIL; None simulated)."""
     closers: list[Callable[[], None]] = field(default_factory=list)
 
     def close(self) -> None:
@@ -99,6 +108,44 @@ def simulated_devices(scenario: Scenario, seed: int, *, calibration_board: bool 
     return devices
 
 
+def hil_devices(
+    scenario: Scenario, seed: int, *, execute: bool = True, time_scale: float = 1.0, calibration_board: bool = True
+) -> Devices:
+    """The hardware backends (URRobot, RobotiqGripper, RealSenseCamera) on the simulated cell of `scenario` and
+    `seed` (graspfill.hil.cell). Without `execute` nothing moves and the gripper is not activated.
+
+    Speeds: the arm runs at the scenario's own limits (the `scenario` speed profile), not at the commissioning
+    profile a real cell starts with: this path tests the backends and the job, not a new cell, and at 10 % a run
+    would take ten times as long."""
+    from graspfill.hardware.limits import SpeedProfile, profile_limits
+    from graspfill.hil.cell import hil_cell
+
+    limits = profile_limits(scenario.cell.limits, SpeedProfile.SCENARIO)
+    hil = hil_cell(
+        scenario,
+        seed,
+        limits,
+        execute=execute,
+        activate_gripper=execute,
+        time_scale=time_scale,
+        calibration_board=calibration_board,
+    )
+    devices = Devices(
+        robot=hil.robot,
+        gripper=hil.gripper,
+        camera=hil.camera,
+        geometry=GripperGeometry.from_arm(hil.cell.arm),
+        T_home=hil.robot.tool_pose(),
+        sim_cell=hil.cell,
+        truth_lock=hil.truth_lock,
+        backend="hil",
+        stand_ins=hil,
+        open_receive=hil.open_receive,
+    )
+    devices.closers.append(hil.close)
+    return devices
+
+
 def hardware_devices(
     robot_host: str,
     camera: str = "realsense",
@@ -116,7 +163,7 @@ def hardware_devices(
     from graspfill.hardware.limits import profile_limits
     from graspfill.hardware.realsense import RealSenseCamera
     from graspfill.hardware.robotiq import RobotiqGripper
-    from graspfill.hardware.ur import URRobot
+    from graspfill.hardware.ur import URRobot, default_receive_factory
 
     if camera != "realsense":
         raise ConfigError(f"unknown camera {camera!r}: the hardware backends support 'realsense'")
@@ -130,12 +177,20 @@ def hardware_devices(
             "closed_position": gripper_calibration.closed_position,
         }
     try:
-        gripper = RobotiqGripper(robot_host, **registers)
+        gripper = RobotiqGripper(robot_host, activate=execute, **registers)  # a dry run touches no register
         cam = RealSenseCamera(robot)
     except HardwareError:
         robot.close()
         raise
-    devices = Devices(robot=robot, gripper=gripper, camera=cam, geometry=ROBOTIQ_2F85_ON_UR, T_home=robot.tool_pose())
+    devices = Devices(
+        robot=robot,
+        gripper=gripper,
+        camera=cam,
+        geometry=ROBOTIQ_2F85_ON_UR,
+        T_home=robot.tool_pose(),
+        backend="hardware",
+        open_receive=lambda: default_receive_factory(robot_host),
+    )
     for thing in (robot, gripper, cam):
         close = getattr(thing, "close", None)
         if close is not None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -30,6 +31,9 @@ def run(
     remote: str | None = typer.Option(None, "--remote", help="HOST:PORT of `graspfill serve`: detect remotely."),
     token_file: Path | None = typer.Option(None, "--token-file", help="Bearer token for the remote service."),
     max_cycles: int | None = typer.Option(None, "--max-cycles", help="Stop after this many cycles."),
+    backend: str = typer.Option(
+        "sim", "--backend", help="In the simulated cell: sim (its own devices) or hil (through the hardware backends)."
+    ),
     robot: str = typer.Option("sim", "--robot", help="sim (default) or ur (a real UR over ur_rtde)."),
     robot_host: str | None = typer.Option(None, "--robot-host", help="IP of the UR controller (with --robot ur)."),
     camera: str = typer.Option("sim", "--camera", help="sim (default) or realsense (with --robot ur)."),
@@ -45,15 +49,27 @@ def run(
 ) -> None:
     """Charge every detected hole: calibrate, detect holes and grasps, pick, insert, push, retract; score each."""
     token = token_file.read_text(encoding="utf-8").strip() if token_file else None
+    if backend not in ("sim", "hil"):
+        raise ConfigError(f"--backend must be sim or hil, got {backend!r}")
     if robot != "sim":
         hardware = HardwareOptions(speed_profile, gripper_calib)
         _run_hardware(
-            robot, robot_host, camera, execute, calib, grasp_model, hole_model, remote, token, scenario, hardware
-        )
+            robot, robot_host, camera, execute, calib, grasp_model, hole_model, remote, token, scenario, hardware, out,
+            max_cycles,
+        )  # fmt: skip
         return
     from graspfill.report import render_run_summary
     from graspfill.runner import dry_run_job, run_job
 
+    if dry_run and backend == "hil":
+        from graspfill.runner import hil_dry_run_job
+
+        plan, seen = hil_dry_run_job(
+            scenario, seed, out, calib=calib, remote=remote, token=token, grasp_model=grasp_model, hole_model=hole_model
+        )
+        _print_dry_run(plan, json_out, f"dry run: nothing moved ({seen['motion_commands']} motion commands, "
+                       f"{seen['gripper_sets']} gripper SETs reached the stand-ins); wrote {out}")  # fmt: skip
+        return
     if dry_run:
         plan = dry_run_job(
             scenario,
@@ -64,13 +80,7 @@ def run(
             grasp_model=grasp_model,
             hole_model=hole_model,
         )
-        if json_out:
-            emit_json(plan.to_dict())
-        else:
-            console.print(plan.format(), highlight=False)
-            console.print("dry run: nothing moved")
-        if not plan.ok:
-            raise typer.Exit(1)
+        _print_dry_run(plan, json_out, "dry run: nothing moved")
         return
 
     record = run_job(
@@ -85,12 +95,23 @@ def run(
         video=video,
         max_cycles=max_cycles,
         progress=lambda msg: console.print(f"[dim]·[/] {msg}", highlight=False),
+        backend=backend,
     )
     if json_out:
         emit_json(record)
     else:
         console.print(render_run_summary(record))
         console.print(f"wrote {out / 'run.json'}", highlight=False)
+
+
+def _print_dry_run(plan: Any, json_out: bool, done: str) -> None:
+    if json_out:
+        emit_json(plan.to_dict())
+    else:
+        console.print(plan.format(), highlight=False)
+        console.print(done, highlight=False)
+    if not plan.ok:
+        raise typer.Exit(1)
 
 
 @dataclass(frozen=True)
@@ -111,10 +132,15 @@ def _run_hardware(
     token: str | None,
     scenario: Path,
     hardware: HardwareOptions = HardwareOptions(),
+    out: Path = Path("runs/run"),
+    max_cycles: int | None = None,
 ) -> None:
-    """The same controller on a real cell. Without --execute it plans, checks and prints, and moves nothing."""
+    """The same controller on a real cell. Without --execute it captures a frame where the arm stands, plans and
+    checks, writes the plan and images to `out`, and moves nothing; with it, it runs and writes run.json and a
+    state trace there."""
     from graspfill.config import CalibrationResult, GripperCalibration, load_model, load_scenario
-    from graspfill.wiring import build_controller, hardware_devices, perception, scenario_models
+    from graspfill.hw_runner import dry_run_here, run_here
+    from graspfill.wiring import hardware_devices, perception, scenario_models
 
     if robot != "ur":
         raise ConfigError(f"--robot must be 'sim' or 'ur', got {robot!r}")
@@ -139,14 +165,16 @@ def _run_hardware(
     )
     senses = perception(*scenario_models(spec, grasp_model, hole_model), remote=remote, token=token)
     try:
-        controller = build_controller(devices, senses, calibration, spec)
         if not execute:
-            plan = controller.dry_run()
+            plan = dry_run_here(devices, senses, calibration, spec, out)
             console.print(plan.format(), highlight=False)
-            console.print("dry run: nothing moved (add --execute to move the robot)")
+            console.print(f"dry run: nothing moved (add --execute to move the robot); wrote {out}", highlight=False)
+            if not plan.ok:
+                raise typer.Exit(1)
             return
-        report = controller.run()
-        emit_json(report.to_dict())
+        about = {"robot_host": robot_host, "calibration": str(calib), "speed_profile": hardware.speed_profile}
+        record = run_here(devices, senses, calibration, spec, out, max_cycles=max_cycles, about=about)
+        emit_json(record)
     finally:
         senses.close()
         devices.close()
