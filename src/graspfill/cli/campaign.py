@@ -101,6 +101,9 @@ def campaign(
     grasp_model: Path | None = typer.Option(None, "--grasp-model", help="Grasp model folder or checkpoint."),
     hole_model: Path | None = typer.Option(None, "--hole-model", help="Hole detector model folder or .pt."),
     retry_errors: bool = typer.Option(False, "--retry-errors", help="On resume, run again trials that raised."),
+    backend: str = typer.Option(
+        "sim", "--backend", help="sim (the cell's own devices) or hil (the hardware backends on the same cells)."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
 ) -> None:
     """Repeat `graspfill run` over seeds; write trials/NNNN/run.json, summary.json and report.html (resumable)."""
@@ -113,7 +116,11 @@ def campaign(
         raise ConfigError(f"calibration file not found: {calib}")
     if remote is not None and (remote.count(":") != 1 or not remote.rsplit(":", 1)[1].isdigit()):
         raise InputError(f"--remote must be HOST:PORT, got {remote!r}")
+    if backend not in ("sim", "hil"):
+        raise ConfigError(f"--backend must be sim or hil, got {backend!r}")
     run_kwargs: dict[str, Any] = {}
+    if backend != "sim":
+        run_kwargs["backend"] = backend
     if calib is not None:
         run_kwargs["calib"] = calib
     if remote is not None:
