@@ -29,7 +29,7 @@ from graspfill import ur3
 from graspfill.config import MotionLimits
 from graspfill.errors import ConnectionLost, HardwareError, InputError, SafetyViolation, UnreachableError
 from graspfill.frames import Matrix4, check_transform, invert, pose_to_transform, transform_to_pose
-from graspfill.hardware import ur_state
+from graspfill.hardware import ur_path, ur_state
 from graspfill.hardware._extra import require
 from graspfill.hardware.tool import ROBOTIQ_2F85, Payload, Tool
 from graspfill.motion import trapezoid_duration
@@ -81,6 +81,8 @@ class URRobot:
       is a pause; the move then times out after nominal / this).
     - `stale_after`: seconds the controller's timestamp may stand still before the state counts as stale.
     - `dry_run`: check every move (limits, connection, safety, IK) but send nothing; moves go to `dry_run_moves`.
+    - `check_paths`: follow each straight move with the controller's IK first and refuse one that passes a
+      singularity (`ur_path`), as the simulated arm does.
     """
 
     def __init__(
@@ -98,6 +100,7 @@ class URRobot:
         stale_after: float = 0.1,
         dry_run: bool = False,
         keep_alive: bool = True,
+        check_paths: bool = True,
     ) -> None:
         self.host = host
         self.limits = limits or MotionLimits()
@@ -106,6 +109,7 @@ class URRobot:
         self.move_timeout = move_timeout
         self.min_speed_fraction = min_speed_fraction
         self.dry_run = dry_run
+        self.check_paths = check_paths
         self.watchdog_hz = watchdog_hz
         self._receive = (receive_factory or default_receive_factory)(host)
         self._control = (control_factory or default_control_factory)(host)
@@ -275,6 +279,22 @@ class URRobot:
         joints = [float(x) for x in np.asarray(q, dtype=float).reshape(-1)]
         return pose_to_transform(self._ctl("getForwardKinematics", joints, self.tool.tcp_pose)) @ self._T_tcp_flange
 
+    def _check_lines(self, targets: list[Matrix4]) -> None:
+        """UnreachableError, before any motion, when a straight TCP line from here through `targets` passes a
+        singularity (`ur_path`)."""
+        if not self.check_paths or not hasattr(self._control, "getInverseKinematics"):
+            return
+        T_from, q = self.tool_pose(), self.joint_positions()
+        for T_to in targets:
+            broken, q = ur_path.follow(self.inverse_kinematics, q, T_from, T_to, self.tool.T_flange_tcp)
+            if broken is not None:
+                p = broken[:3, 3]
+                raise UnreachableError(
+                    f"the straight move to {np.round(T_to[:3, 3], 3).tolist()} m passes a singularity near flange "
+                    f"({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m: the arm would change configuration; not moving"
+                )
+            T_from = T_to
+
     def _cap(self, value: float, cap: float, what: str) -> float:
         if not np.isfinite(value) or value <= 0:
             raise SafetyViolation(f"{what} must be a positive number, got {value}")
@@ -306,6 +326,7 @@ class URRobot:
         a = self._cap(acceleration, self.limits.max_tcp_acceleration, "TCP acceleration (m/s^2)")
         self.check_ready()
         pose = self._checked_pose(T)
+        self._check_lines([T])
         if self.dry_run:
             self.dry_run_moves.append(("linear", np.asarray(pose)))
             return
@@ -326,6 +347,7 @@ class URRobot:
         a = self._cap(acceleration, self.limits.max_tcp_acceleration, "TCP acceleration (m/s^2)")
         self.check_ready()
         poses = [self._checked_pose(T) for T in Ts]
+        self._check_lines(Ts)
         if self.dry_run:
             self.dry_run_moves += [("linear", np.asarray(pose)) for pose in poses]
             return

@@ -265,8 +265,11 @@ class Controller:
         return self.within_reach(pose)
 
     def inverse_kinematics(self, pose: Sequence[float], qnear: Sequence[float] | None) -> list[float] | None:
-        """Joint angles for a TCP pose, nearest `qnear`; this arm has no kinematics, so none."""
-        return None
+        """Joint angles for a TCP pose, nearest `qnear`. This arm has no kinematics: within reach, it answers
+        the seed (or the joints where it stands), which any path check follows without a jump."""
+        if not self.within_reach(pose):
+            return None
+        return [float(x) for x in (qnear if qnear else self.q)]
 
     def forward_kinematics(self, q: Sequence[float], tcp_offset: Sequence[float] | None) -> list[float] | None:
         return None
