@@ -13,6 +13,8 @@ from graspfill.frames import Matrix4
 UR3_D = (0.1519, 0.0, 0.0, 0.11235, 0.08535, 0.0819)
 UR3_A = (0.0, -0.24365, -0.21325, 0.0, 0.0, 0.0)
 UR3_ALPHA = (np.pi / 2, 0.0, 0.0, np.pi / 2, -np.pi / 2, 0.0)
+UR3_JOINT_RANGE = np.deg2rad([[-360, 360], [-360, 360], [-175, 175], [-360, 360], [-360, 360], [-360, 360]])
+"""(6, 2) rad: the joints' ranges (the elbow's kept clear of the arm's own links)."""
 _COS_ALPHA = np.cos(UR3_ALPHA)
 _SIN_ALPHA = np.sin(UR3_ALPHA)
 

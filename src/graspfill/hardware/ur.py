@@ -20,6 +20,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -40,8 +41,16 @@ InterfaceFactory = Callable[[str], Any]
 """Builds an ur_rtde interface for a host (tests pass the RTDE stand-in)."""
 
 SAFETY_MODES = ur_state.SAFETY_MODES
-UR3_JOINT_RANGE = 2 * np.pi
-"""rad each side of zero: the UR3's joint ranges."""
+
+
+@dataclass(frozen=True)
+class ArmLimits:
+    """What the task controller reads of an arm by attribute (`robot.arm.joint_range`, control.abilities): the
+    joint ranges it keeps clear of, as the arm's safety configuration has them."""
+
+    joint_range: NDArray[np.float64]
+
+
 SAME_CONFIGURATION = 0.1
 """rad: the controller's IK seeded at a nominal solution and this close to it is the same configuration."""
 
@@ -81,6 +90,8 @@ class URRobot:
       is a pause; the move then times out after nominal / this).
     - `stale_after`: seconds the controller's timestamp may stand still before the state counts as stale.
     - `dry_run`: check every move (limits, connection, safety, IK) but send nothing; moves go to `dry_run_moves`.
+    - `joint_range`: (6, 2) rad, the joint ranges of the arm's safety configuration (default: the UR3's), for
+      the IK branches and the controller's joint-limit margins.
     - `check_paths`: follow each straight move with the controller's IK first and refuse one that passes a
       singularity (`ur_path`), as the simulated arm does.
     """
@@ -101,6 +112,7 @@ class URRobot:
         dry_run: bool = False,
         keep_alive: bool = True,
         check_paths: bool = True,
+        joint_range: ArrayLike = ur3.UR3_JOINT_RANGE,
     ) -> None:
         self.host = host
         self.limits = limits or MotionLimits()
@@ -110,6 +122,7 @@ class URRobot:
         self.min_speed_fraction = min_speed_fraction
         self.dry_run = dry_run
         self.check_paths = check_paths
+        self.arm = ArmLimits(np.asarray(joint_range, dtype=float).reshape(6, 2))
         self.watchdog_hz = watchdog_hz
         self._receive = (receive_factory or default_receive_factory)(host)
         self._control = (control_factory or default_control_factory)(host)
@@ -266,7 +279,7 @@ class URRobot:
         which may be another configuration)."""
         T = check_transform(T_base_tool, "T_base_tool")
         seed = self.joint_positions() if q_seed is None else np.asarray(q_seed, dtype=float)
-        lo, hi = np.full(6, -UR3_JOINT_RANGE), np.full(6, UR3_JOINT_RANGE)
+        lo, hi = self.arm.joint_range[:, 0], self.arm.joint_range[:, 1]
         confirmed = []
         for q in ur3.ranked_branches(T, seed, lo, hi):
             q_ctl = self.inverse_kinematics(T, q)

@@ -20,11 +20,12 @@ from graspfill.frames import Matrix4
 IK = Callable[[Matrix4, NDArray[np.float64]], NDArray[np.float64] | None]
 """Flange pose and seed to joint angles, or None (URRobot.inverse_kinematics)."""
 
-MAX_STEP_M = 0.02
-MAX_STEP_RAD = math.radians(5.0)
-MAX_SAMPLES = 40
-MAX_JUMP = 0.5
-"""rad between neighbouring samples (at most 2 cm or 5 degrees apart): more is a change of configuration."""
+MAX_STEP_M = 0.01
+MAX_STEP_RAD = math.radians(2.5)
+MAX_SAMPLES = 60
+MAX_JUMP = 1.0
+"""rad between neighbouring samples (1 cm or 2.5 degrees apart on an arm's-length move): more is a change of
+configuration, not the fast but continuous joint motion near a singularity."""
 
 
 def tcp_line(T0_tcp: Matrix4, T1_tcp: Matrix4) -> list[Matrix4]:

@@ -28,14 +28,20 @@ from numpy.typing import NDArray
 from graspfill.config import Scenario
 from graspfill.frames import Matrix4, make_transform, rot_y, rot_z, rotation_about
 from graspfill.sim.truth import body_pose
-from graspfill.ur3 import UR3_A, UR3_ALPHA, UR3_D, dh_link, ur3_forward_kinematics  # noqa: F401 (the arm's chain)
+from graspfill.ur3 import (  # noqa: F401 (the arm's chain, re-exported)
+    UR3_A,
+    UR3_ALPHA,
+    UR3_D,
+    UR3_JOINT_RANGE,
+    dh_link,
+    ur3_forward_kinematics,
+)
 
 UR3_JOINTS = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
 # UR3 maximum joint speeds: 180 deg/s for base, shoulder and elbow, 360 deg/s for the wrists.
 UR3_MAX_JOINT_SPEED = np.deg2rad([180.0, 180.0, 180.0, 360.0, 360.0, 360.0])
 # Ranges: UR3 joints turn +-360 deg; the elbow is limited to +-175 deg here because a real elbow folding
 # further hits its own upper arm (the capsule model does not check self-collision).
-UR3_JOINT_RANGE = np.deg2rad([[-360, 360], [-360, 360], [-175, 175], [-360, 360], [-360, 360], [-360, 360]])
 # Link masses (kg) of UR's published dynamics model, links 1..6 (total arm 11 kg with the 2 kg base).
 UR3_LINK_MASS = (2.0, 3.42, 1.26, 0.8, 0.8, 0.35)
 # Tucked in, tool straight down, flange at (0.16, -0.15, 0.25) m: between the platform (-y) and the face (+x),
