@@ -20,15 +20,17 @@ import logging
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from graspfill import ur3
 from graspfill.config import MotionLimits
 from graspfill.errors import ConnectionLost, HardwareError, InputError, SafetyViolation, UnreachableError
 from graspfill.frames import Matrix4, check_transform, invert, pose_to_transform, transform_to_pose
-from graspfill.hardware import ur_state
+from graspfill.hardware import ur_path, ur_state
 from graspfill.hardware._extra import require
 from graspfill.hardware.tool import ROBOTIQ_2F85, Payload, Tool
 from graspfill.motion import trapezoid_duration
@@ -39,6 +41,18 @@ InterfaceFactory = Callable[[str], Any]
 """Builds an ur_rtde interface for a host (tests pass the RTDE stand-in)."""
 
 SAFETY_MODES = ur_state.SAFETY_MODES
+
+
+@dataclass(frozen=True)
+class ArmLimits:
+    """What the task controller reads of an arm by attribute (`robot.arm.joint_range`, control.abilities): the
+    joint ranges it keeps clear of, as the arm's safety configuration has them."""
+
+    joint_range: NDArray[np.float64]
+
+
+SAME_CONFIGURATION = 0.1
+"""rad: the controller's IK seeded at a nominal solution and this close to it is the same configuration."""
 
 
 def _connect(module: str, cls: str, what: str) -> InterfaceFactory:
@@ -76,6 +90,10 @@ class URRobot:
       is a pause; the move then times out after nominal / this).
     - `stale_after`: seconds the controller's timestamp may stand still before the state counts as stale.
     - `dry_run`: check every move (limits, connection, safety, IK) but send nothing; moves go to `dry_run_moves`.
+    - `joint_range`: (6, 2) rad, the joint ranges of the arm's safety configuration (default: the UR3's), for
+      the IK branches and the controller's joint-limit margins.
+    - `check_paths`: follow each straight move with the controller's IK first and refuse one that passes a
+      singularity (`ur_path`), as the simulated arm does.
     """
 
     def __init__(
@@ -93,6 +111,8 @@ class URRobot:
         stale_after: float = 0.1,
         dry_run: bool = False,
         keep_alive: bool = True,
+        check_paths: bool = True,
+        joint_range: ArrayLike = ur3.UR3_JOINT_RANGE,
     ) -> None:
         self.host = host
         self.limits = limits or MotionLimits()
@@ -101,6 +121,8 @@ class URRobot:
         self.move_timeout = move_timeout
         self.min_speed_fraction = min_speed_fraction
         self.dry_run = dry_run
+        self.check_paths = check_paths
+        self.arm = ArmLimits(np.asarray(joint_range, dtype=float).reshape(6, 2))
         self.watchdog_hz = watchdog_hz
         self._receive = (receive_factory or default_receive_factory)(host)
         self._control = (control_factory or default_control_factory)(host)
@@ -235,6 +257,57 @@ class URRobot:
             return True
         return bool(self._ctl("getInverseKinematicsHasSolution", pose))
 
+    # ----- kinematics: the controller's own, over RTDE -----
+    def inverse_kinematics(self, T_base_tool: Matrix4, q_seed: ArrayLike | None = None) -> NDArray[np.float64] | None:
+        """Joint angles that put the flange at `T_base_tool`, the solution nearest `q_seed` (default: the actual
+        joints), from the controller's IK of the TCP pose (`getInverseKinematics`); None when it has none (asked
+        first with `getInverseKinematicsHasSolution`: URScript's IK is a script error without a solution)."""
+        if not hasattr(self._control, "getInverseKinematics"):
+            return None
+        pose = self._tcp_target(check_transform(T_base_tool, "T_base_tool"))
+        seed = [float(x) for x in (self.joint_positions() if q_seed is None else np.asarray(q_seed, dtype=float))]
+        if not self._ctl("getInverseKinematicsHasSolution", pose, seed):
+            return None
+        return np.asarray(self._ctl("getInverseKinematics", pose, seed), dtype=float)
+
+    def ik_branches(self, T_base_tool: Matrix4, q_seed: ArrayLike | None = None) -> list[NDArray[np.float64]]:
+        """Every IK configuration (shoulder, elbow, wrist sides) of the flange pose within the joint ranges, those
+        in `q_seed`'s configuration first, nearest first. The UR3's nominal chain (`graspfill.ur3`) names the
+        configurations; the controller's own IK (its calibrated kinematics) seeded at each gives the angles, and a
+        configuration the controller does not confirm is left out. The controller plans joint moves with these, so
+        that a joint move keeps the arm's configuration (ur_rtde's IK alone returns the solution nearest its seed,
+        which may be another configuration)."""
+        T = check_transform(T_base_tool, "T_base_tool")
+        seed = self.joint_positions() if q_seed is None else np.asarray(q_seed, dtype=float)
+        lo, hi = self.arm.joint_range[:, 0], self.arm.joint_range[:, 1]
+        confirmed = []
+        for q in ur3.ranked_branches(T, seed, lo, hi):
+            q_ctl = self.inverse_kinematics(T, q)
+            if q_ctl is not None and float(np.abs(q_ctl - q).max()) < SAME_CONFIGURATION:
+                confirmed.append(q_ctl)
+        return confirmed
+
+    def forward_kinematics(self, q: ArrayLike) -> Matrix4:
+        """`T_base_tool` of the flange at joint angles `q`, from the controller's forward kinematics."""
+        joints = [float(x) for x in np.asarray(q, dtype=float).reshape(-1)]
+        return pose_to_transform(self._ctl("getForwardKinematics", joints, self.tool.tcp_pose)) @ self._T_tcp_flange
+
+    def _check_lines(self, targets: list[Matrix4]) -> None:
+        """UnreachableError, before any motion, when a straight TCP line from here through `targets` passes a
+        singularity (`ur_path`)."""
+        if not self.check_paths or not hasattr(self._control, "getInverseKinematics"):
+            return
+        T_from, q = self.tool_pose(), self.joint_positions()
+        for T_to in targets:
+            broken, q = ur_path.follow(self.inverse_kinematics, q, T_from, T_to, self.tool.T_flange_tcp)
+            if broken is not None:
+                p = broken[:3, 3]
+                raise UnreachableError(
+                    f"the straight move to {np.round(T_to[:3, 3], 3).tolist()} m passes a singularity near flange "
+                    f"({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m: the arm would change configuration; not moving"
+                )
+            T_from = T_to
+
     def _cap(self, value: float, cap: float, what: str) -> float:
         if not np.isfinite(value) or value <= 0:
             raise SafetyViolation(f"{what} must be a positive number, got {value}")
@@ -266,6 +339,7 @@ class URRobot:
         a = self._cap(acceleration, self.limits.max_tcp_acceleration, "TCP acceleration (m/s^2)")
         self.check_ready()
         pose = self._checked_pose(T)
+        self._check_lines([T])
         if self.dry_run:
             self.dry_run_moves.append(("linear", np.asarray(pose)))
             return
@@ -286,6 +360,7 @@ class URRobot:
         a = self._cap(acceleration, self.limits.max_tcp_acceleration, "TCP acceleration (m/s^2)")
         self.check_ready()
         poses = [self._checked_pose(T) for T in Ts]
+        self._check_lines(Ts)
         if self.dry_run:
             self.dry_run_moves += [("linear", np.asarray(pose)) for pose in poses]
             return
