@@ -288,7 +288,8 @@ class CalibrationResult(StrictModel):
 
     T_tool_camera: list[list[float]]
     method: str
-    n_views: Annotated[int, Field(ge=1)]
+    n_views: Annotated[int, Field(ge=0)]
+    """The views the mount was solved from; 0 for a mount taken from its drawing (`method` "nominal")."""
     residual_translation_mm: Annotated[float, Field(ge=0)] | None = None
     residual_rotation_deg: Annotated[float, Field(ge=0, le=180)] | None = None
 
