@@ -6,11 +6,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conformance import assert_gripper_behaves, assert_robot_behaves
 
 from graspfill.config import load_scenario
 from graspfill.errors import HardwareError, InputError, UnreachableError
 from graspfill.frames import make_transform
-from graspfill.interfaces import Gripper, Robot
 from graspfill.sim.robot import make_sim_robot
 from graspfill.sim.scene import build_cell
 from graspfill.sim.trajectory import CONTROL_DT
@@ -42,7 +42,8 @@ def _record(robot: object) -> list[np.ndarray]:
 
 def test_implements_the_protocols_and_starts_at_home() -> None:
     cell, robot, gripper = _cell_robot()
-    assert isinstance(robot, Robot) and isinstance(gripper, Gripper)
+    assert_robot_behaves(robot)
+    assert_gripper_behaves(gripper)
     assert np.allclose(robot.joint_positions(), cell.arm.home_q)
     assert robot.elapsed() == 0.0
     T = robot.tool_pose()
