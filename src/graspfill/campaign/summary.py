@@ -1,0 +1,190 @@
+"""Campaign numbers: rates over cartridge attempts with Wilson intervals, breakdowns as the paper's Tables 7-9."""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections import Counter
+from collections.abc import Callable, Iterable
+from typing import Any
+
+from graspfill.campaign.files import Record
+from graspfill.rates import count, is_attempt, wilson_interval
+
+# Paper (Tables 7-9 and the result analysis): reference values shown beside ours, never mixed with them.
+PAPER_REFERENCE: dict[str, float] = {"grasp_success_rate": 0.871, "fill_success_rate": 0.792, "mean_cycle_s": 119.67}
+# The project's targets for 100 randomised cycles per scenario (issue 6), as benchmarks, not pass/fail tests.
+PROJECT_TARGETS: dict[str, float] = {
+    "grasp_success_rate": 0.98,
+    "fill_success_rate": 0.95,
+    "mean_cycle_s": 20.0,
+    "mean_compute_s": 0.3,
+}
+# The judge's criteria (paper): grasp within ±5 mm of the gripper axis; fill within ±2 mm of depth, ±5 mm of centre.
+GRASP_OFFSET_LIMIT_MM = 5.0
+FILL_DEPTH_LIMIT_MM = 2.0
+FILL_CENTRE_LIMIT_MM = 5.0
+
+INCLINATION_BINS = ("0-15", "15-30", "30-45", ">45")  # [0, 15), [15, 30), [30, 45], above
+LIGHTING_BINS = ("<90", "90-120", ">120")  # below 90, [90, 120] (the paper's best range), above 120
+UNKNOWN = "unknown"
+
+
+def _number(value: Any) -> float | None:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        return None
+    return float(value)
+
+
+def _mean(values: Iterable[float | None]) -> float | None:
+    kept = [v for v in values if v is not None]
+    return statistics.fmean(kept) if kept else None
+
+
+def _median(values: Iterable[float | None]) -> float | None:
+    kept = [v for v in values if v is not None]
+    return statistics.median(kept) if kept else None
+
+
+def inclination_bin(tilt_deg: Any) -> str:
+    """0-15, 15-30, 30-45 (45 included) or >45 degrees of face inclination, sign ignored."""
+    value = _number(tilt_deg)
+    if value is None:
+        return UNKNOWN
+    value = abs(value)
+    if value < 15.0:
+        return "0-15"
+    if value < 30.0:
+        return "15-30"
+    return "30-45" if value <= 45.0 else ">45"
+
+
+def lighting_bin(lux: Any) -> str:
+    """<90, 90-120 (both ends included: the paper's best range) or >120 lux."""
+    value = _number(lux)
+    if value is None:
+        return UNKNOWN
+    if value < 90.0:
+        return "<90"
+    return "90-120" if value <= 120.0 else ">120"
+
+
+def _category(value: Any) -> str:
+    if value is None:
+        return UNKNOWN
+    number = _number(value)
+    return f"{number:g}" if number is not None else str(value)
+
+
+def _attempts(records: list[Record]) -> list[tuple[Record, dict[str, Any]]]:
+    return [(r, c) for r in records if "error" not in r for c in (r.get("cartridges") or []) if is_attempt(c)]
+
+
+def _rates(attempts: list[dict[str, Any]]) -> dict[str, Any]:
+    counted = count(attempts)
+    return {
+        "attempts": counted.attempts,
+        "grasp_successes": counted.grasps,
+        "fill_successes": counted.fills,
+        "grasp_success_rate": counted.grasp_rate,
+        "fill_success_rate": counted.fill_rate,
+        "mean_cycle_s": _mean(_number(c.get("cycle_s")) for c in attempts),
+    }
+
+
+# Breakdown name -> (title, key function of (record, cartridge), fixed row order or None for sorted).
+BREAKDOWNS: dict[str, tuple[str, Callable[[Record, dict[str, Any]], str], tuple[str, ...] | None]] = {
+    "cartridge_color": ("Cartridge colour", lambda r, c: _category(c.get("color")), None),
+    "cartridge_diameter_mm": ("Cartridge diameter (mm)", lambda r, c: _category(c.get("diameter_mm")), None),
+    "hole_diameter_mm": ("Hole diameter (mm)", lambda r, c: _category(c.get("hole_diameter_mm")), None),
+    "face_color": ("Face colour", lambda r, c: _category((r.get("conditions") or {}).get("face_color")), None),
+    "inclination_deg": (
+        "Face inclination (deg)",
+        lambda r, c: inclination_bin((r.get("conditions") or {}).get("tilt_deg")),
+        INCLINATION_BINS,
+    ),
+    "lighting_lux": (
+        "Lighting (lux)",
+        lambda r, c: lighting_bin((r.get("conditions") or {}).get("lux")),
+        LIGHTING_BINS,
+    ),
+}
+
+
+def _sort_key(label: str) -> tuple[int, float, str]:
+    number = _number(_try_float(label))
+    return (label == UNKNOWN, number if number is not None else math.inf, label)
+
+
+def _try_float(text: str) -> float | None:
+    try:
+        return float(text)
+    except ValueError:
+        return None
+
+
+def breakdown(records: list[Record], name: str) -> list[dict[str, Any]]:
+    """Rows of one breakdown (see BREAKDOWNS): one per value seen, each with attempts, both rates, mean cycle."""
+    _, key, order = BREAKDOWNS[name]
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for record, cartridge in _attempts(records):
+        groups.setdefault(key(record, cartridge), []).append(cartridge)
+    if order is not None:
+        labels = [v for v in order if v in groups] + sorted(set(groups) - set(order), key=_sort_key)
+    else:
+        labels = sorted(groups, key=_sort_key)
+    return [{"value": label, **_rates(groups[label])} for label in labels]
+
+
+def summarize(records: list[Record]) -> dict[str, Any]:
+    """Campaign numbers over every cartridge attempt of every finished trial (see docs/campaign.md)."""
+    attempts = _attempts(records)
+    cartridges = [c for _, c in attempts]
+    totals = _rates(cartridges)
+    grasped = [c for c in cartridges if c.get("grasp_ok")]
+    cycles = [_number(c.get("cycle_s")) for c in cartridges]
+    computes = [_number(c.get("compute_s")) for c in cartridges]
+    calibrations = [r.get("calibration") or {} for r in records if "error" not in r]
+    reasons = Counter(str(c["reason"]) for c in cartridges if c.get("reason"))
+    # Each attempt not filled, by the controller's failure kind (or the judge's verdict where the controller
+    # believed it done).
+    kinds = Counter(str(c.get("failure") or "judged_not_filled") for c in cartridges if not c.get("fill_ok"))
+    errors = [{"trial": r.get("trial"), "seed": r.get("seed"), "error": r["error"]} for r in records if "error" in r]
+    return {
+        "n_trials": len(records),
+        "n_errors": len(errors),
+        "n_attempts": totals["attempts"],
+        "n_grasp_successes": totals["grasp_successes"],
+        "n_fill_successes": totals["fill_successes"],
+        "grasp_success_rate": totals["grasp_success_rate"],
+        "fill_success_rate": totals["fill_success_rate"],
+        "grasp_success_ci95": wilson_interval(totals["grasp_successes"], totals["attempts"]),
+        "fill_success_ci95": wilson_interval(totals["fill_successes"], totals["attempts"]),
+        "ci_method": "Wilson score interval, 95%, over cartridge attempts",
+        "mean_cycle_s": _mean(cycles),
+        "median_cycle_s": _median(cycles),
+        "mean_compute_s": _mean(computes),
+        "max_compute_s": max((v for v in computes if v is not None), default=None),
+        "mean_retries": _mean(_number(c.get("retries")) for c in cartridges),
+        "mean_grasp_offset_mm": _mean(_number(c.get("grasp_offset_mm")) for c in grasped),
+        "mean_abs_depth_error_mm": _mean(
+            abs(v) for v in (_number(c.get("depth_error_mm")) for c in grasped) if v is not None
+        ),
+        "mean_centre_error_mm": _mean(_number(c.get("centre_error_mm")) for c in grasped),
+        "mean_wall_s_per_trial": _mean(_number(r.get("wall_s")) for r in records if "error" not in r),
+        "calibration": {
+            "mean_translation_error_mm": _mean(_number(c.get("translation_error_mm")) for c in calibrations),
+            "mean_rotation_error_deg": _mean(_number(c.get("rotation_error_deg")) for c in calibrations),
+        },
+        "failure_kinds": dict(kinds.most_common()),
+        "failure_reasons": dict(reasons.most_common()),
+        "errors": errors,
+        "breakdowns": {name: breakdown(records, name) for name in BREAKDOWNS},
+        "criteria": {
+            "grasp_offset_limit_mm": GRASP_OFFSET_LIMIT_MM,
+            "fill_depth_limit_mm": FILL_DEPTH_LIMIT_MM,
+            "fill_centre_limit_mm": FILL_CENTRE_LIMIT_MM,
+        },
+        "paper_reference": dict(PAPER_REFERENCE),
+        "project_targets": dict(PROJECT_TARGETS),
+    }
