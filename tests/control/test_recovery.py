@@ -110,3 +110,13 @@ def test_every_listed_recovery_has_a_test_above(kind: FailureKind) -> None:
         FailureKind.LOST_AT_HOLE: "test_controller.py::test_a_rear_end_deeper_than_believed_is_taken_further_in",
     }
     assert kind in covered
+
+
+def test_a_cartridge_turned_a_little_on_the_way_is_re_aimed_at_the_standoff_and_inserted() -> None:
+    world = make_world(1)
+    world.turns_in_transfer_deg = 3.0  # its front end some millimetres off where P3's reading put it
+    controller, _, _ = build(world, max_cycles=1, sure_in_hand_points=100)
+    outcome = controller.run().outcomes[0]
+    assert outcome.fill_done and outcome.failure is None, outcome.reason
+    assert outcome.in_hand.get("reaimed_at") == "standoff"
+    assert outcome.in_hand["front_moved_in_transfer_mm"] > controller.config.reaim_tolerance * 1000
