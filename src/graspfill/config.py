@@ -283,8 +283,68 @@ class Scenario(StrictModel):
         return sum(c.count for c in self.cartridges)
 
 
+class RosTransformation(StrictModel):
+    """A transform as `easy_handeye` writes it: translation in metres, unit quaternion (x, y, z, w)."""
+
+    x: float
+    y: float
+    z: float
+    qx: float
+    qy: float
+    qz: float
+    qw: float
+
+    @classmethod
+    def from_matrix(cls, T: Any) -> RosTransformation:
+        M = np.asarray(T, dtype=float)
+        qx, qy, qz, qw = _quaternion(M[:3, :3])
+        return cls(x=M[0, 3], y=M[1, 3], z=M[2, 3], qx=qx, qy=qy, qz=qz, qw=qw)
+
+    def matrix(self) -> np.ndarray:
+        q = np.array([self.qx, self.qy, self.qz, self.qw])
+        norm = float(np.linalg.norm(q))
+        if abs(norm - 1.0) > 1e-6:
+            raise ValueError(f"quaternion norm is {norm:.6f}, not 1")
+        x, y, z, w = q / norm
+        R = np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+            ]
+        )
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R, (self.x, self.y, self.z)
+        return T
+
+
+def _quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
+    """(qx, qy, qz, qw) of a rotation matrix, qw >= 0 (Shepperd's method)."""
+    t = float(np.trace(R))
+    if t > 0:
+        s = 2.0 * math.sqrt(t + 1.0)
+        q = ((R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, s / 4)
+    else:
+        i = int(np.argmax(np.diag(R)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * math.sqrt(max(1.0 + R[i, i] - R[j, j] - R[k, k], 1e-300))
+        v = [0.0, 0.0, 0.0]
+        v[i], v[j], v[k] = s / 4, (R[j, i] + R[i, j]) / s, (R[k, i] + R[i, k]) / s
+        q = (v[0], v[1], v[2], (R[k, j] - R[j, k]) / s)
+    qa = np.asarray(q, dtype=float)
+    qa = qa / np.linalg.norm(qa)
+    if qa[3] < 0:
+        qa = -qa
+    return float(qa[0]), float(qa[1]), float(qa[2]), float(qa[3])
+
+
 class CalibrationResult(StrictModel):
-    """What `graspfill calibrate` writes: the camera mount on the tool flange, and how it was found."""
+    """What `graspfill calibrate` writes: the camera mount on the tool flange, and how it was found.
+
+    The same file carries the mount as `easy_handeye` writes an eye-in-hand result (`eye_on_hand`, the four frame
+    names and `transformation`: robot_effector_frame -> tracking_base_frame). Files without the ROS keys (written
+    before they existed) load with the defaults and `transformation` derived from `T_tool_camera`; a file with
+    both must have them agree."""
 
     T_tool_camera: list[list[float]]
     method: str
@@ -292,6 +352,45 @@ class CalibrationResult(StrictModel):
     """The views the mount was solved from; 0 for a mount taken from its drawing (`method` "nominal")."""
     residual_translation_mm: Annotated[float, Field(ge=0)] | None = None
     residual_rotation_deg: Annotated[float, Field(ge=0, le=180)] | None = None
+    eye_on_hand: Literal[True] = True
+    """The camera rides on the wrist (only that kind of calibration is solved here)."""
+    robot_base_frame: str = "base"
+    """UR's `base` frame (ur_description), the frame of the controller's TCP poses."""
+    robot_effector_frame: str = "tool0"
+    """The tool flange (ur_description's `tool0`), the parent of the camera."""
+    tracking_base_frame: str = "camera_color_optical_frame"
+    """The camera's optical frame (realsense2_camera's name; x right, y down, z along the view)."""
+    tracking_marker_frame: str = "charuco_board"
+    transformation: RosTransformation | None = None
+    """`T_tool_camera` as translation and quaternion; derived from it when absent."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _derive_transformation(cls, data: Any) -> Any:
+        if isinstance(data, dict) and data.get("transformation") is None and "T_tool_camera" in data:
+            M = np.asarray(data["T_tool_camera"], dtype=float)
+            if M.shape == (4, 4) and np.all(np.isfinite(M)):
+                data = {**data, "transformation": RosTransformation.from_matrix(M)}
+        return data
+
+    @model_validator(mode="after")
+    def _transformation_agrees(self) -> CalibrationResult:
+        if self.transformation is None:
+            return self
+        M = self.matrix()
+        R = M[:3, :3]
+        if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+            raise ValueError("T_tool_camera's rotation is not a rotation matrix")
+        T = self.transformation.matrix()
+        dt = float(np.linalg.norm(T[:3, 3] - M[:3, 3]))
+        cos = (float(np.trace(T[:3, :3].T @ R)) - 1.0) / 2.0
+        dr = math.degrees(math.acos(max(-1.0, min(1.0, cos))))
+        if dt > 1e-6 or dr > 1e-4:
+            raise ValueError(
+                f"transformation disagrees with T_tool_camera by {dt * 1000:.3f} mm and {dr:.4f} deg: "
+                "edit one, or delete transformation to derive it"
+            )
+        return self
 
     @field_validator("T_tool_camera")
     @classmethod

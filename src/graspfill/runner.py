@@ -45,21 +45,17 @@ def calibrate_in_cell(
     devices: Devices, scenario: Scenario, seed: int, *, views: int = 15, method: str = "park"
 ) -> tuple[CalibrationResult, dict[str, Any]]:
     """Eye-in-hand calibration in the simulated cell, with its error against the true mount (judge's view)."""
-    from graspfill.calib.handeye import calibrate, mount_error
+    from graspfill.calib.handeye import calibrate_scenario, mount_error
 
     cell = devices.sim_cell
-    result = calibrate(
+    result = calibrate_scenario(
         devices.robot,
         devices.camera,
-        scenario.cell.board,
-        scenario.cell.board_center,
-        n_views=views,
+        scenario,
+        seed,
+        views=views,
         method=method,
-        rng=np.random.default_rng([seed, 0xCA1B]),
         T_tool_camera_nominal=cell.arm.T_tool_camera_nominal,
-        # Lean the views away from the face's plane, not just its centre: the face is a wall, and a view on its
-        # side of the board put the wrist camera into it (face 0.1 m beyond the board, field seed 100).
-        avoid_toward=np.asarray(scenario.cell.board_center) + np.asarray(scenario.cell.face_inward),
     )
     t_mm, r_deg = mount_error(result.matrix(), cell.arm.T_tool_camera_true)
     info = {

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from graspfill.config import CalibrationResult, CharucoSpec
+from graspfill.config import CalibrationResult, CharucoSpec, Scenario
 from graspfill.errors import CalibrationError, InputError, UnreachableError
 from graspfill.frames import Intrinsics, Matrix4, compose, invert, look_at, make_transform
 from graspfill.interfaces import Camera, RGBDFrame, Robot
@@ -350,6 +350,34 @@ def calibrate(
     with contextlib.suppress(UnreachableError):  # calibration is done; if the way back is blocked, the caller moves on
         robot.move_linear(start, speed, acceleration)
     return solve_from_views(views, method, n_planned=n_views)
+
+
+def calibrate_scenario(
+    robot: Robot,
+    camera: Camera,
+    scenario: Scenario,
+    seed: int,
+    *,
+    views: int = 15,
+    method: str = "park",
+    T_tool_camera_nominal: Matrix4 = NOMINAL_T_TOOL_CAMERA,
+) -> CalibrationResult:
+    """`calibrate` over the board where the scenario's cell puts it, the views leaning away from the face.
+
+    The same on every backend (simulated, HIL, a real UR): only the devices and the nominal mount differ."""
+    return calibrate(
+        robot,
+        camera,
+        scenario.cell.board,
+        scenario.cell.board_center,
+        n_views=views,
+        method=method,
+        rng=np.random.default_rng([seed, 0xCA1B]),
+        T_tool_camera_nominal=T_tool_camera_nominal,
+        # Lean the views away from the face's plane, not just its centre: the face is a wall, and a view on its
+        # side of the board put the wrist camera into it (face 0.1 m beyond the board, field seed 100).
+        avoid_toward=np.asarray(scenario.cell.board_center) + np.asarray(scenario.cell.face_inward),
+    )
 
 
 def mount_error(T_estimated: Matrix4, T_true: Matrix4) -> tuple[float, float]:

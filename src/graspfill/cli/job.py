@@ -195,25 +195,48 @@ def calibrate(
     poses: int = typer.Option(15, "--poses", min=3, max=200, help="Number of views over the ChArUco board."),
     method: str = typer.Option("park", "--method", help="tsai | park | horaud | andreff | daniilidis | all."),
     out: Path = typer.Option(Path("calib.yaml"), "--out", help="Where to write the calibration (YAML)."),
+    backend: str = typer.Option(
+        "sim", "--backend", help="In the simulated cell: sim (its own devices) or hil (through the hardware backends)."
+    ),
+    robot: str = typer.Option("sim", "--robot", help="sim (default) or ur (a real UR over ur_rtde)."),
+    robot_host: str | None = typer.Option(None, "--robot-host", help="IP of the UR controller (with --robot ur)."),
+    camera: str = typer.Option("sim", "--camera", help="sim (default) or realsense (with --robot ur)."),
+    execute: bool = typer.Option(False, "--execute", help="On hardware: really move (calibration must)."),
+    speed_profile: str = typer.Option(
+        "commissioning", "--speed-profile", help="On hardware: commissioning (10 % of the speeds) or scenario."
+    ),
     json_out: bool = typer.Option(False, "--json", help="Print the result and its error as JSON."),
 ) -> None:
     """Eye-in-hand calibration: visit poses over the board, detect it, solve cv2.calibrateHandEye, write the mount.
 
-    In the simulated cell it also reports the error against the true mount for each method asked for.
+    In the simulated cell (either backend) it also reports the error against the true mount for each method asked
+    for. The file carries the project's fields and easy_handeye's (frames, translation, quaternion).
     """
     from graspfill.config import load_scenario, save_model
     from graspfill.runner import calibrate_in_cell
-    from graspfill.wiring import simulated_devices
+    from graspfill.wiring import hil_devices, simulated_devices
 
     methods = METHODS if method == "all" else (method,)
     for m in methods:
         if m not in METHODS:
             raise ConfigError(f"--method must be one of {', '.join(METHODS)} or all, got {m!r}")
+    if backend not in ("sim", "hil"):
+        raise ConfigError(f"--backend must be sim or hil, got {backend!r}")
     spec = load_scenario(scenario)
+    if robot != "sim":
+        if method == "all":
+            raise ConfigError("on hardware, --method all is not offered: pick one method (no true mount to rank by)")
+        _calibrate_hardware(robot, robot_host, camera, execute, speed_profile, spec, seed, poses, method, out,
+                            json_out)  # fmt: skip
+        return
     results = {}
     best = None
     for m in methods:
-        devices = simulated_devices(spec, seed, calibration_board=True)
+        devices = (
+            hil_devices(spec, seed, calibration_board=True)
+            if backend == "hil"
+            else simulated_devices(spec, seed, calibration_board=True)
+        )
         try:
             result, info = calibrate_in_cell(devices, spec, seed, views=poses, method=m)
         finally:
@@ -230,6 +253,57 @@ def calibrate(
     assert best is not None
     save_model(best[1], out)
     if json_out:
-        emit_json({"out": str(out), "chosen": best[0], "methods": results})
+        emit_json({"out": str(out), "chosen": best[0], "backend": backend, "methods": results})
     else:
         console.print(f"wrote {out} ({best[0]})", highlight=False)
+
+
+def _calibrate_hardware(
+    robot: str,
+    robot_host: str | None,
+    camera: str,
+    execute: bool,
+    speed_profile: str,
+    spec: Any,
+    seed: int,
+    poses: int,
+    method: str,
+    out: Path,
+    json_out: bool,
+) -> None:
+    """The same calibration on a real UR and RealSense: each view is checked reachable (controller IK and safety
+    limits) before the arm moves to it, the board is detected at each, and the mount is solved from those seen."""
+    from graspfill.calib.handeye import calibrate_scenario
+    from graspfill.config import save_model
+    from graspfill.wiring import hardware_devices
+
+    if robot != "ur":
+        raise ConfigError(f"--robot must be 'sim' or 'ur', got {robot!r}")
+    if not robot_host:
+        raise ConfigError("--robot ur needs --robot-host IP (the UR controller's address)")
+    if camera != "realsense":
+        raise ConfigError("--robot ur needs --camera realsense (the simulated camera only exists in the sim cell)")
+    if not execute:
+        raise ConfigError("calibration on hardware moves the arm over the board: add --execute (clear the cell first)")
+    devices = hardware_devices(robot_host, camera, execute=True, limits=spec.cell.limits, speed_profile=speed_profile)
+    try:
+        result = calibrate_scenario(devices.robot, devices.camera, spec, seed, views=poses, method=method)
+    finally:
+        devices.close()
+    save_model(result, out)
+    summary = {
+        "out": str(out),
+        "method": method,
+        "views": result.n_views,
+        "planned": poses,
+        "residual_translation_mm": result.residual_translation_mm,
+        "residual_rotation_deg": result.residual_rotation_deg,
+    }
+    if json_out:
+        emit_json(summary)
+    else:
+        console.print(
+            f"wrote {out} ({method}, board seen in {result.n_views} of {poses} views; the board placed from each "
+            f"view agrees to {result.residual_translation_mm:.2f} mm, {result.residual_rotation_deg:.3f} deg)",
+            highlight=False,
+        )
