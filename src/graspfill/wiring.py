@@ -13,16 +13,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from graspfill.config import CalibrationResult, Scenario
+from graspfill.control.rig import Localiser
 from graspfill.control.types import GripperGeometry
 from graspfill.errors import ConfigError, HardwareError
 from graspfill.interfaces import (
     Camera,
     GraspDetector,
     Gripper,
-    HoleDetection,
     HoleDetector,
-    HoleEstimate,
-    RGBDFrame,
     Robot,
 )
 
@@ -36,7 +34,6 @@ MODELS_DIR = REPO_ROOT / "models"
 DEFAULT_GRASP_MODEL = MODELS_DIR / "explosive-simam-grcnn"
 DEFAULT_HOLE_MODEL = MODELS_DIR / "holes-yolov8n"
 
-Localiser = Callable[[HoleDetection, RGBDFrame], HoleEstimate]
 
 ROBOTIQ_2F85_ON_UR = GripperGeometry.with_opening_along("y", 0.163)
 """A 2F-85 on the UR flange through its coupling: fingers open along tool y, pads ~163 mm out along tool z."""
