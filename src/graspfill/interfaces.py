@@ -8,7 +8,7 @@ types, so swapping the simulation for a real UR3 changes which objects are built
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -175,6 +175,15 @@ class Gripper(Protocol):
         ...
 
     def state(self) -> GripperState: ...
+
+
+class CollisionModel(Protocol):
+    """A model of the arm and the cell that answers collision queries for a robot that cannot
+    (`graspfill.sim.planning.CellModel`)."""
+
+    def collision_free(self, q: NDArray[np.float64], **kwargs: Any) -> bool: ...
+
+    def joint_path_clear(self, q_from: NDArray[np.float64], q_to: NDArray[np.float64]) -> bool: ...
 
 
 @dataclass

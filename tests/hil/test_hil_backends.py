@@ -62,6 +62,25 @@ def test_a_moveJ_runs_asynchronously_at_the_slider(hil: HilCell) -> None:
     robot.move_joints(q0, 1.0, 2.0)
 
 
+def test_URRobot_plans_against_the_cell_model_which_sees_the_face_and_the_floor(hil: HilCell) -> None:
+    from graspfill.control.abilities import RobotAbilities
+
+    robot = hil.robot
+    abilities = RobotAbilities.of(robot)  # what the controller finds on the robot
+    assert abilities.collision_free is not None and abilities.held_base_radius == 0.0
+    q = robot.joint_positions()
+    assert abilities.check_collisions(q)  # at home, clear
+    T = robot.tool_pose()
+    down = T.copy()
+    down[2, 3] = -0.05  # the fingers through the floor
+    q_down = robot.inverse_kinematics(down, q)
+    assert q_down is not None and not abilities.check_collisions(q_down)
+    assert not robot.joint_path_clear(q, q_down) and robot.joint_path_clear(q, q)
+    # It is a model: checking moves nothing, in the world or in the backend.
+    assert np.allclose(robot.joint_positions(), q, atol=1e-3)  # (the arm settles by 1e-4 after a move)
+    assert not np.shares_memory(hil.cell.data.qpos, robot.collision_free.__self__.cell.data.qpos)
+
+
 def test_a_collision_of_the_simulated_arm_is_the_URs_protective_stop(hil: HilCell) -> None:
     robot = hil.robot
     T = robot.tool_pose()

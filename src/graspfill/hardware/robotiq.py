@@ -359,6 +359,12 @@ class RobotiqGripper:
         reached, _ = self.move(255, speed=speed, force=force)
         return self.position_to_width(reached)
 
+    def last_width(self) -> float:
+        """The opening where the last move ended, without a round trip to the gripper (read once if none has)."""
+        if self._reached is None:
+            self._reached = self.position()
+        return self.position_to_width(self._reached)
+
     def state(self) -> GripperState:
         obj = self.object_status()
         return GripperState(

@@ -21,7 +21,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -34,6 +34,9 @@ from graspfill.hardware import ur_path, ur_state
 from graspfill.hardware._extra import require
 from graspfill.hardware.tool import ROBOTIQ_2F85, Payload, Tool
 from graspfill.motion import trapezoid_duration
+
+if TYPE_CHECKING:
+    from graspfill.interfaces import CollisionModel
 
 log = logging.getLogger(__name__)
 
@@ -94,6 +97,8 @@ class URRobot:
       the IK branches and the controller's joint-limit margins.
     - `check_paths`: follow each straight move with the controller's IK first and refuse one that passes a
       singularity (`ur_path`), as the simulated arm does.
+    - `collision_model`: a model of the arm and the cell (`graspfill.sim.planning.CellModel`) that the
+      controller plans against; the UR controller itself knows its safety planes, not the face or the platform.
     """
 
     def __init__(
@@ -113,6 +118,7 @@ class URRobot:
         keep_alive: bool = True,
         check_paths: bool = True,
         joint_range: ArrayLike = ur3.UR3_JOINT_RANGE,
+        collision_model: CollisionModel | None = None,
     ) -> None:
         self.host = host
         self.limits = limits or MotionLimits()
@@ -136,6 +142,11 @@ class URRobot:
         """The payload last sent to the controller."""
         self._lock = threading.RLock()  # the ur_rtde interfaces are not documented as thread-safe
         self._closed = threading.Event()
+        if collision_model is not None:
+            # The controller plans against it (`RobotAbilities.of` finds `collision_free`); without one it plans
+            # with the controller-side checks alone.
+            self.collision_free = collision_model.collision_free
+            self.joint_path_clear = collision_model.joint_path_clear
         self.check_ready()
         self._ctl("setTcp", tool.tcp_pose)
         self.set_payload_for(0.0)
@@ -403,7 +414,8 @@ class URRobot:
         """Wait for an asynchronous move while kicking the watchdog and watching connection and safety. The
         move's clock runs at the arm's speed fraction (the pendant's slider), so a slowed move is not cut off."""
         budget = 1.2 * nominal_s + self.move_timeout
-        arm_time, last = 0.0, time.monotonic()
+        # Arm time on the controller's clock: a stall of this process is not the arm's time.
+        arm_time, last = 0.0, self._stamp()
         while True:
             try:
                 if self.watchdog_hz > 0:
@@ -422,8 +434,8 @@ class URRobot:
                 self._stop_quietly()
                 self._reclassify_stop()
                 raise ConnectionLost(f"UR at {self.host}: lost the controller during {what} ({exc})") from None
-            now = time.monotonic()
-            arm_time += (now - last) * max(self.speed_fraction(), self.min_speed_fraction)
+            now = self._stamp()
+            arm_time += max(now - last, 0.0) * max(self.speed_fraction(), self.min_speed_fraction)
             last = now
             if arm_time > budget:
                 self.stop()
@@ -432,6 +444,10 @@ class URRobot:
                     f"(nominal {nominal_s:.1f} s, speed slider at {self.speed_fraction():.0%})"
                 )
             time.sleep(self.poll_interval)
+
+    def _stamp(self) -> float:
+        """The controller's timestamp (s since it started; it runs in real time on a UR)."""
+        return float(self._rcv("getTimestamp"))
 
     def _reclassify_stop(self) -> None:
         """A control call fails once the safety system has stopped the script: say it was the stop, if so."""

@@ -33,6 +33,7 @@ from graspfill.hil.sim_fingers import SimFingers
 from graspfill.hil.sim_rtde import SimArmController
 from graspfill.hil.urcap_server import UrcapServer
 from graspfill.sim.camera import SimCamera
+from graspfill.sim.planning import CellModel
 from graspfill.sim.robot import SimRobot
 from graspfill.sim.scene import Cell, build_cell
 
@@ -126,6 +127,11 @@ def hil_cell(
             receive_factory=lambda _host: receive,
             dry_run=not execute,
             watchdog_hz=WATCHDOG_HZ,
+            # The cell as commissioned: its own model, built from the scenario as the cell was (a real cell's
+            # comes from its survey); the fingers as the gripper last reported them.
+            collision_model=CellModel.of_scenario(
+                scenario, seed, lambda: gripper.last_width(), calibration_board=calibration_board
+            ),
         )
         closers.append(robot.close)
         # The simulated gripper's finger stops are known: they are what `graspfill gripper calibrate` records.

@@ -143,7 +143,11 @@ class Controller:
             if self.watchdog_hz > 0 and self.script_running and now - self.last_kick > 1.0 / self.watchdog_hz:
                 self._halt("watchdog")
                 self.script_running = False
+            started = self.clock()
             self.run_for(dt)
+            # A real controller steps in real time; this one's own stepping (physics, on a loaded machine slower
+            # than the wall clock) holds up the client's next kick and is no lateness of the client's.
+            self.last_kick += self.clock() - started
 
     def run_for(self, dt: float) -> None:
         """Let `dt` seconds of wall time pass for the arm (under the lock)."""

@@ -93,6 +93,13 @@ class SimArmController(Controller):
         self.calls = CommandLog()
 
     # ----- time -----
+    def timestamp(self) -> float:
+        """The controller's clock is the world's: on a loaded machine the physics runs slower than the wall clock
+        (at most `max_catch_up` of owed time per call), and a real controller's clock is the one its motion runs on."""
+        if self.frozen_stamp is not None:
+            return self.frozen_stamp
+        return math.floor(self.stepper.time / self.period) * self.period
+
     def run_for(self, dt: float) -> None:
         self._owed = min(self._owed + dt * self.time_scale, self.max_catch_up)
         while self._owed >= CONTROL_DT:
