@@ -183,6 +183,16 @@ def test_at_a_ten_percent_slider_every_move_finishes_and_a_stuck_move_still_time
     assert "stopL" in names(c)
 
 
+def test_a_move_slowed_past_its_budget_finishes_while_the_arm_still_moves(monkeypatch: pytest.MonkeyPatch) -> None:
+    c, robot = make_robot(move_timeout=0.05)
+    c.speed_scaling = 0.25  # the controller slows the path (its joints' limits) and, here, does not say so
+    monkeypatch.setattr(robot._receive, "getSpeedScalingCombined", lambda: 1.0)
+    target = nearby(robot, -0.03)
+    robot.move_linear(target, 0.25, 1.2)  # nominal 0.21 s, budget 0.3 s of arm time; the arm takes ~0.8 s
+    assert not c.running
+    assert np.abs(robot.tool_pose()[:3, 3] - target[:3, 3]).max() < 1e-4
+
+
 def test_commissioning_profile_is_a_tenth_of_the_scenario() -> None:
     scenario = MotionLimits(max_tcp_speed=0.8, max_tcp_acceleration=3.5, max_joint_acceleration=12.0)
     slow = profile_limits(scenario)

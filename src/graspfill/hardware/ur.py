@@ -76,6 +76,14 @@ default_control_factory = _connect("rtde_control", "RTDEControlInterface", "RTDE
 default_receive_factory = _connect("rtde_receive", "RTDEReceiveInterface", "RTDE receive")
 
 
+STILL_RAD = 1e-4
+STILL_FOR_S = 0.5
+"""A move past its time budget is stuck once neither a joint (rad) nor the TCP (m, rad) has moved `STILL_RAD`
+for this long (arm time)..."""
+SLOWED_CAP = 4.0
+"""...and in any case at this many times its budget."""
+
+
 class URRobot:
     """A UR arm over ur_rtde. Implements `graspfill.interfaces.Robot` (poses are `T_base_tool` of the flange).
 
@@ -88,7 +96,9 @@ class URRobot:
     - `watchdog_hz`: minimum rate at which this process must kick the RTDE watchdog (0 disables it).
     - `keep_alive`: kick the watchdog from a background thread between moves too.
     - `poll_interval`: seconds between safety polls while a move runs.
-    - `move_timeout`: seconds of arm time beyond 1.2 x the nominal duration before a move counts as stuck.
+    - `move_timeout`: seconds of arm time beyond 1.2 x the nominal duration before a move counts as stuck, once
+      its joints have stood still for `STILL_FOR_S` (a move the controller slows still moves) or at the latest
+      at `SLOWED_CAP` times that budget. Arm time is the controller's clock times the speed fraction.
     - `min_speed_fraction`: below this slider setting the arm's clock is taken to run at it (a slider at 0 %
       is a pause; the move then times out after nominal / this).
     - `stale_after`: seconds the controller's timestamp may stand still before the state counts as stale.
@@ -416,6 +426,9 @@ class URRobot:
         budget = 1.2 * nominal_s + self.move_timeout
         # Arm time on the controller's clock: a stall of this process is not the arm's time.
         arm_time, last = 0.0, self._stamp()
+        # Past the budget a move still counts while the arm moves: the controller slows a straight move where
+        # its joints would exceed their limits (near a singularity, a turn about the tool), up to a cap.
+        q_seen, moved_at = self._where_now(), 0.0
         while True:
             try:
                 if self.watchdog_hz > 0:
@@ -438,12 +451,20 @@ class URRobot:
             arm_time += max(now - last, 0.0) * max(self.speed_fraction(), self.min_speed_fraction)
             last = now
             if arm_time > budget:
+                q = self._where_now()
+                if np.abs(q - q_seen).max() > STILL_RAD:
+                    q_seen, moved_at = q, arm_time
+            if arm_time > budget and (arm_time - moved_at > STILL_FOR_S or arm_time > SLOWED_CAP * budget):
                 self.stop()
                 raise HardwareError(
                     f"{what} on UR at {self.host} did not finish within {budget:.1f} s of arm time "
                     f"(nominal {nominal_s:.1f} s, speed slider at {self.speed_fraction():.0%})"
                 )
             time.sleep(self.poll_interval)
+
+    def _where_now(self) -> NDArray[np.float64]:
+        """The joints and the TCP pose together (either moving means the arm moves)."""
+        return np.concatenate([self._rcv("getActualQ"), self._rcv("getActualTCPPose")]).astype(float)
 
     def _stamp(self) -> float:
         """The controller's timestamp (s since it started; it runs in real time on a UR)."""

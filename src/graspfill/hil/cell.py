@@ -38,10 +38,11 @@ from graspfill.sim.robot import SimRobot
 from graspfill.sim.scene import Cell, build_cell
 
 HOST = "127.0.0.1"
-WATCHDOG_HZ = 2.0
-"""The RTDE watchdog on this path: on, but at 2 Hz, not URRobot's 10 Hz. The world renders and steps in this
-process, so the process (on a loaded test machine especially) can stall longer than a real controller's 100 ms
-without anything being wrong with the backends."""
+WATCHDOG_HZ = 0.25
+"""The RTDE watchdog on this path: on, but at 0.25 Hz, not URRobot's 10 Hz. The world steps, renders and plans
+its moves in this process (a moveL's path is planned inside the call that starts it), so on a 2-core machine
+shared with other jobs a kick was measured arriving up to 1.7 s late with nothing wrong with the backends. The
+watchdog's own semantics are tested at real rates in tests/hardware/test_ur.py."""
 
 
 @dataclass
