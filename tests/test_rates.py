@@ -29,3 +29,12 @@ def test_wilson_interval() -> None:
     assert high == pytest.approx(1.0) and low == pytest.approx(10 / (10 + 1.959963984540054**2))
     low, high = wilson_interval(5, 10)
     assert low < 0.5 < high and 0.5 - low == pytest.approx(high - 0.5)
+
+
+def test_a_cycle_the_operator_stopped_is_not_an_attempt() -> None:
+    from graspfill.control.records import FailureKind
+
+    kinds = {FailureKind.OPERATOR_STOP.value, FailureKind.OPERATOR_HALT.value}
+    stopped = [{"grasp_ok": True, "fill_ok": False, "failure": kind} for kind in sorted(kinds)]
+    assert count([*stopped, {"grasp_ok": True, "fill_ok": True}]).fill_rate == 1.0
+    assert not any(is_attempt(c) for c in stopped)

@@ -10,9 +10,18 @@ from typing import Any
 _Z95 = 1.959963984540054  # two-sided 95% normal quantile
 
 
+OPERATOR_KINDS = ("operator_stop", "operator_halt")
+"""The failure kinds of a cycle the operator ended (`control.records.FailureKind`): not the system's result."""
+
+
 def is_attempt(cartridge: Any) -> bool:
-    """A cycle counts as a cartridge attempt unless the judge found the platform empty (nothing left to pick)."""
-    return isinstance(cartridge, dict) and not cartridge.get("platform_empty")
+    """A cycle counts as a cartridge attempt unless the judge found the platform empty (nothing left to pick) or
+    the operator stopped it."""
+    return (
+        isinstance(cartridge, dict)
+        and not cartridge.get("platform_empty")
+        and cartridge.get("failure") not in OPERATOR_KINDS
+    )
 
 
 def _fill_success(cartridge: dict[str, Any]) -> bool:

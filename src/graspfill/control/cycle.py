@@ -14,15 +14,16 @@ import numpy as np
 
 from graspfill.control.chain import BaseHole
 from graspfill.control.execute import Blocked, ProtectiveStop
+from graspfill.control.operator import StopRequested
 from graspfill.control.phases.insert import fill
-from graspfill.control.phases.pick import pick_and_verify, put_back
-from graspfill.control.phases.survey import Refusal, find_pick
+from graspfill.control.phases.pick import check_width, pick_and_verify, put_back
+from graspfill.control.phases.survey import Pick, Refusal, find_pick
 from graspfill.control.phases.transfer import carry_to_p3
 from graspfill.control.phases.views import go_home, look_at_face
 from graspfill.control.records import CartridgeOutcome, FailureKind, RunReport, Stopping, stopping_for
 from graspfill.control.rig import Rig
 from graspfill.control.state import CycleState, Hand, Interrupted
-from graspfill.control.types import InfeasiblePlan
+from graspfill.control.types import InfeasiblePlan, StepName
 from graspfill.errors import GraspfillError, HardwareError, SafetyViolation, UnreachableError
 from graspfill.frames import Matrix4
 
@@ -45,9 +46,14 @@ def run(rig: Rig, state: CycleState, home: Home, max_cycles: int | None = None) 
     except ProtectiveStop as exc:
         _stop(report, FailureKind.PROTECTIVE_STOP, str(exc))
         return finish(rig, state, report, robot_t0, None)
+    except StopRequested as exc:
+        _stop(report, *_classified(exc))
+        return finish(rig, state, report, robot_t0, None if exc.in_place else home)
     except GraspfillError as exc:
         report.stopped = f"could not look at the face: {exc}"
         return finish(rig, state, report, robot_t0, None)
+    if rig.hooks.on_holes:
+        rig.hooks.on_holes(list(report.holes))
     if not report.holes:
         report.stopped = "no hole detected on the face"
         return finish(rig, state, report, robot_t0, home)
@@ -91,14 +97,22 @@ def _stop(report: RunReport, kind: FailureKind, why: str) -> None:
 
 
 def finish(rig: Rig, state: CycleState, report: RunReport, robot_t0: float, home: Home | None) -> RunReport:
-    if home is not None:
+    for _ in range(2):  # a stop asked for on the way home ends the run there, and the way home is taken again
+        if home is None:
+            break
         try:
             go_home(rig, state, home.T, home.q)
+            break
         except ProtectiveStop as exc:
             _stop(report, FailureKind.PROTECTIVE_STOP, str(exc))
+            break
+        except StopRequested as exc:
+            _stop(report, *_classified(exc))
+            home = None if exc.in_place else home
         except GraspfillError as exc:
             note = f"could not return home: {exc}"
             report.stopped = f"{report.stopped}; {note}" if report.stopped else note
+            break
     report.robot_s = rig.robot.elapsed() - robot_t0
     report.compute_s = rig.clock.total
     return report
@@ -125,6 +139,8 @@ def _classified(exc: BaseException) -> tuple[FailureKind, str]:
     """The failure kind and detail of an error that ended a cycle."""
     if isinstance(exc, ProtectiveStop):
         return FailureKind.PROTECTIVE_STOP, str(exc)
+    if isinstance(exc, StopRequested):
+        return (FailureKind.OPERATOR_HALT if exc.in_place else FailureKind.OPERATOR_STOP), exc.reason
     if isinstance(exc, Blocked):
         return FailureKind.BLOCKED, f"stopped: {exc}"
     if isinstance(exc, SafetyViolation):
@@ -147,6 +163,7 @@ def charge_one(
     as it was when they happened."""
     cfg = rig.config
     failures: list[str] = []
+    found: Pick | Refusal | None = None
     try:
         for attempt in range(cfg.max_grasp_attempts):
             outcome.grasp_retries = attempt
@@ -180,7 +197,31 @@ def charge_one(
             state = put_back(rig, state, found.steps)
     except Interrupted:
         raise
+    except StopRequested as stop:
+        pick = found if isinstance(found, Pick) else None
+        raise Interrupted(*_after_stop(rig, state, pick, stop)) from stop
     except Exception as exc:
         raise Interrupted(state, exc) from exc
     outcome.fail(FailureKind.GRASP_FAILED, f"grasp failed {cfg.max_grasp_attempts} times: " + "; ".join(failures))
     return state
+
+
+def _after_stop(rig: Rig, state: CycleState, pick: Pick | None, stop: StopRequested) -> tuple[CycleState, Exception]:
+    """After a stop in a cycle: a cartridge the fingers hold (they stand at its width) is put back where it was
+    picked, through this cycle's P3 where the way there is refused. Returns the state and what ended the cycle:
+    the stop, or what ended the put-back in place (a protective stop, a motion refused while stopping)."""
+    if stop.in_place or pick is None or check_width(rig, rig.gripper.state().width, pick.match.grasp.opening):
+        return state, stop
+    state = state.with_hand(Hand.holding(state.hand.in_hand or pick.planned_hand))
+    ways = [[]] if state.p3 is None else [[], [rig.runner.move_step(StepName.CLEARANCE_P3, state.p3)]]
+    refusals = []
+    for way in ways:
+        try:
+            if way:
+                rig.runner.go(way, state.hand, state.scene)
+            return put_back(rig, state, pick.steps), StopRequested(f"{stop.reason}; the cartridge was put back")
+        except (ProtectiveStop, StopRequested) as exc:
+            return state, exc
+        except (SafetyViolation, UnreachableError, Blocked) as exc:
+            refusals.append(str(exc))
+    return state, StopRequested(f"{stop.reason}; the cartridge is still held (put back refused: {refusals[-1]})")

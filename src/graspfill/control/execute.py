@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 
 from graspfill.control.abilities import GripperAbilities, RobotAbilities
 from graspfill.control.feasibility import Feasibility, Scene
+from graspfill.control.operator import MotionGate
 from graspfill.control.pacing import Pacing
 from graspfill.control.routing import detour_candidates
 from graspfill.control.safety import check_steps
@@ -47,6 +48,8 @@ class StepRunner:
     feasibility: Feasibility
     pacing: Pacing
     config: ControllerConfig
+    gate: MotionGate | None = None
+    """Asked before each motion starts, after its checks (pause, stop, `--step`: `control.operator`)."""
 
     def go(self, steps: Sequence[Step], hand: Hand, scene: Scene, check_reached: Sequence[str] = ()) -> float | None:
         """Check, follow and run steps from where the arm is now; returns the last width a gripper action reached."""
@@ -66,6 +69,7 @@ class StepRunner:
             step = steps[i]
             if opening and step.action != "move":
                 width, opening = self._wait(), False
+            self._before(step, opening)
             if step.action == "move" and step.joint_target is not None:
                 self.robot.move_joints(step.joint_target, *self.pacing.joint_rates(hand.gripping))
             elif step.action == "move" and step.joint_move:
@@ -74,6 +78,8 @@ class StepRunner:
                 steps[i + 1 :] = self._followed_from_here(step, steps[i + 1 :], hand, scene)
             elif step.action == "move" and (run := self._straight_run(steps, i, check_reached)) > 1:
                 chain = steps[i : i + run]
+                for later in chain[1:]:  # one path: each of its moves is let through before it starts
+                    self._before(later, opening)
                 rates = [self.pacing.linear_rates(s, hand.gripping) for s in chain]
                 assert self.robot_abilities.move_linear_path is not None
                 self.robot_abilities.move_linear_path(
@@ -122,6 +128,17 @@ class StepRunner:
         """Tell a robot that takes a payload what the hand now holds (at a grasp, 0 after a release)."""
         if self.robot_abilities.set_payload is not None:
             self.robot_abilities.set_payload(mass_kg)
+
+    def _before(self, step: Step, opening: bool) -> None:
+        """Ask the gate; an overlapped opening under way is waited for when it ends the run here."""
+        if self.gate is None:
+            return
+        try:
+            self.gate.before_motion(step)
+        except BaseException:
+            if opening:
+                self._wait()
+            raise
 
     def _wait(self) -> float:
         assert self.gripper_abilities.wait is not None
@@ -210,6 +227,8 @@ class StepRunner:
             if any(m.joint_move for m in followed):
                 continue
             for k, move in enumerate(planned):
+                if move.via_of is not None:
+                    self._before(move, False)
                 try:
                     self.robot.move_linear(move.target, *self.pacing.linear_rates(move, hand.gripping))
                 except UnreachableError:

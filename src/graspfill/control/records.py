@@ -8,6 +8,7 @@ from enum import StrEnum
 from typing import Any
 
 from graspfill.control.chain import BaseGrasp, BaseHole
+from graspfill.control.operator import MotionGate
 from graspfill.control.types import CyclePlan, Step
 from graspfill.frames import Matrix4
 from graspfill.interfaces import RGBDFrame
@@ -45,6 +46,11 @@ class FailureKind(StrEnum):
     """A driver or device reported an error."""
     INTERNAL_ERROR = "internal_error"
     """A bug: recorded, the run ends with the cell still."""
+    OPERATOR_STOP = "operator_stop"
+    """The operator stopped the run (the console's Stop, a motion refused with --step): a held cartridge is put
+    back where it was picked where it can be, and the arm goes home."""
+    OPERATOR_HALT = "operator_halt"
+    """The operator refused a motion at the hole, or while the run was stopping: the arm is left where it is."""
 
 
 class Stopping(StrEnum):
@@ -75,6 +81,8 @@ STOPPING: dict[FailureKind, Stopping] = {
     FailureKind.PROTECTIVE_STOP: Stopping.RUN_IN_PLACE,
     FailureKind.HARDWARE_FAULT: Stopping.RUN,
     FailureKind.INTERNAL_ERROR: Stopping.RUN,
+    FailureKind.OPERATOR_STOP: Stopping.RUN,
+    FailureKind.OPERATOR_HALT: Stopping.RUN_IN_PLACE,
 }
 """The stopping rule, decided once per kind (docs/control.md, "Failures and the stopping rule")."""
 
@@ -111,6 +119,10 @@ class Hooks:
     on_detections: Callable[[str, RGBDFrame, list[Any]], None] | None = None
     """Called with ("holes" | "grasps", frame, detections) for drawing the detections."""
     on_outcome: Callable[[CartridgeOutcome], None] | None = None
+    on_holes: Callable[[list[BaseHole]], None] | None = None
+    """Called once with the holes the face survey found, in the order outcomes' `hole_index` counts."""
+    gate: MotionGate | None = None
+    """Asked before each motion starts (pause, resume, stop, `--step`; `control.operator`)."""
 
 
 @dataclass
