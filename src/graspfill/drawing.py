@@ -29,6 +29,14 @@ def draw_detections(kind: str, frame: RGBDFrame, detections: list[Any], path: Pa
     """Draw hole boxes (`kind` "holes") or grasp rectangles (the best in red) on the frame; write a PNG."""
     import cv2
 
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), drawn(kind, frame, detections))
+
+
+def drawn(kind: str, frame: RGBDFrame, detections: list[Any]) -> np.ndarray:
+    """The frame as a BGR image with its hole boxes (`kind` "holes") or grasp rectangles (the best in red)."""
+    import cv2
+
     image = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR)
     for rank, det in enumerate(detections):
         if kind == "holes":
@@ -64,5 +72,4 @@ def draw_detections(kind: str, frame: RGBDFrame, detections: list[Any], path: Pa
                     1,
                     cv2.LINE_AA,
                 )
-    path.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(path), image)
+    return image

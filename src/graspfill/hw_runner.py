@@ -14,7 +14,7 @@ from __future__ import annotations
 import time
 from contextlib import ExitStack
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from graspfill import __version__
 from graspfill.config import CalibrationResult, Scenario
@@ -22,6 +22,9 @@ from graspfill.control.records import DryRun, Hooks
 from graspfill.drawing import DetectionImages
 from graspfill.jsonsafe import to_json
 from graspfill.wiring import Devices, Perception, build_controller
+
+if TYPE_CHECKING:
+    from graspfill.console.session import Operator
 
 TRACE_FILE = "trace.jsonl"
 TRACE_HZ = 10.0
@@ -68,15 +71,21 @@ def run_here(
     *,
     max_cycles: int | None = None,
     about: dict[str, Any] | None = None,
+    operator: Operator | None = None,
 ) -> dict[str, Any]:
-    """Run the job on the devices; write and return `run.json` (with `about`: where the run came from)."""
+    """Run the job on the devices; write and return `run.json` (with `about`: where the run came from).
+    `operator`: pause, resume, stop and `--step` (and the console, if it has one)."""
     wall0 = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     hooks = Hooks(on_detections=DetectionImages(out / "detections"))
+    if operator is not None:
+        hooks = operator.hooks(hooks, clock=devices.robot.elapsed)
     controller = build_controller(devices, senses, calibration, scenario, hooks)
     with ExitStack() as stack:
         trace = state_trace(devices, out / TRACE_FILE, stack)
         report = controller.run(max_cycles=max_cycles)
+    if operator is not None:
+        operator.finished(report)
     record: dict[str, Any] = {
         "graspfill": __version__,
         "backend": devices.backend,

@@ -36,6 +36,7 @@ from graspfill.wiring import (  # noqa: E402
 )
 
 if TYPE_CHECKING:
+    from graspfill.console.session import Operator
     from graspfill.service.client import Remote
 
 Progress = Callable[[str], None]
@@ -87,17 +88,19 @@ def run_job(
     progress: Progress | None = None,
     backend: str = "sim",
     hil_time_scale: float = 1.0,
+    operator: Operator | None = None,
 ) -> dict[str, Any]:
     """Run the whole job once and return (and write) the run record `run.json`.
 
     `backend` "sim" drives the cell through SimRobot, SimGripper and SimCamera; "hil" through the hardware
     backends (URRobot, RobotiqGripper, RealSenseCamera) on the same cell (`wiring.hil_devices`), its world running
-    at `hil_time_scale` times the wall clock."""
+    at `hil_time_scale` times the wall clock. `operator`: pause, resume, stop and `--step` for the charging
+    (its console, if it has one, shows the run)."""
     from graspfill.control.records import Hooks
     from graspfill.sim import judge
 
     wall0 = time.perf_counter()
-    say = progress or (lambda _msg: None)
+    say = _told(progress, operator)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     scenario = load_scenario(scenario_path)
@@ -151,6 +154,8 @@ def run_job(
             with truth:
                 if body is None:  # nothing was lifted: was anything left to lift?
                     entry["platform_empty"] = not judge.cartridges_on_platform(cell)
+                elif not outcome.fill_done:  # lifted, not filled: was it put back?
+                    entry["back_on_platform"] = body in judge.cartridges_on_platform(cell)
                 if body is not None and outcome.hole is not None and outcome.fill_done:
                     point = np.asarray(outcome.hole["point"], dtype=float)
                     nearest = min(cell.truth.holes, key=lambda h: float(np.linalg.norm(h.rim_center - point)))
@@ -159,22 +164,25 @@ def run_job(
             judged[outcome.index] = entry
             say(_progress_line(outcome, entry))
 
-        controller = build_controller(
-            devices,
-            senses,
-            calibration,
-            scenario,
-            Hooks(
-                after_lift=after_lift,
-                on_outcome=on_outcome,
-                on_detections=DetectionImages(out / "detections") if save_images else None,
-            ),
+        hooks = Hooks(
+            after_lift=after_lift,
+            on_outcome=on_outcome,
+            on_detections=DetectionImages(out / "detections") if save_images else None,
         )
+        if operator is not None:
+            hooks = operator.hooks(hooks, clock=devices.robot.elapsed)
+        controller = build_controller(devices, senses, calibration, scenario, hooks)
         say("charging")
+        T_home = devices.robot.tool_pose() if devices.T_home is None else devices.T_home
         with ExitStack() as stack:
             trace = state_trace(devices, out / TRACE_FILE, stack)  # on the HIL path: the arm as hardware shows it
             report = controller.run(max_cycles=max_cycles)
+        if operator is not None:
+            operator.finished(report)
         record = _record(scenario, scenario_path, seed, cell, report, judged, calib_info, senses.description)
+        record["summary"]["end_from_home_mm"] = 1000.0 * float(
+            np.linalg.norm(devices.robot.tool_pose()[:3, 3] - np.asarray(T_home)[:3, 3])
+        )
         record["backend"] = backend
         if trace is not None:
             record["trace"] = trace.summary()
@@ -190,6 +198,18 @@ def run_job(
         devices.close()
     (out / "run.json").write_text(to_json(record) + "\n", encoding="utf-8")
     return record
+
+
+def _told(progress: Progress | None, operator: Operator | None) -> Progress:
+    """Progress for the caller and, with a console, for the operator's page."""
+
+    def say(message: str) -> None:
+        if progress is not None:
+            progress(message)
+        if operator is not None:
+            operator.note(message)
+
+    return say
 
 
 def _devices(backend: str, scenario: Scenario, seed: int, time_scale: float = 1.0) -> Devices:
@@ -252,6 +272,8 @@ def _record(
         )
         if entry.get("platform_empty"):
             cartridges[-1]["platform_empty"] = True  # recorded, not counted as an attempt
+        if "back_on_platform" in entry:
+            cartridges[-1]["back_on_platform"] = entry["back_on_platform"]
     counted = [c for c in cartridges if is_attempt(c)]
     rates = count(counted)
     return {

@@ -44,7 +44,7 @@ def test_pause_holds_the_robot_after_its_current_motion_until_resume() -> None:
         if step.name == StepName.LIFT and not gate.view().paused and seen.count(StepName.LIFT) == 1:
             gate.pause()  # asked for while the lift runs: it ends, and nothing starts after it
 
-    gate._on_motion = on_motion
+    gate.observe(on_motion)
     controller, robot, _ = build(world, hooks=Hooks(gate=gate))
     thread, box = _in_thread(controller.run)
     _wait_until(lambda: gate.view().held)
@@ -63,7 +63,7 @@ def test_pause_holds_the_robot_after_its_current_motion_until_resume() -> None:
 def test_stop_while_holding_puts_the_cartridge_back_and_goes_home() -> None:
     world = make_world(2)
     gate = OperatorGate()
-    gate._on_motion = lambda step: step.name == StepName.LIFT and gate.request_stop("stop from the console")
+    gate.observe(lambda step: step.name == StepName.LIFT and gate.request_stop("stop from the console"))
     controller, robot, gripper = build(world, hooks=Hooks(gate=gate))
     report = controller.run()
     assert report.stop_kind is FailureKind.OPERATOR_STOP
@@ -78,7 +78,7 @@ def test_stop_while_holding_puts_the_cartridge_back_and_goes_home() -> None:
 def test_a_stop_asked_for_at_the_hole_lets_the_fill_end_first() -> None:
     world = make_world(2)
     gate = OperatorGate()
-    gate._on_motion = lambda step: step.name == StepName.INSERT and gate.request_stop("stop")
+    gate.observe(lambda step: step.name == StepName.INSERT and gate.request_stop("stop"))
     controller, robot, _ = build(world, hooks=Hooks(gate=gate))
     report = controller.run()
     assert report.filled_holes == [0] and report.outcomes[0].fill_done

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import click
 import typer
 
 from graspfill.cli.common import (
@@ -18,6 +19,9 @@ from graspfill.cli.common import (
     emit_json,
     remote_service,
 )
+from graspfill.console.session import TOKEN_ENV, ConsoleOptions, Operator
+from graspfill.control.records import format_step
+from graspfill.control.types import Step
 from graspfill.errors import ConfigError
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[3] / "scenarios" / "field.yaml"
@@ -57,14 +61,30 @@ def run(
         None, "--gripper-calib", help="On hardware: gripper.yaml from `graspfill gripper calibrate`."
     ),
     dry_run: bool = typer.Option(False, "--dry-run", help="Plan, safety-check and print the waypoints; move nothing."),
+    console_port: int | None = typer.Option(
+        None, "--console", min=0, max=65535, help="Serve the operator console on this port (docs/console.md)."
+    ),
+    console_host: str = typer.Option(
+        "127.0.0.1", "--console-host", help="Interface the console listens on; any but loopback needs a token."
+    ),
+    console_token: str | None = typer.Option(
+        None, "--console-token", envvar=TOKEN_ENV, help=f"Token every console request must carry (or ${TOKEN_ENV})."
+    ),
+    step: bool = typer.Option(
+        False, "--step", help="Confirm each motion before it starts (in the console with --console, else here)."
+    ),
     json_out: bool = typer.Option(False, "--json", help="Print run.json on stdout."),
 ) -> None:
     """Charge every detected hole: calibrate, detect holes and grasps, pick, insert, push, retract; score each."""
     service = remote_service(remote, token_file, tls_ca, tls_cert, tls_key)
     if backend not in ("sim", "hil"):
         raise ConfigError(f"--backend must be sim or hil, got {backend!r}")
+    moves = not dry_run and (robot == "sim" or execute)
+    if (step or console_port is not None) and not moves:
+        raise ConfigError("--step and --console are for a run that moves: drop --dry-run (on hardware: --execute)")
+    options = ConsoleOptions(console_port, console_host, console_token, step)
     if robot != "sim":
-        hardware = HardwareOptions(speed_profile, gripper_calib)
+        hardware = HardwareOptions(speed_profile, gripper_calib, options)
         _run_hardware(
             robot, robot_host, camera, execute, calib, grasp_model, hole_model, service, scenario, hardware, out,
             max_cycles,
@@ -94,19 +114,21 @@ def run(
         _print_dry_run(plan, json_out, "dry run: nothing moved")
         return
 
-    record = run_job(
-        scenario,
-        seed,
-        out,
-        calib=calib,
-        remote=service,
-        grasp_model=grasp_model,
-        hole_model=hole_model,
-        video=video,
-        max_cycles=max_cycles,
-        progress=lambda msg: console.print(f"[dim]·[/] {msg}", highlight=False),
-        backend=backend,
-    )
+    with _operator(options) as operator:
+        record = run_job(
+            scenario,
+            seed,
+            out,
+            calib=calib,
+            remote=service,
+            grasp_model=grasp_model,
+            hole_model=hole_model,
+            video=video,
+            max_cycles=max_cycles,
+            progress=lambda msg: console.print(f"[dim]·[/] {msg}", highlight=False),
+            backend=backend,
+            operator=operator,
+        )
     if json_out:
         emit_json(record)
     else:
@@ -128,6 +150,23 @@ def _print_dry_run(plan: Any, json_out: bool, done: str) -> None:
 class HardwareOptions:
     speed_profile: str = "commissioning"
     gripper_calib: Path | None = None
+    operator: ConsoleOptions = field(default_factory=ConsoleOptions)
+
+
+def _operator(options: ConsoleOptions) -> Operator:
+    """The run's operator hold (pause, resume, stop, --step); with a console, its address is printed."""
+    operator = Operator(options, ask=_ask_on_terminal)
+    if operator.url is not None:
+        console.print(f"operator console: {operator.url}", highlight=False)
+    return operator
+
+
+def _ask_on_terminal(step: Step) -> bool:
+    """--step without a console: a yes/no prompt for each motion (no answer, as at the end of input, is no)."""
+    try:
+        return bool(typer.confirm(f"next motion: {format_step(step).strip()} - run it?", default=False))
+    except (click.exceptions.Abort, EOFError):
+        return False
 
 
 def _run_hardware(
@@ -182,7 +221,9 @@ def _run_hardware(
                 raise typer.Exit(1)
             return
         about = {"robot_host": robot_host, "calibration": str(calib), "speed_profile": hardware.speed_profile}
-        record = run_here(devices, senses, calibration, spec, out, max_cycles=max_cycles, about=about)
+        with _operator(hardware.operator) as operator:
+            record = run_here(devices, senses, calibration, spec, out, max_cycles=max_cycles, about=about,
+                              operator=operator)  # fmt: skip
         emit_json(record)
     finally:
         senses.close()

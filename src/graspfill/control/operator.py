@@ -98,6 +98,11 @@ class OperatorGate:
         self._awaiting: int | None = None
         self._confirmed: int | None = None
 
+    def observe(self, on_motion: Callable[[Step], None] | None, on_wait: Callable[[], None] | None = None) -> None:
+        """Call `on_motion` as each motion is let through, `on_wait` every `poll_s` while one is held (both on
+        the run's thread, so they may read its devices)."""
+        self._on_motion, self._on_wait = on_motion, on_wait
+
     def pause(self) -> None:
         with self._cond:
             self._paused = True
@@ -148,12 +153,12 @@ class OperatorGate:
                 confirmed = confirmed or self._confirmed == number
                 go = self._decide(step, number, confirmed, presses)
                 self._held = not go
-                if not go:
-                    self._cond.wait(self._poll_s)
             if go:
                 break
             if self._on_wait is not None:
                 self._on_wait()
+            with self._cond:
+                self._cond.wait(self._poll_s)
         if self.step_mode and self._ask is not None and not self._ask(step):
             self._refused(step, f"the operator refused the motion '{step.name}'")
         if self._on_motion is not None:

@@ -213,15 +213,16 @@ class DryRun:
 
     def format(self) -> str:
         """A plain-text listing of every step, for a person to read."""
-        lines = ["views:"] + [_format_step(s) for s in self.view_steps]
+        lines = ["views:"] + [format_step(s) for s in self.view_steps]
         for i, c in enumerate(self.cycles):
             lines.append(f"cycle {i}: hole {c.match.hole_index}, grasp q={c.match.grasp.quality:.2f}")
-            lines += [_format_step(s) for s in c.steps]
+            lines += [format_step(s) for s in c.steps]
         lines += [f"VIOLATION: {v}" for v in self.violations] or ["safety: all steps pass"]
         return "\n".join(lines)
 
 
-def _format_step(step: Step) -> str:
+def format_step(step: Step) -> str:
+    """One line for a person: the step's name and its target (and speed), or the gripper's action."""
     if step.action == "move" and step.T_base_tool is not None:
         p = step.T_base_tool[:3, 3]
         return f"  {step.name:<18} move to ({p[0]:+.3f}, {p[1]:+.3f}, {p[2]:+.3f}) m at {step.speed:.3f} m/s"

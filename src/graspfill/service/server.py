@@ -10,7 +10,6 @@ neither a token nor mutual TLS. A failing request never takes the server down.
 from __future__ import annotations
 
 import hmac
-import ipaddress
 import logging
 import signal
 import threading
@@ -26,6 +25,7 @@ import grpc
 from google.protobuf.message import DecodeError
 
 from graspfill import __version__
+from graspfill.addresses import is_loopback
 from graspfill.errors import GraspfillError, InputError, LocalizationError, ServiceError
 from graspfill.interfaces import GraspDetector, HoleDetection, HoleDetector, HoleEstimate, RGBDFrame
 from graspfill.service import codec
@@ -80,17 +80,6 @@ def server_tls(cert: Path | None, key: Path | None, client_ca: Path | None = Non
         return None
     ca = read_pem(client_ca, "client CA") if client_ca is not None else None
     return ServerTLS(read_pem(cert, "TLS certificate"), read_pem(key, "TLS key"), ca)
-
-
-def is_loopback(host: str) -> bool:
-    """Whether a listening address is reachable from this machine only (127.0.0.0/8, ::1, localhost)."""
-    name = host.strip("[]")
-    if name == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(name).is_loopback
-    except ValueError:  # a host name other than localhost may resolve to anything
-        return False
 
 
 @dataclass
