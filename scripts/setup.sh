@@ -2,15 +2,17 @@
 # One idempotent setup step for a fresh Debian/Ubuntu machine: system libraries for headless MuJoCo rendering
 # and OpenCV, a TTF font for ultralytics, then .venv with graspfill and its test tools. The default extras
 # include `hardware` (ur-rtde, pyrealsense2; pyrealsense2 loads only with the system libusb-1.0-0), because the
-# hardware backends' tests run through those real libraries.
+# hardware backends' tests run through those real libraries. With `dev` it installs Debian's `chromium`: the
+# operator console's browser tests drive it with Playwright (no browser is downloaded).
 # Needs no network but the package registries (Debian's apt and PyPI). Re-running it changes nothing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 SYSTEM_PACKAGES=(libegl1 libgl1 libgl1-mesa-dri libopengl0 libglib2.0-0 libosmesa6 fonts-dejavu-core)
-EXTRAS="${GRASPFILL_EXTRAS:-dev,service,hardware}"
+EXTRAS="${GRASPFILL_EXTRAS:-dev,service,hardware,console}"
 PYTHON="${PYTHON:-python3.11}"
 case ",$EXTRAS," in *,hardware,*) SYSTEM_PACKAGES+=(libusb-1.0-0) ;; esac
+case ",$EXTRAS," in *,dev,*) SYSTEM_PACKAGES+=(chromium) ;; esac
 
 say() { printf '\033[1;34m[setup]\033[0m %s\n' "$*" >&2; }
 
@@ -61,5 +63,9 @@ fi
 case ",$EXTRAS," in
   *,hardware,*) .venv/bin/python -c "import pyrealsense2, rtde_control, rtde_receive" \
     || { say "hardware drivers do not import (is libusb-1.0-0 installed?)"; exit 1; } ;;
+esac
+case ",$EXTRAS," in
+  *,dev,*) [ -x /usr/bin/chromium ] && .venv/bin/python -c "import playwright.sync_api" \
+    || { say "the console's browser tests need /usr/bin/chromium and playwright"; exit 1; } ;;
 esac
 say "ready: .venv/bin/graspfill --help"

@@ -6,7 +6,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import click
 import typer
 
 from graspfill.cli.common import (
@@ -165,7 +164,7 @@ def _ask_on_terminal(step: Step) -> bool:
     """--step without a console: a yes/no prompt for each motion (no answer, as at the end of input, is no)."""
     try:
         return bool(typer.confirm(f"next motion: {format_step(step).strip()} - run it?", default=False))
-    except (click.exceptions.Abort, EOFError):
+    except (typer.Abort, EOFError):
         return False
 
 
