@@ -24,7 +24,6 @@ if chromium_path() is None:
     pytest.skip("Debian's chromium is not installed: bash scripts/setup.sh installs it", allow_module_level=True)
 
 LAB = Path(__file__).resolve().parents[2] / "scenarios" / "lab.yaml"
-pytestmark = pytest.mark.slow
 
 
 def _clock(page) -> float:
@@ -45,6 +44,7 @@ def _held_still(page, seconds: float = 1.0) -> float:
     return first
 
 
+@pytest.mark.slow
 def test_the_console_shows_the_run_and_pause_resume_and_stop_work_the_robot(tmp_path: Path) -> None:
     from graspfill.console.browser import headless_chromium
     from graspfill.console.session import ConsoleOptions, Operator
@@ -93,3 +93,36 @@ def test_the_console_shows_the_run_and_pause_resume_and_stop_work_the_robot(tmp_
     assert last["failure"] == "operator_stop" and last["back_on_platform"] is True, last
     assert summary["end_from_home_mm"] < 2.0
     assert summary["attempts"] == 1 and summary["fill_success_rate"] == 1.0  # the stopped cycle is not counted
+
+
+def test_with_step_the_page_shows_the_motion_waiting_and_confirm_lets_it_start() -> None:
+    import numpy as np
+
+    from graspfill.console.board import Board
+    from graspfill.console.browser import headless_chromium
+    from graspfill.console.server import ConsoleServer
+    from graspfill.control.operator import OperatorGate
+    from graspfill.control.types import Step
+    from graspfill.frames import make_transform
+
+    board, gate = Board(), OperatorGate(step_mode=True, poll_s=0.02)
+    gate.observe(lambda step: board.on_motion(step, robot_s=1.5))
+    step = Step(name="above_pick", action="move", T_base_tool=make_transform(np.eye(3), (0.1, -0.3, 0.25)), speed=0.8)
+    let_through = threading.Event()
+    threading.Thread(target=lambda: (gate.before_motion(step), let_through.set()), daemon=True).start()
+    server = ConsoleServer(board, gate, "127.0.0.1", 0, token="t0ken").start()
+    try:
+        with headless_chromium() as browser:
+            page = browser.new_page()
+            page.goto(server.url + "?token=t0ken")
+            page.wait_for_selector("#confirm:not([disabled])", timeout=20_000)
+            assert page.text_content("#status") == "awaiting confirmation"
+            assert "above_pick" in page.text_content("#waiting") and "(+0.100, -0.300, +0.250)" in page.text_content(
+                "#waiting"
+            )
+            assert not let_through.is_set()
+            page.click("#confirm")
+            assert let_through.wait(5)
+            page.wait_for_function("() => state.motion && state.motion.name === 'above_pick' && !state.waiting")
+    finally:
+        server.close()

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from graspfill.console.board import Board, face_map
-from graspfill.console.server import ConsoleServer, check_exposure
+from graspfill.console.server import ConsoleServer
+from graspfill.console.session import check_exposure
 from graspfill.control.chain import BaseHole
 from graspfill.control.operator import OperatorGate
 from graspfill.control.types import Step

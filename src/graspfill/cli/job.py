@@ -82,6 +82,7 @@ def run(
     if (step or console_port is not None) and not moves:
         raise ConfigError("--step and --console are for a run that moves: drop --dry-run (on hardware: --execute)")
     options = ConsoleOptions(console_port, console_host, console_token, step)
+    options.check()  # before any device is connected
     if robot != "sim":
         hardware = HardwareOptions(speed_profile, gripper_calib, options)
         _run_hardware(

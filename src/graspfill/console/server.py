@@ -24,22 +24,13 @@ from starlette.responses import HTMLResponse, JSONResponse, Response, StreamingR
 from starlette.routing import Route
 from starlette.types import ASGIApp, Receive, Scope, Send
 
-from graspfill.addresses import is_loopback
 from graspfill.console.board import Board
+from graspfill.console.session import check_exposure
 from graspfill.control.operator import OperatorGate
 from graspfill.errors import ConfigError
 
 POST_HEADER = "x-graspfill-console"
 STREAM_PERIOD_S = 0.1
-
-
-def check_exposure(host: str, token: str | None) -> None:
-    """Refuse to serve beyond loopback without a token: the console moves the robot (Resume, Confirm)."""
-    if not is_loopback(host) and not token:
-        raise ConfigError(
-            f"the console on {host} would let anyone on the network resume or confirm motions: "
-            "pass --console-token (or GRASPFILL_CONSOLE_TOKEN), or serve on 127.0.0.1"
-        )
 
 
 class TokenGuard:

@@ -7,6 +7,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
+from graspfill.addresses import is_loopback
 from graspfill.console.board import Board
 from graspfill.control.operator import Ask, OperatorGate
 from graspfill.control.records import CycleEvent, Hooks, RunReport
@@ -18,6 +19,15 @@ if TYPE_CHECKING:
 TOKEN_ENV = "GRASPFILL_CONSOLE_TOKEN"
 
 
+def check_exposure(host: str, token: str | None) -> None:
+    """Refuse to serve beyond loopback without a token: the console moves the robot (Resume, Confirm)."""
+    if not is_loopback(host) and not token:
+        raise ConfigError(
+            f"the console on {host} would let anyone on the network resume or confirm motions: "
+            f"pass --console-token (or {TOKEN_ENV}), or serve on 127.0.0.1"
+        )
+
+
 @dataclass(frozen=True)
 class ConsoleOptions:
     port: int | None = None
@@ -27,11 +37,17 @@ class ConsoleOptions:
     step: bool = False
     """Ask the operator to confirm each motion before it starts (in the console, else by `ask`)."""
 
+    def check(self) -> None:
+        """Refuse options that cannot work, before anything is connected."""
+        if self.port is not None:
+            check_exposure(self.host, self.token)
+
 
 class Operator:
     """Pause, resume, stop and `--step` for one run; `close()` when the run is over."""
 
     def __init__(self, options: ConsoleOptions, ask: Ask | None = None) -> None:
+        options.check()
         with_console = options.port is not None
         if options.step and not with_console and ask is None:
             raise ConfigError("--step needs a terminal to ask on, or --console PORT to confirm in")
