@@ -62,3 +62,14 @@ def test_run_summary_shows_an_empty_platform_cycle_without_counting_it() -> None
     console.print(render_run_summary(record))
     out = console.export_text()
     assert "platform empty" in out and "grasped 1/2, filled 1/2" in out
+
+
+def test_run_summary_shows_a_cycle_the_operator_stopped_without_counting_it() -> None:
+    record = hand_records()[1]
+    record["cartridges"].append({"index": 2, "color": "red", "diameter_mm": 32.0, "grasp_ok": True, "fill_ok": False,
+                                 "cycle_s": 4.0, "failure": "operator_stop",
+                                 "reason": "stopped from the console; the cartridge was put back"})  # fmt: skip
+    console = Console(record=True, width=200)
+    console.print(render_run_summary(record))
+    out = console.export_text()
+    assert "stopped: red 32" in out and "grasped 1/2, filled 1/2" in out and "put back" in out

@@ -26,7 +26,7 @@ from graspfill.campaign import (
     PAPER_REFERENCE,
     PROJECT_TARGETS,
 )
-from graspfill.rates import count, is_attempt
+from graspfill.rates import OPERATOR_KINDS, count, is_attempt
 
 REPORT_FILE = "report.html"
 
@@ -82,11 +82,12 @@ def render_run_summary(record: dict[str, Any]) -> Table:
         grasped = bool(c.get("grasp_ok"))
         filled = grasped and bool(c.get("fill_ok"))
         index = str(c.get("index", row))
-        empty = not is_attempt(c)  # nothing was left to pick: recorded, not counted
+        empty = not is_attempt(c)  # nothing was left to pick, or the operator stopped: recorded, not counted
         name = f"{c.get('color') or '–'} {_num(c.get('diameter_mm'), 0)}".strip(" –") or "–"
+        stopped = c.get("failure") in OPERATOR_KINDS
         table.add_row(
             index,
-            "platform empty" if empty else name,
+            ("stopped: " + name if stopped else "platform empty") if empty else name,
             str(c.get("hole") or "–"),
             "–" if empty else ("[green]ok[/]" if grasped else "[red]fail[/]") + f" {_num(c.get('grasp_offset_mm'), 1)}",
             "–" if empty else "[green]ok[/]" if filled else "[red]fail[/]",

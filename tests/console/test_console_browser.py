@@ -1,6 +1,6 @@
 """The operator console of a short simulated run, in a real headless Chromium (Debian's, driven by Playwright).
 
-One run of the lab cell (6 calibration views, up to 3 cycles) is watched and worked from the page: the face map
+One run of the lab cell (6 calibration views, up to 2 cycles) is watched and worked from the page: the face map
 appears with every hole pending, Pause holds the robot after its current motion (the simulated robot's clock
 stands still) until Resume, a hole turns charged, and Stop with a cartridge in the hand ends the run with the
 cartridge put back (the judge says where it lies) and the arm at home.
@@ -55,7 +55,7 @@ def test_the_console_shows_the_run_and_pause_resume_and_stop_work_the_robot(tmp_
         assert operator.url is not None
         run = threading.Thread(
             target=lambda: result.setdefault(
-                "record", run_job(LAB, 0, tmp_path / "run", max_cycles=3, calib_views=6, operator=operator)
+                "record", run_job(LAB, 0, tmp_path / "run", max_cycles=2, calib_views=6, operator=operator)
             ),
             daemon=True,
         )
