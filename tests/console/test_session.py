@@ -21,7 +21,7 @@ STEP = Step(name="above_pick", action="move", T_base_tool=np.eye(4), speed=0.25)
 def test_step_on_the_terminal_is_a_yes_no_prompt_and_no_answer_is_no(monkeypatch, capsys, answer, go) -> None:
     monkeypatch.setattr("sys.stdin", io.StringIO(answer))
     assert _ask_on_terminal(STEP) is go
-    assert "next motion: above_pick" in capsys.readouterr().out
+    assert "next motion: above_pick" in capsys.readouterr().err  # stdout carries only results
 
 
 def test_step_without_a_console_needs_a_prompt_and_with_one_confirms_there() -> None:

@@ -164,7 +164,7 @@ def _operator(options: ConsoleOptions) -> Operator:
 def _ask_on_terminal(step: Step) -> bool:
     """--step without a console: a yes/no prompt for each motion (no answer, as at the end of input, is no)."""
     try:
-        return bool(typer.confirm(f"next motion: {format_step(step).strip()} - run it?", default=False))
+        return bool(typer.confirm(f"next motion: {format_step(step).strip()} - run it?", default=False, err=True))
     except (typer.Abort, EOFError):
         return False
 
