@@ -153,3 +153,14 @@ def test_console_confirmations_let_each_motion_start_and_stop_refuses_the_one_wa
     gate.request_stop("stop")
     thread.join(2)
     assert errors and not errors[0].in_place and gate.view().stopping
+
+
+def test_a_stop_asked_for_on_the_way_home_is_recorded_and_the_arm_still_goes_home() -> None:
+    world = make_world(2)
+    gate = OperatorGate()
+    hooks = Hooks(gate=gate, on_outcome=lambda outcome: gate.request_stop("stop at the end"))
+    controller, robot, _ = build(world, hooks=hooks, max_cycles=1)
+    report = controller.run()
+    assert report.filled_holes == [0] and len(report.outcomes) == 1
+    assert report.stop_kind is FailureKind.OPERATOR_STOP and report.stopped == "stop at the end"
+    np.testing.assert_allclose(robot.tool_pose(), HOME, atol=1e-9)
