@@ -41,13 +41,15 @@ def run(rig: Rig, state: CycleState, home: Home, max_cycles: int | None = None) 
     robot_t0 = rig.robot.elapsed()
     limit = max_cycles if max_cycles is not None else rig.config.max_cycles
     try:
-        state, report.holes = look_at_face(rig, state)
+        with rig.hooks.phase("face"):
+            state, report.holes = look_at_face(rig, state)
     except ProtectiveStop as exc:
         _stop(report, FailureKind.PROTECTIVE_STOP, str(exc))
         return finish(rig, state, report, robot_t0, None)
     except GraspfillError as exc:
         report.stopped = f"could not look at the face: {exc}"
         return finish(rig, state, report, robot_t0, None)
+    rig.hooks.emit("holes_placed", holes=report.holes)
     if not report.holes:
         report.stopped = "no hole detected on the face"
         return finish(rig, state, report, robot_t0, home)
@@ -93,7 +95,8 @@ def _stop(report: RunReport, kind: FailureKind, why: str) -> None:
 def finish(rig: Rig, state: CycleState, report: RunReport, robot_t0: float, home: Home | None) -> RunReport:
     if home is not None:
         try:
-            go_home(rig, state, home.T, home.q)
+            with rig.hooks.phase("home"):
+                go_home(rig, state, home.T, home.q)
         except ProtectiveStop as exc:
             _stop(report, FailureKind.PROTECTIVE_STOP, str(exc))
         except GraspfillError as exc:
@@ -145,39 +148,46 @@ def charge_one(
     """Survey, pick and verify, transfer and measure, fill; a failed grasp is put back and tried again (up to
     `max_grasp_attempts`). Errors the cycle does not recover from are raised as `Interrupted` with the state
     as it was when they happened."""
-    cfg = rig.config
+    cfg, phase, cycle = rig.config, rig.hooks.phase, outcome.index
     failures: list[str] = []
     try:
         for attempt in range(cfg.max_grasp_attempts):
             outcome.grasp_retries = attempt
-            state, found = find_pick(rig, state, holes, unavailable)
+            with phase("survey", cycle):
+                state, found = find_pick(rig, state, holes, unavailable)
             if isinstance(found, Refusal):
                 outcome.fail(found.kind, found.detail)
                 return state
             match = found.match
             outcome.hole_index, outcome.expected_diameter = match.hole_index, match.grasp.opening
             outcome.grasp, outcome.hole = match.grasp.to_dict(), match.hole.to_dict()
-            state, picked = pick_and_verify(rig, state, found, outcome)
+            rig.hooks.emit("pick_chosen", cycle=cycle, hole_index=match.hole_index, hole=match.hole, grasp=match.grasp)
+            with phase("pick", cycle):
+                state, picked = pick_and_verify(rig, state, found, outcome)
             problem = picked.problem
             if problem is None:
                 assert picked.width is not None
                 nominal = replace(found.planned_hand, diameter=picked.width)
                 state = state.with_hand(Hand.holding(nominal))
                 try:
-                    state, outcome.in_hand, problem = carry_to_p3(
-                        rig, state, match.hole, nominal, found.steps[-1].target
-                    )
+                    with phase("transfer", cycle):
+                        state, outcome.in_hand, problem = carry_to_p3(
+                            rig, state, match.hole, nominal, found.steps[-1].target
+                        )
                 except InfeasiblePlan as exc:  # no transfer to this hole can be planned for this grasp
                     outcome.grasp_ok = True
                     outcome.fail(FailureKind.FILL_REFUSED, f"fill refused before moving: {exc}")
-                    return put_back(rig, state, found.steps)
+                    with phase("put_back", cycle):
+                        return put_back(rig, state, found.steps)
             if problem is None:
                 outcome.grasp_ok = True
                 others = [(i, h) for i, h in enumerate(holes) if i not in unavailable and i != match.hole_index]
                 assert state.hand.in_hand is not None
-                return fill(rig, state, outcome, match, state.hand.in_hand, found.steps, others)
+                with phase("fill", cycle):
+                    return fill(rig, state, outcome, match, state.hand.in_hand, found.steps, others)
             failures.append(problem)
-            state = put_back(rig, state, found.steps)
+            with phase("put_back", cycle):
+                state = put_back(rig, state, found.steps)
     except Interrupted:
         raise
     except Exception as exc:

@@ -9,7 +9,7 @@ checking the rest of the sequence again from where that way arrives.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from graspfill.control.abilities import GripperAbilities, RobotAbilities
 from graspfill.control.feasibility import Feasibility, Scene
 from graspfill.control.pacing import Pacing
+from graspfill.control.records import Hooks
 from graspfill.control.routing import detour_candidates
 from graspfill.control.safety import check_steps
 from graspfill.control.settings import ControllerConfig
@@ -47,6 +48,8 @@ class StepRunner:
     feasibility: Feasibility
     pacing: Pacing
     config: ControllerConfig
+    hooks: Hooks = field(default_factory=Hooks)
+    """Told of each motion (`records.EVENTS`)."""
 
     def go(self, steps: Sequence[Step], hand: Hand, scene: Scene, check_reached: Sequence[str] = ()) -> float | None:
         """Check, follow and run steps from where the arm is now; returns the last width a gripper action reached."""
@@ -59,11 +62,13 @@ class StepRunner:
         """Run checked steps; returns the last width a gripper action reached."""
         width = None
         steps = list(steps)
+        self.hooks.emit("motion_planned", steps=steps)
         opening = False  # an overlapped opening is under way
         gripper = self.gripper_abilities
         i = 0
         while i < len(steps):
             step = steps[i]
+            self.hooks.emit("motion_started", step=step)
             if opening and step.action != "move":
                 width, opening = self._wait(), False
             if step.action == "move" and step.joint_target is not None:
@@ -113,6 +118,7 @@ class StepRunner:
                     raise Blocked(f"step '{step.name}' stopped {miss * 1000:.1f} mm short of its target")
             if opening and step.action == "move":
                 width, opening = self._wait(), False
+            self.hooks.emit("motion_ended", step=step, width=width)
             i += 1
         if opening:
             width = self._wait()

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from enum import StrEnum
 from typing import Any
@@ -111,6 +112,36 @@ class Hooks:
     on_detections: Callable[[str, RGBDFrame, list[Any]], None] | None = None
     """Called with ("holes" | "grasps", frame, detections) for drawing the detections."""
     on_outcome: Callable[[CartridgeOutcome], None] | None = None
+    on_event: Callable[[str, dict[str, Any]], None] | None = None
+    """Called with (kind, data) as the run goes, for logs and displays; the kinds and their data are `EVENTS`."""
+
+    def emit(self, kind: str, **data: Any) -> None:
+        if self.on_event is not None:
+            self.on_event(kind, data)
+
+    @contextmanager
+    def phase(self, name: str, cycle: int | None = None) -> Iterator[None]:
+        """Emit phase_started, then phase_ended (with the error that ended it, if one did)."""
+        self.emit("phase_started", phase=name, cycle=cycle)
+        try:
+            yield
+        except BaseException as exc:
+            self.emit("phase_ended", phase=name, cycle=cycle, error=f"{type(exc).__name__}: {exc}")
+            raise
+        self.emit("phase_ended", phase=name, cycle=cycle, error=None)
+
+
+EVENTS: dict[str, str] = {
+    "phase_started": "phase (face, survey, pick, transfer, fill, put_back, home), cycle (None outside a cycle)",
+    "phase_ended": "phase, cycle, error (None when the phase ran to its end)",
+    "holes_placed": "holes: the BaseHoles seen from P1, in the order cycles refer to them by hole_index",
+    "grasps_placed": "grasps: the BaseGrasps of one platform view, best first",
+    "pick_chosen": "cycle, hole_index, hole (BaseHole), grasp (BaseGrasp)",
+    "motion_planned": "steps: the checked Steps about to run",
+    "motion_started": "step: the Step starting (a run of straight moves starts with its first)",
+    "motion_ended": "step: the Step that ended (the last of a run of straight moves), width (last gripper width)",
+}
+"""What `Hooks.on_event` is told: each kind with its data's keys."""
 
 
 @dataclass

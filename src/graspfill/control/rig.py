@@ -76,7 +76,9 @@ class Rig:
         robot_abilities = RobotAbilities.of(robot)
         pacing = Pacing(cell, config)
         feasibility = Feasibility(robot, robot_abilities, cell, config, pacing, clock, float(gripper.max_width))
-        runner = StepRunner(robot, gripper, robot_abilities, GripperAbilities.of(gripper), feasibility, pacing, config)
+        runner = StepRunner(
+            robot, gripper, robot_abilities, GripperAbilities.of(gripper), feasibility, pacing, config, hooks
+        )
         return cls(
             robot=robot,
             gripper=gripper,

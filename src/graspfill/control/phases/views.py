@@ -54,6 +54,7 @@ def look_at_platform(rig: Rig, state: CycleState, view: Matrix4) -> tuple[CycleS
     state = route_to(rig, state, StepName.PLATFORM_VIEW_P2, view)
     frame = rig.camera.capture()
     grasps = grasps_from_frame(rig, frame)
+    rig.hooks.emit("grasps_placed", grasps=grasps)
     return replace(state, platform=PlatformView(frame, tuple(grasps))), grasps
 
 
