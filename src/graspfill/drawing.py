@@ -25,6 +25,17 @@ class DetectionImages:
         self.written.append(path)
 
 
+def grasp_corners(det: Any) -> np.ndarray:
+    """The four corners (4, 2) of an image grasp's rectangle in pixels: `width` across the opening, the jaw's
+    `length` (at least 0.4 of the width) along it."""
+    c, s = math.cos(det.angle), math.sin(det.angle)
+    half_w = det.width / 2.0
+    half_h = max(det.length, det.width * 0.4) / 2.0
+    corners = np.array([[-half_w, -half_h], [half_w, -half_h], [half_w, half_h], [-half_w, half_h]])
+    R = np.array([[c, -s], [s, c]])
+    return np.asarray(corners @ R.T + [det.x, det.y], dtype=float)
+
+
 def draw_detections(kind: str, frame: RGBDFrame, detections: list[Any], path: Path) -> None:
     """Draw hole boxes (`kind` "holes") or grasp rectangles (the best in red) on the frame; write a PNG."""
     import cv2
@@ -45,12 +56,7 @@ def draw_detections(kind: str, frame: RGBDFrame, detections: list[Any], path: Pa
                 cv2.LINE_AA,
             )
         else:
-            c, s = math.cos(det.angle), math.sin(det.angle)
-            half_w = det.width / 2.0
-            half_h = max(det.length, det.width * 0.4) / 2.0
-            corners = np.array([[-half_w, -half_h], [half_w, -half_h], [half_w, half_h], [-half_w, half_h]])
-            R = np.array([[c, -s], [s, c]])
-            pts = (corners @ R.T + [det.x, det.y]).astype(np.int32)
+            pts = grasp_corners(det).astype(np.int32)
             colour = (0, 0, 255) if rank == 0 else (255, 160, 0)
             cv2.polylines(image, [pts], True, colour, 2 if rank == 0 else 1, cv2.LINE_AA)
             if rank < 5:

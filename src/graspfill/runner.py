@@ -23,7 +23,15 @@ from graspfill import __version__  # noqa: E402
 from graspfill.config import CalibrationResult, Scenario, load_model, load_scenario, save_model  # noqa: E402
 from graspfill.drawing import DetectionImages  # noqa: E402
 from graspfill.errors import ConfigError, SimulationError  # noqa: E402
-from graspfill.hw_runner import TRACE_FILE, state_trace  # noqa: E402
+from graspfill.hw_runner import (  # noqa: E402
+    TRACE_FILE,
+    LogOptions,
+    log_record,
+    logged_controller,
+    open_run_log,
+    sample_on_a_thread,
+    state_trace,
+)
 from graspfill.jsonsafe import jsonable, to_json  # noqa: E402
 from graspfill.rates import count, is_attempt  # noqa: E402
 from graspfill.wiring import (  # noqa: E402
@@ -36,9 +44,13 @@ from graspfill.wiring import (  # noqa: E402
 )
 
 if TYPE_CHECKING:
+    from graspfill.runlog.recorder import Recorder
     from graspfill.service.client import Remote
 
 Progress = Callable[[str], None]
+LOG_OVERVIEW_HZ = 1.0
+"""How often (of simulated time) the run log takes a frame of the cell's overview camera."""
+OVERVIEW_SIZE = (480, 360)
 
 
 def calibrate_in_cell(
@@ -87,17 +99,20 @@ def run_job(
     progress: Progress | None = None,
     backend: str = "sim",
     hil_time_scale: float = 1.0,
+    log: LogOptions | bool = True,
 ) -> dict[str, Any]:
     """Run the whole job once and return (and write) the run record `run.json`.
 
     `backend` "sim" drives the cell through SimRobot, SimGripper and SimCamera; "hil" through the hardware
     backends (URRobot, RobotiqGripper, RealSenseCamera) on the same cell (`wiring.hil_devices`), its world running
-    at `hil_time_scale` times the wall clock."""
+    at `hil_time_scale` times the wall clock. `log`: the run log (`run.mcap`, and a live view where asked); False
+    writes none."""
     from graspfill.control.records import Hooks
     from graspfill.sim import judge
 
     wall0 = time.perf_counter()
     say = progress or (lambda _msg: None)
+    log = log if isinstance(log, LogOptions) else LogOptions(file=bool(log))
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     scenario = load_scenario(scenario_path)
@@ -159,23 +174,33 @@ def run_job(
             judged[outcome.index] = entry
             say(_progress_line(outcome, entry))
 
-        controller = build_controller(
-            devices,
-            senses,
-            calibration,
-            scenario,
-            Hooks(
-                after_lift=after_lift,
-                on_outcome=on_outcome,
-                on_detections=DetectionImages(out / "detections") if save_images else None,
-            ),
+        hooks = Hooks(
+            after_lift=after_lift,
+            on_outcome=on_outcome,
+            on_detections=DetectionImages(out / "detections") if save_images else None,
         )
-        say("charging")
         with ExitStack() as stack:
+            run_log = open_run_log(devices, calibration, out, log, stack)
+            if run_log is not None:
+                run_log.log.metadata("run", {"scenario": scenario.name, "seed": str(seed), "backend": backend})
+                if run_log.log.live_port is not None:
+                    say(f"live view on ws://127.0.0.1:{run_log.log.live_port} (Foxglove: open a WebSocket connection)")
+            controller = logged_controller(devices, senses, calibration, scenario, hooks, run_log)
+            say("charging")
             trace = state_trace(devices, out / TRACE_FILE, stack)  # on the HIL path: the arm as hardware shows it
+            if backend == "sim":
+                _sample_in_sim_time(devices, run_log, stack)
+            else:
+                sample_on_a_thread(run_log, stack)
             report = controller.run(max_cycles=max_cycles)
+            if run_log is not None:
+                run_log.run_ended(report)
         record = _record(scenario, scenario_path, seed, cell, report, judged, calib_info, senses.description)
         record["backend"] = backend
+        record["log"] = log_record(run_log, log)
+        for entry in record["cartridges"]:
+            if run_log is not None and entry["index"] in run_log.thumbnails:
+                entry["thumbnail"] = run_log.thumbnails[entry["index"]]
         if trace is not None:
             record["trace"] = trace.summary()
         if devices.stand_ins is not None:
@@ -190,6 +215,27 @@ def run_job(
         devices.close()
     (out / "run.json").write_text(to_json(record) + "\n", encoding="utf-8")
     return record
+
+
+def _sample_in_sim_time(devices: Devices, recorder: Recorder | None, stack: ExitStack) -> None:
+    """Feed the log from the physics ticks until `stack` closes: the arm's state at `hw_runner.LOG_STATE_HZ` and
+    the overview camera at `LOG_OVERVIEW_HZ` of simulated time (from another thread the cell could change
+    under a read)."""
+    if recorder is None:
+        return
+    from graspfill.hw_runner import LOG_STATE_HZ
+    from graspfill.sim.camera import CellRenderer
+    from graspfill.sim.ticks import every
+
+    cell, stepper = devices.sim_cell, devices.robot.stepper  # type: ignore[attr-defined]
+    renderer = stack.enter_context(CellRenderer(cell.model, *OVERVIEW_SIZE))
+
+    def overview() -> None:
+        view = renderer.render(cell.data, camera="overview", depth=False)
+        recorder.overview(view.rgb, view.intrinsics, view.T_world_camera)  # the world frame is the arm's base
+
+    stack.enter_context(every(stepper, 1.0 / LOG_STATE_HZ, recorder.sample))
+    stack.enter_context(every(stepper, 1.0 / LOG_OVERVIEW_HZ, overview))
 
 
 def _devices(backend: str, scenario: Scenario, seed: int, time_scale: float = 1.0) -> Devices:
@@ -246,6 +292,8 @@ def _record(
                 "failure": None if outcome.failure is None else outcome.failure.value,
                 "reason": outcome.reason,
                 "recoveries": list(outcome.recoveries),
+                "grasp": outcome.grasp,
+                "hole_estimate": outcome.hole,
                 "cycle_s": outcome.cycle_robot_s,
                 "compute_s": outcome.compute_s,
             }

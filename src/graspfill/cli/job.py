@@ -57,14 +57,21 @@ def run(
         None, "--gripper-calib", help="On hardware: gripper.yaml from `graspfill gripper calibrate`."
     ),
     dry_run: bool = typer.Option(False, "--dry-run", help="Plan, safety-check and print the waypoints; move nothing."),
+    log: bool = typer.Option(True, "--log/--no-log", help="Write the run log run.mcap (for Foxglove; docs/logs.md)."),
+    live: bool = typer.Option(False, "--live", help="Serve the run log live over the Foxglove WebSocket protocol."),
+    live_port: int = typer.Option(8765, "--live-port", min=0, max=65535, help="Loopback port of --live (0: any)."),
     json_out: bool = typer.Option(False, "--json", help="Print run.json on stdout."),
 ) -> None:
     """Charge every detected hole: calibrate, detect holes and grasps, pick, insert, push, retract; score each."""
+    from graspfill.hw_runner import LogOptions
+    from graspfill.runlog.writer import Live
+
     service = remote_service(remote, token_file, tls_ca, tls_cert, tls_key)
+    log_options = LogOptions(file=log, live=Live(port=live_port) if live else None)
     if backend not in ("sim", "hil"):
         raise ConfigError(f"--backend must be sim or hil, got {backend!r}")
     if robot != "sim":
-        hardware = HardwareOptions(speed_profile, gripper_calib)
+        hardware = HardwareOptions(speed_profile, gripper_calib, log_options)
         _run_hardware(
             robot, robot_host, camera, execute, calib, grasp_model, hole_model, service, scenario, hardware, out,
             max_cycles,
@@ -106,12 +113,14 @@ def run(
         max_cycles=max_cycles,
         progress=lambda msg: console.print(f"[dim]·[/] {msg}", highlight=False),
         backend=backend,
+        log=log_options,
     )
     if json_out:
         emit_json(record)
     else:
         console.print(render_run_summary(record))
-        console.print(f"wrote {out / 'run.json'}", highlight=False)
+        logged = f" and {out / record['log']['file']}" if (record.get("log") or {}).get("file") else ""
+        console.print(f"wrote {out / 'run.json'}{logged}", highlight=False)
 
 
 def _print_dry_run(plan: Any, json_out: bool, done: str) -> None:
@@ -128,6 +137,8 @@ def _print_dry_run(plan: Any, json_out: bool, done: str) -> None:
 class HardwareOptions:
     speed_profile: str = "commissioning"
     gripper_calib: Path | None = None
+    log: Any = None
+    """hw_runner.LogOptions (None: its default, run.mcap without a live view)."""
 
 
 def _run_hardware(
@@ -182,7 +193,7 @@ def _run_hardware(
                 raise typer.Exit(1)
             return
         about = {"robot_host": robot_host, "calibration": str(calib), "speed_profile": hardware.speed_profile}
-        record = run_here(devices, senses, calibration, spec, out, max_cycles=max_cycles, about=about)
+        record = run_here(devices, senses, calibration, spec, out, max_cycles=max_cycles, about=about, log=hardware.log)
         emit_json(record)
     finally:
         senses.close()

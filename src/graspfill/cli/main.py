@@ -9,7 +9,7 @@ from rich.markup import escape
 
 from graspfill import __version__
 from graspfill._runtime import configure
-from graspfill.cli import campaign, data, doctor, grasp, gripper, holes, job, models, service, sim
+from graspfill.cli import campaign, data, doctor, grasp, gripper, holes, job, log, models, service, sim
 from graspfill.cli.common import console
 from graspfill.errors import GraspfillError
 
@@ -22,7 +22,14 @@ app = typer.Typer(
 )
 
 # Groups appear once they have commands, so `--help` never lists an empty group.
-for _name, _module in (("grasp", grasp), ("holes", holes), ("sim", sim), ("data", data), ("gripper", gripper)):
+for _name, _module in (
+    ("grasp", grasp),
+    ("holes", holes),
+    ("sim", sim),
+    ("data", data),
+    ("gripper", gripper),
+    ("log", log),
+):
     if _module.app.registered_commands or _module.app.registered_groups:
         app.add_typer(_module.app, name=_name)
 
