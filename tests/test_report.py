@@ -62,3 +62,38 @@ def test_run_summary_shows_an_empty_platform_cycle_without_counting_it() -> None
     console.print(render_run_summary(record))
     out = console.export_text()
     assert "platform empty" in out and "grasped 1/2, filled 1/2" in out
+
+
+def test_report_links_each_trials_log_and_shows_one_thumbnail_per_failure_kind(tmp_path: Path) -> None:
+    import cv2
+    import numpy as np
+
+    records = hand_records()
+    records[0]["log"] = {"file": "run.mcap", "live_port": None}
+    records[1]["log"] = {"file": "run.mcap", "live_port": None}
+    records[0]["cartridges"][1].update(failure="dropped", index=1, thumbnail="failures/cycle_01.jpg")
+    records[1]["cartridges"][0].update(
+        failure="grasp_failed", index=0, fill_ok=False, thumbnail="failures/cycle_00.jpg"
+    )
+    records[1]["cartridges"][1].update(failure="grasp_failed", index=1, fill_ok=False)  # a second, no thumbnail
+    for trial, cycle, colour in ((0, 1, (255, 0, 0)), (1, 0, (0, 0, 255))):
+        folder = tmp_path / "trials" / f"{trial:04d}"
+        (folder / "failures").mkdir(parents=True)
+        (folder / "run.mcap").write_bytes(b"")
+        cv2.imwrite(str(folder / "failures" / f"cycle_{cycle:02d}.jpg"), np.full((24, 32, 3), colour, np.uint8))
+    summary = summarize(records)
+    summary["campaign"] = {"scenario_path": "scenarios/field.yaml", "seed": 0}
+    text = write_report(summary, records, tmp_path).read_text(encoding="utf-8")
+
+    links = re.findall(r'<a href="([^"]+)">run\.mcap</a>', text)
+    assert set(links) == {"trials/0000/run.mcap", "trials/0001/run.mcap"}
+    assert all((tmp_path / link).is_file() for link in links)
+    gallery = text[text.index("<th>Failure kind</th>") :]
+    gallery = gallery[: gallery.index("</table>")]
+    rows = re.findall(r"<tr><td>([a-z_]+)</td><td>(\d+)</td><td>(.*?)</td></tr>", gallery)
+    assert {kind: int(n) for kind, n, _ in rows} == summary["failure_kinds"] == {"grasp_failed": 2, "dropped": 1}
+    thumbs = {kind: re.findall(r'src="data:image/jpeg;base64,([A-Za-z0-9+/=]+)"', cell) for kind, _, cell in rows}
+    assert {kind: len(found) for kind, found in thumbs.items()} == {"grasp_failed": 1, "dropped": 1}
+    decoded = cv2.imdecode(np.frombuffer(base64.b64decode(thumbs["dropped"][0]), np.uint8), cv2.IMREAD_COLOR)
+    assert decoded.shape == (24, 32, 3) and decoded[..., 0].mean() > 200  # trial 0's (blue in BGR) image
+    assert "trial 1, cycle 0" in gallery and 'href="trials/0001/run.mcap"' in gallery

@@ -27,6 +27,7 @@ from graspfill.campaign import (
     PROJECT_TARGETS,
 )
 from graspfill.rates import count, is_attempt
+from graspfill.report_logs import failure_gallery, log_link
 
 REPORT_FILE = "report.html"
 
@@ -219,7 +220,7 @@ body{font-family:system-ui,-apple-system,Segoe UI,sans-serif;margin:2em auto;max
 table{border-collapse:collapse;margin:0.6em 0 1.4em}
 th,td{border:1px solid #ccc;padding:3px 9px;text-align:right}
 th{background:#f2f2f2} td:first-child,th:first-child{text-align:left}
-.paper{color:#7a4b00} .note{color:#555;font-size:0.9em} img{max-width:100%}
+.paper{color:#7a4b00} .note{color:#555;font-size:0.9em} img{max-width:100%} img.thumb{width:240px}
 """
 
 
@@ -229,8 +230,16 @@ def _table(headers: list[str], rows: list[list[str]], classes: list[str] | None 
         f'<th class="{html.escape(cls)}">{html.escape(h)}</th>' if cls else f"<th>{html.escape(h)}</th>"
         for h, cls in zip(headers, classes, strict=True)
     )
-    body = "".join("<tr>" + "".join(f"<td>{html.escape(str(v))}</td>" for v in row) + "</tr>" for row in rows)
+    body = "".join("<tr>" + "".join(f"<td>{_cell(v)}</td>" for v in row) + "</tr>" for row in rows)
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+class Markup(str):
+    """A table cell that is HTML already (built from escaped parts), not text to escape."""
+
+
+def _cell(value: Any) -> str:
+    return value if isinstance(value, Markup) else html.escape(str(value))
 
 
 def _headline(summary: dict[str, Any]) -> str:
@@ -327,10 +336,12 @@ def _trial_table(records: list[dict[str, Any]]) -> str:
                 f"{sum(bool(c.get('grasp_ok')) for c in carts)}/{len(carts)}",
                 f"{sum(bool(c.get('grasp_ok')) and bool(c.get('fill_ok')) for c in carts)}/{len(carts)}",
                 _num(r.get("wall_s"), 1),
+                Markup(log_link(r)),
                 str(r.get("error") or ""),
             ]
         )
-    return _table(["Trial", "Seed", "Face", "Tilt (deg)", "Lux", "Grasped", "Filled", "Wall (s)", "Error"], rows)
+    headers = ["Trial", "Seed", "Face", "Tilt (deg)", "Lux", "Grasped", "Filled", "Wall (s)", "Log", "Error"]
+    return _table(headers, rows)
 
 
 def write_report(summary: dict[str, Any], records: list[dict[str, Any]], out_dir: str | Path) -> Path:
@@ -340,10 +351,8 @@ def write_report(summary: dict[str, Any], records: list[dict[str, Any]], out_dir
     campaign = summary.get("campaign") or {}
     reasons = summary.get("failure_reasons") or {}
     kinds = summary.get("failure_kinds") or {}
-    reason_html = "".join(
-        _table([title, "Cartridges"], [[k, str(v)] for k, v in rows.items()])
-        for title, rows in (("Failure kind", kinds), ("Skip / failure reason", reasons))
-        if rows
+    reason_html = failure_gallery(kinds, records, out) + (
+        _table(["Skip / failure reason", "Cartridges"], [[k, str(v)] for k, v in reasons.items()]) if reasons else ""
     )
     images = {
         "rates": plot_rates_by_condition(summary),

@@ -33,7 +33,7 @@ THUMBNAIL_WIDTH = 320
 
 class Recorder:
     """Feeds `log` from one run. `T_tool_camera` is the calibrated mount, `T_tool_tcp` the gripper's TCP;
-    `thumbnails` a folder for one image per failed cycle (None: none)."""
+    `thumbnails` a folder for one small image at each cycle's end (None: none)."""
 
     def __init__(
         self,
@@ -179,17 +179,17 @@ class Recorder:
             self._outcome(outcome, self.now())
 
     def _outcome(self, outcome: CartridgeOutcome, t: float) -> None:
+        self._thumbnail(outcome.index)
         if outcome.failure is None:
             verdict = "pushed to depth" if outcome.fill_done else "done"
             self.log.event(f"cycle {outcome.index}: {verdict} ({outcome.cycle_robot_s:.1f} s)", t, name="cycle")
             return
-        self.log.event(
-            f"cycle {outcome.index} failed: {outcome.failure.value}: {outcome.reason}", t, name="cycle", level="error"
-        )
-        self._thumbnail(outcome.index)
+        message = f"cycle {outcome.index} failed: {outcome.failure.value}: {outcome.reason}"
+        self.log.event(message, t, name="cycle", level="error")
 
     def _thumbnail(self, cycle: int) -> None:
-        """The last view of the cell (the overview where there is one) as a small JPEG for the campaign report."""
+        """The last view of the cell at a cycle's end (the overview where there is one) as a small JPEG: the
+        campaign report shows one for each kind of failure."""
         view = self._last_view
         if self.thumbnails_dir is None or view is None:
             return
