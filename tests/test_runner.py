@@ -79,14 +79,12 @@ def test_remote_perception_plans_the_same_run_as_in_process(field_calibration: t
 
 
 @pytest.mark.slow
-def test_a_short_run_charges_a_hole_with_the_shipped_models(tmp_path: Path) -> None:
+def test_a_short_run_charges_a_hole_with_the_shipped_models(short_field_run: dict) -> None:
     """The main job, scored by the judge: at least one cartridge grasped and filled within the paper's criteria."""
-    from graspfill.runner import run_job
-
-    record = run_job(FIELD, 1, tmp_path / "run", max_cycles=1, calib_views=12)
-    assert (tmp_path / "run" / "run.json").is_file()
+    out, record = short_field_run["out"], short_field_run["record"]
+    assert (out / "run.json").is_file()
     assert record["holes_detected"] > 0
     assert record["cartridges"], record["summary"]
     assert any(c["fill_ok"] for c in record["cartridges"]), record["cartridges"]
-    assert list((tmp_path / "run" / "detections").glob("holes_*.png"))
+    assert list((out / "detections").glob("holes_*.png"))
     assert record["calibration"]["translation_error_mm"] < 2.0

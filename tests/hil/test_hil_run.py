@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from graspfill.runlog.summary import summarize
+
 pytest.importorskip("pyrealsense2", reason="pyrealsense2 does not load here (needs libusb-1.0: scripts/setup.sh)")
 
 FIELD = Path(__file__).resolve().parents[2] / "scenarios" / "field.yaml"
@@ -32,6 +34,12 @@ def test_a_short_run_through_the_hardware_backends_charges_a_hole(tmp_path: Path
     q = [line["q"] for line in lines if "q" in line]
     assert max(abs(a - b) for a, b in zip(q[0], max(q, key=lambda x: abs(x[0] - q[0][0])), strict=True)) > 0.3
     assert min(line["gripper"]["width"] for line in lines if "gripper" in line) < 0.05
+    # the run log, fed by the same recorder as in the simulated cell, its state sampled from a thread
+    log = summarize(out / "run.mcap")
+    counts = {c["topic"]: c["messages"] for c in log["channels"]}
+    assert counts["/joint_states"] > 50 and counts["/wrist/image"] >= 3 and counts["/wrist/annotations"] >= 2
+    assert counts["/safety"] == counts["/joint_states"] and counts["/events"] > 20
+    assert "/overview/image" not in counts  # the overview camera is the simulated cell's, not the hardware's
 
 
 def test_a_hardware_run_leaves_run_json_and_a_state_trace(tmp_path: Path) -> None:
@@ -56,3 +64,15 @@ def test_a_hardware_run_leaves_run_json_and_a_state_trace(tmp_path: Path) -> Non
     assert record["trace"]["file"] == "trace.jsonl" and record["trace"]["samples"] >= 1
     first = json.loads((tmp_path / "trace.jsonl").read_text().splitlines()[0])
     assert len(first["q"]) == 6 and first["safety_mode"] == "NORMAL" and "gripper" in first
+    assert written["log"]["file"] == "run.mcap"
+    messages = [e.message for e in _events(tmp_path / "run.mcap")]
+    assert messages[0] == "face started" and messages[-1].startswith("run ended: 0 of")
+
+
+def _events(path: Path) -> list:
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    with path.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        return [d for _, _, _, d in reader.iter_decoded_messages(topics=["/events"], log_time_order=False)]
