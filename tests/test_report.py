@@ -71,16 +71,16 @@ def test_report_links_each_trials_log_and_shows_one_thumbnail_per_failure_kind(t
     records = hand_records()
     records[0]["log"] = {"file": "run.mcap", "live_port": None}
     records[1]["log"] = {"file": "run.mcap", "live_port": None}
-    records[0]["cartridges"][1].update(failure="dropped", index=1, thumbnail="failures/cycle_01.jpg")
+    records[0]["cartridges"][1].update(failure="dropped", index=1, thumbnail="thumbnails/cycle_01.jpg")
     records[1]["cartridges"][0].update(
-        failure="grasp_failed", index=0, fill_ok=False, thumbnail="failures/cycle_00.jpg"
+        failure="grasp_failed", index=0, fill_ok=False, thumbnail="thumbnails/cycle_00.jpg"
     )
     records[1]["cartridges"][1].update(failure="grasp_failed", index=1, fill_ok=False)  # a second, no thumbnail
     for trial, cycle, colour in ((0, 1, (255, 0, 0)), (1, 0, (0, 0, 255))):
         folder = tmp_path / "trials" / f"{trial:04d}"
-        (folder / "failures").mkdir(parents=True)
+        (folder / "thumbnails").mkdir(parents=True)
         (folder / "run.mcap").write_bytes(b"")
-        cv2.imwrite(str(folder / "failures" / f"cycle_{cycle:02d}.jpg"), np.full((24, 32, 3), colour, np.uint8))
+        cv2.imwrite(str(folder / "thumbnails" / f"cycle_{cycle:02d}.jpg"), np.full((24, 32, 3), colour, np.uint8))
     summary = summarize(records)
     summary["campaign"] = {"scenario_path": "scenarios/field.yaml", "seed": 0}
     text = write_report(summary, records, tmp_path).read_text(encoding="utf-8")

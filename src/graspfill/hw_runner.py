@@ -34,7 +34,7 @@ TRACE_FILE = "trace.jsonl"
 TRACE_HZ = 10.0
 LOG_STATE_HZ = 10.0
 """How often the run log samples the arm and the gripper."""
-THUMBNAILS_DIR = "failures"
+THUMBNAILS_DIR = "thumbnails"
 
 
 @dataclass(frozen=True)

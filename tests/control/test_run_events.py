@@ -75,7 +75,7 @@ def test_a_recorder_logs_a_failed_run_on_the_robots_clock(tmp_path: Path) -> Non
     robot = FakeRobot()
     gripper = FakeGripper(world, robot, fail_closes=100)
     log = RunLog(tmp_path / "run.mcap")
-    recorder = Recorder(log, robot, gripper, T_TOOL_CAMERA, GEOMETRY.T_tool_tcp, thumbnails=tmp_path / "failures")
+    recorder = Recorder(log, robot, gripper, T_TOOL_CAMERA, GEOMETRY.T_tool_tcp, thumbnails=tmp_path / "thumbnails")
     config = ControllerConfig(geometry=GEOMETRY, cartridge_sizes=((0.032, 0.12),), max_grasp_attempts=2,
                               trusted_in_hand_min_points=200)  # fmt: skip
     controller = TaskController(
@@ -97,7 +97,9 @@ def test_a_recorder_logs_a_failed_run_on_the_robots_clock(tmp_path: Path) -> Non
     assert [t for t, _ in events] == sorted(t for t, _ in events)
     failed = [d for _, d in events if d.level == 4]  # Error
     assert len(failed) == 1 and "cycle 0 failed: grasp_failed" in failed[0].message
-    assert (tmp_path / "failures" / "cycle_00.jpg").is_file() and recorder.thumbnails == {0: "failures/cycle_00.jpg"}
+    assert (
+        recorder.thumbnails == {0: "thumbnails/cycle_00.jpg"} and (tmp_path / "thumbnails" / "cycle_00.jpg").is_file()
+    )
     # the frame tree names the chosen grasp of the cycle where the controller placed it
     tf = [tr for _, d in _decoded(tmp_path / "run.mcap", "/tf") for tr in d.transforms]
     grasp = [tr for tr in tf if tr.child_frame_id == "grasp_0"][-1]

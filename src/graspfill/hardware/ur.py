@@ -186,6 +186,11 @@ class URRobot:
         mode = int(self._rcv("getSafetyMode"))
         return f"UR safety mode {SAFETY_MODES.get(mode, mode)}"
 
+    def safety_mode(self) -> str:
+        """The controller's safety mode by name (NORMAL, REDUCED, PROTECTIVE_STOP, ...), as the run log records it."""
+        mode = int(self._rcv("getSafetyMode"))
+        return str(SAFETY_MODES.get(mode, mode))
+
     def reset_protective_stop(self) -> None:
         """Refused on purpose: a real protective stop has a cause a person must see before the arm moves again."""
         raise HardwareError(
