@@ -23,4 +23,4 @@ def summary(
     if json_out:
         emit_json(info)
     else:
-        console.print(format_summary(info), highlight=False)
+        console.print(format_summary(info), highlight=False, soft_wrap=True)
