@@ -64,3 +64,13 @@ def test_the_live_view_serves_loopback_only_and_a_log_needs_a_sink() -> None:
         Live(port=70000)
     with pytest.raises(ConfigError, match="a file, a live view or both"):
         RunLog(None)
+
+
+def test_a_taken_live_port_is_a_one_line_error(tmp_path: Path) -> None:
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        with pytest.raises(ConfigError, match=r"cannot listen on 127\.0\.0\.1:\d+ .*--live-port"):
+            RunLog(tmp_path / "run.mcap", Live(port=taken.getsockname()[1]))

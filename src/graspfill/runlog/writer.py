@@ -105,7 +105,13 @@ class RunLog:
             self._writer = foxglove.open_mcap(self.path, allow_overwrite=True, context=ctx)
         self.server = None
         if live is not None:
-            self.server = foxglove.start_server(name="graspfill", host=live.host, port=live.port, context=ctx)
+            try:
+                self.server = foxglove.start_server(name="graspfill", host=live.host, port=live.port, context=ctx)
+            except RuntimeError as exc:  # the SDK's FoxgloveError: the port is taken, most often
+                if self._writer is not None:
+                    self._writer.close()
+                raise ConfigError(f"the live view cannot listen on {live.host}:{live.port} ({exc}): pick another "
+                                  "--live-port, or 0 for any free one") from None  # fmt: skip
         self._images = {cam: CompressedImageChannel(f"/{cam}/image", context=ctx) for cam in ("wrist", "overview")}
         self._calibrations = {
             cam: CameraCalibrationChannel(f"/{cam}/calibration", context=ctx) for cam in ("wrist", "overview")
