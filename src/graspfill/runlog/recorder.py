@@ -89,19 +89,21 @@ class Recorder:
 
     # ----- state -----
     def sample(self) -> None:
-        """Joints, flange pose, gripper and safety mode, now."""
-        with self._lock:
-            self._sample(self.now())
-
-    def _sample(self, t: float) -> None:
+        """Joints, flange pose, gripper and safety mode, now. Read before the lock (a driver may take a while to
+        answer), stamped after the reads."""
         robot = self.robot
-        self.log.joints(np.asarray(robot.joint_positions(), dtype=float), t)
-        self.log.transforms([("base", "flange", robot.tool_pose()), *self.static], t)
+        q = np.asarray(robot.joint_positions(), dtype=float)
+        T_base_flange = robot.tool_pose()
         g = self.gripper.state()
-        self.log.gripper(float(g.width), bool(g.object_detected), bool(g.moving), self._force, t)
         stopped = bool(robot.is_protective_stopped())
         mode = getattr(robot, "safety_mode", None)
-        self.log.safety(str(mode()) if callable(mode) else ("PROTECTIVE_STOP" if stopped else "NORMAL"), stopped, t)
+        safety = str(mode()) if callable(mode) else ("PROTECTIVE_STOP" if stopped else "NORMAL")
+        with self._lock:
+            t = self.now()
+            self.log.joints(q, t)
+            self.log.transforms([("base", "flange", T_base_flange), *self.static], t)
+            self.log.gripper(float(g.width), bool(g.object_detected), bool(g.moving), self._force, t)
+            self.log.safety(safety, stopped, t)
 
     # ----- hooks -----
     def hooks(self, base: Hooks | None = None) -> Hooks:
