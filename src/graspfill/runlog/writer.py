@@ -22,6 +22,7 @@ from foxglove.channels import (
     LogChannel,
     RawImageChannel,
 )
+from foxglove.mcap import MCAPWriteOptions
 from foxglove.messages import FrameTransforms, JointState, JointStates, Log, LogLevel
 from numpy.typing import NDArray
 
@@ -102,7 +103,9 @@ class RunLog:
         self._writer = None
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._writer = foxglove.open_mcap(self.path, allow_overwrite=True, context=ctx)
+            # zstd without worker threads of its own: none competing with the drivers' threads (the UR watchdog).
+            options = MCAPWriteOptions(compression_threads=0)
+            self._writer = foxglove.open_mcap(self.path, allow_overwrite=True, context=ctx, writer_options=options)
         self.server = None
         if live is not None:
             try:
