@@ -72,10 +72,17 @@ def run(
     step: bool = typer.Option(
         False, "--step", help="Confirm each motion before it starts (in the console with --console, else here)."
     ),
+    log: bool = typer.Option(True, "--log/--no-log", help="Write the run log run.mcap (for Foxglove; docs/logs.md)."),
+    live: bool = typer.Option(False, "--live", help="Serve the run log live over the Foxglove WebSocket protocol."),
+    live_port: int = typer.Option(8765, "--live-port", min=0, max=65535, help="Loopback port of --live (0: any)."),
     json_out: bool = typer.Option(False, "--json", help="Print run.json on stdout."),
 ) -> None:
     """Charge every detected hole: calibrate, detect holes and grasps, pick, insert, push, retract; score each."""
+    from graspfill.hw_runner import LogOptions
+    from graspfill.runlog.writer import Live
+
     service = remote_service(remote, token_file, tls_ca, tls_cert, tls_key)
+    log_options = LogOptions(file=log, live=Live(port=live_port) if live else None)
     if backend not in ("sim", "hil"):
         raise ConfigError(f"--backend must be sim or hil, got {backend!r}")
     moves = not dry_run and (robot == "sim" or execute)
@@ -84,7 +91,7 @@ def run(
     options = ConsoleOptions(console_port, console_host, console_token, step)
     options.check()  # before any device is connected
     if robot != "sim":
-        hardware = HardwareOptions(speed_profile, gripper_calib, options)
+        hardware = HardwareOptions(speed_profile, gripper_calib, options, log_options)
         _run_hardware(
             robot, robot_host, camera, execute, calib, grasp_model, hole_model, service, scenario, hardware, out,
             max_cycles,
@@ -128,12 +135,14 @@ def run(
             progress=lambda msg: console.print(f"[dim]·[/] {msg}", highlight=False),
             backend=backend,
             operator=operator,
+            log=log_options,
         )
     if json_out:
         emit_json(record)
     else:
         console.print(render_run_summary(record))
-        console.print(f"wrote {out / 'run.json'}", highlight=False)
+        logged = f" and {out / record['log']['file']}" if (record.get("log") or {}).get("file") else ""
+        console.print(f"wrote {out / 'run.json'}{logged}", highlight=False)
 
 
 def _print_dry_run(plan: Any, json_out: bool, done: str) -> None:
@@ -151,6 +160,8 @@ class HardwareOptions:
     speed_profile: str = "commissioning"
     gripper_calib: Path | None = None
     operator: ConsoleOptions = field(default_factory=ConsoleOptions)
+    log: Any = None
+    """hw_runner.LogOptions (None: its default, run.mcap without a live view)."""
 
 
 def _operator(options: ConsoleOptions) -> Operator:
@@ -223,7 +234,7 @@ def _run_hardware(
         about = {"robot_host": robot_host, "calibration": str(calib), "speed_profile": hardware.speed_profile}
         with _operator(hardware.operator) as operator:
             record = run_here(devices, senses, calibration, spec, out, max_cycles=max_cycles, about=about,
-                              operator=operator)  # fmt: skip
+                              operator=operator, log=hardware.log)  # fmt: skip
         emit_json(record)
     finally:
         senses.close()

@@ -77,7 +77,7 @@ class Rig:
         pacing = Pacing(cell, config)
         feasibility = Feasibility(robot, robot_abilities, cell, config, pacing, clock, float(gripper.max_width))
         runner = StepRunner(
-            robot, gripper, robot_abilities, GripperAbilities.of(gripper), feasibility, pacing, config, hooks.gate
+            robot, gripper, robot_abilities, GripperAbilities.of(gripper), feasibility, pacing, config, hooks
         )
         return cls(
             robot=robot,
