@@ -2,13 +2,14 @@
 # One idempotent setup step for a fresh Debian/Ubuntu machine: system libraries for headless MuJoCo rendering
 # and OpenCV, a TTF font for ultralytics, then .venv with graspfill and its test tools. The default extras
 # include `hardware` (ur-rtde, pyrealsense2; pyrealsense2 loads only with the system libusb-1.0-0), because the
-# hardware backends' tests run through those real libraries.
+# hardware backends' tests run through those real libraries, and `cluster` (Ray), because the tests of campaigns
+# and dataset shards on Ray start a local Ray instance.
 # Needs no network but the package registries (Debian's apt and PyPI). Re-running it changes nothing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 SYSTEM_PACKAGES=(libegl1 libgl1 libgl1-mesa-dri libopengl0 libglib2.0-0 libosmesa6 fonts-dejavu-core)
-EXTRAS="${GRASPFILL_EXTRAS:-dev,service,hardware}"
+EXTRAS="${GRASPFILL_EXTRAS:-dev,service,hardware,cluster}"
 PYTHON="${PYTHON:-python3.11}"
 case ",$EXTRAS," in *,hardware,*) SYSTEM_PACKAGES+=(libusb-1.0-0) ;; esac
 

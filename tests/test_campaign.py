@@ -319,7 +319,7 @@ def _sleep_after_reporting(pids) -> None:  # runs in a spawned worker
 def test_an_interrupted_campaign_ends_its_workers_by_the_pids_they_reported() -> None:
     import multiprocessing
 
-    from graspfill.campaign.pool import _terminate_workers
+    from graspfill.executors.pool import _terminate_workers
 
     context = multiprocessing.get_context("spawn")
     pids = context.Queue()

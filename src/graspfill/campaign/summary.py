@@ -88,6 +88,8 @@ def _rates(attempts: list[dict[str, Any]]) -> dict[str, Any]:
         "fill_successes": counted.fills,
         "grasp_success_rate": counted.grasp_rate,
         "fill_success_rate": counted.fill_rate,
+        "grasp_success_ci95": wilson_interval(counted.grasps, counted.attempts),
+        "fill_success_ci95": wilson_interval(counted.fills, counted.attempts),
         "mean_cycle_s": _mean(_number(c.get("cycle_s")) for c in attempts),
     }
 
@@ -136,6 +138,35 @@ def breakdown(records: list[Record], name: str) -> list[dict[str, Any]]:
     return [{"value": label, **_rates(groups[label])} for label in labels]
 
 
+def grid_cells(records: list[Record]) -> list[dict[str, Any]]:
+    """One row per grid cell (records tagged `grid_cell`), in trial order: trials, errors, attempts, both rates
+    with Wilson 95% intervals, mean cycle."""
+    cells: dict[str, list[Record]] = {}
+    for record in records:
+        if isinstance(record.get("grid_cell"), str):
+            cells.setdefault(record["grid_cell"], []).append(record)
+    return [
+        {
+            "cell": name,
+            "levels": dict(group[0].get("grid_levels") or {}),
+            "trials": len(group),
+            "errors": sum("error" in r for r in group),
+            **_rates([c for _, c in _attempts(group)]),
+        }
+        for name, group in cells.items()
+    ]
+
+
+def grid_levels(records: list[Record]) -> dict[str, list[dict[str, Any]]]:
+    """Per grid axis, one row per level over every cell with that level (more attempts than one cell: the
+    marginal rates, with Wilson 95% intervals)."""
+    groups: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    for record, cartridge in _attempts(records):
+        for axis, level in (record.get("grid_levels") or {}).items():
+            groups.setdefault(str(axis), {}).setdefault(str(level), []).append(cartridge)
+    return {axis: [{"value": lv, **_rates(rows)} for lv, rows in levels.items()] for axis, levels in groups.items()}
+
+
 def summarize(records: list[Record]) -> dict[str, Any]:
     """Campaign numbers over every cartridge attempt of every finished trial (see docs/campaign.md)."""
     attempts = _attempts(records)
@@ -180,6 +211,8 @@ def summarize(records: list[Record]) -> dict[str, Any]:
         "failure_reasons": dict(reasons.most_common()),
         "errors": errors,
         "breakdowns": {name: breakdown(records, name) for name in BREAKDOWNS},
+        "grid": grid_cells(records),
+        "grid_levels": grid_levels(records),
         "criteria": {
             "grasp_offset_limit_mm": GRASP_OFFSET_LIMIT_MM,
             "fill_depth_limit_mm": FILL_DEPTH_LIMIT_MM,

@@ -20,6 +20,13 @@ from graspfill.cli.common import (
 )
 from graspfill.errors import ConfigError, GraspfillError, InputError
 
+RAY_HELP = (
+    "Run every trial as a Ray task (Ray: the cluster extra): on the cluster at ADDRESS (auto, HOST:6379, "
+    "ray://HOST:10001), or with no ADDRESS on $RAY_ADDRESS or a new local instance. --workers is then unused."
+)
+TRIAL_MEMORY_MB = 2048
+"""What one trial asks of a Ray node (a field trial peaks at about 1.3 GB resident: torch, YOLO, MuJoCo)."""
+
 
 def _load_run_job() -> Any:
     """graspfill.runner.run_job, or a one-line project error when this build does not have it."""
@@ -99,9 +106,41 @@ def _print_summary(summary: dict[str, Any]) -> None:
         )
 
 
+def _print_grid(summary: dict[str, Any]) -> None:
+    from rich.table import Table
+
+    def rate(v: Any, interval: Any) -> str:
+        return "–" if v is None else f"{100 * v:.0f}% [{100 * interval[0]:.0f}, {100 * interval[1]:.0f}]"
+
+    table = Table(title="by grid cell (Wilson 95% intervals)")
+    for name in ("cell", "trials", "errors", "attempts", "grasp", "fill"):
+        table.add_column(name, justify="left" if name == "cell" else "right")
+    for row in summary["grid"]:
+        table.add_row(
+            row["cell"],
+            str(row["trials"]),
+            str(row["errors"]),
+            str(row["attempts"]),
+            rate(row["grasp_success_rate"], row["grasp_success_ci95"]),
+            rate(row["fill_success_rate"], row["fill_success_ci95"]),
+        )
+    console.print(table)
+
+
 def campaign(
-    scenario: Path = typer.Option(Path("scenarios/field.yaml"), "--scenario", help="Scenario YAML file."),
-    trials: int = typer.Option(10, "--trials", min=1, max=100_000, help="Number of randomised runs."),
+    scenario: Path | None = typer.Option(
+        None, "--scenario", help="Scenario YAML file (default scenarios/field.yaml; not with --grid)."
+    ),
+    grid: Path | None = typer.Option(
+        None, "--grid", help="Scenario grid YAML (see scenarios/grid.yaml): every cell's trials, rates per cell."
+    ),
+    trials: int | None = typer.Option(
+        None,
+        "--trials",
+        min=1,
+        max=100_000,
+        help="Randomised runs (default 10); with --grid: per cell (default: the grid's).",
+    ),
     seed: int = typer.Option(0, "--seed", help="Seed of trial 0; trial i uses seed + i."),
     workers: int = typer.Option(1, "--workers", min=0, max=256, help="Worker processes (0: run in this process)."),
     out: Path = typer.Option(Path("runs/campaign"), "--out", help="Campaign folder (resumed if it has trials)."),
@@ -117,14 +156,26 @@ def campaign(
     backend: str = typer.Option(
         "sim", "--backend", help="sim (the cell's own devices) or hil (the hardware backends on the same cells)."
     ),
+    max_cycles: int | None = typer.Option(None, "--max-cycles", min=1, help="Stop every run after this many cycles."),
+    calib_views: int | None = typer.Option(
+        None, "--calib-views", min=3, max=100, help="Views of every run's hand-eye calibration (run's default: 15)."
+    ),
+    ray: str | None = typer.Option(None, "--ray", metavar="[ADDRESS]", help=RAY_HELP),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
 ) -> None:
     """Repeat `graspfill run` over seeds; write trials/NNNN/run.json, summary.json and report.html (resumable)."""
-    from graspfill.campaign import load_records, run_campaign
+    from graspfill.campaign import load_grid, load_records, run_campaign, run_grid_campaign
     from graspfill.config import load_scenario
+    from graspfill.executors import make_executor
     from graspfill.report import write_report
 
-    load_scenario(scenario)  # a bad scenario fails here in one line, not in every worker
+    if grid is not None and scenario is not None:
+        raise InputError("--grid names its base scenario: leave out --scenario")
+    scenario = scenario or Path("scenarios/field.yaml")
+    if grid is not None:
+        load_grid(grid)  # a bad grid or cell fails here in one line, not in every worker
+    else:
+        load_scenario(scenario)  # a bad scenario fails here in one line, not in every worker
     if calib is not None and not calib.is_file():
         raise ConfigError(f"calibration file not found: {calib}")
     if remote is not None and (remote.count(":") != 1 or not remote.rsplit(":", 1)[1].isdigit()):
@@ -139,6 +190,9 @@ def campaign(
         run_kwargs["calib"] = calib
     if service is not None:
         run_kwargs["remote"] = service  # paths only: each worker reads the token file itself
+    for name, value in (("max_cycles", max_cycles), ("calib_views", calib_views)):
+        if value is not None:
+            run_kwargs[name] = value
     for name, model in (("grasp_model", grasp_model), ("hole_model", hole_model)):
         if model is not None:
             if not model.exists():
@@ -147,12 +201,18 @@ def campaign(
     run_job = _load_run_job()
     _check_accepts(run_job, run_kwargs)
 
-    summary = run_campaign(
-        scenario, trials, seed, workers, out, run_job, run_kwargs, retry_errors=retry_errors, progress=True
-    )
-    records = [r for r in load_records(out) if isinstance(r.get("trial"), int) and r["trial"] < trials]
+    executor = make_executor(workers, ray, memory_mb=TRIAL_MEMORY_MB)
+    options: dict[str, Any] = {"retry_errors": retry_errors, "progress": True, "executor": executor}
+    if grid is not None:
+        summary = run_grid_campaign(grid, seed, workers, out, run_job, run_kwargs, trials_per_cell=trials, **options)
+    else:
+        summary = run_campaign(scenario, trials or 10, seed, workers, out, run_job, run_kwargs, **options)
+    total = summary["campaign"]["trials"]
+    records = [r for r in load_records(out) if isinstance(r.get("trial"), int) and r["trial"] < total]
     report = write_report(summary, records, out)
     _print_summary(summary)
+    if summary["grid"]:
+        _print_grid(summary)
     console.print(f"wrote {out / 'summary.json'} and {report}", highlight=False)
     if as_json:
         emit_json(summary)

@@ -80,3 +80,20 @@ def remote_service(
     spec.token()
     spec.credentials()
     return spec
+
+
+OPTIONAL_VALUE_OPTIONS = ("--ray",)
+"""Options whose value may be left out (`--ray` alone: Ray's default cluster); Typer has no such options."""
+
+
+def optional_values(argv: list[str]) -> list[str]:
+    """`argv` with each option of OPTIONAL_VALUE_OPTIONS that is given no value (last, or before another option)
+    written as `--option=`, the empty value."""
+    out = []
+    for i, arg in enumerate(argv):
+        following = argv[i + 1] if i + 1 < len(argv) else None
+        if arg in OPTIONAL_VALUE_OPTIONS and (following is None or following.startswith("-")):
+            out.append(f"{arg}=")
+        else:
+            out.append(arg)
+    return out

@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 
 from graspfill.cli.common import console, emit_json, finite
+
+if TYPE_CHECKING:
+    from graspfill.executors import Executor
 
 app = typer.Typer(
     help="Generate synthetic datasets in the simulated cell (grasps: Jacquard format; holes: YOLO).",
@@ -15,6 +19,13 @@ app = typer.Typer(
 
 SCENARIO_HELP = "Scenario YAML file (scenarios/field.yaml or scenarios/lab.yaml)."
 WORKERS_HELP = "Worker processes (each renders whole groups of images; the output does not depend on it)."
+RAY_HELP = (
+    "Render every group of images as a Ray task (Ray: the cluster extra) on the cluster at ADDRESS (auto, "
+    "HOST:6379, ray://HOST:10001), or with no ADDRESS on $RAY_ADDRESS or a new local instance; the files come "
+    "back here. --workers is then unused."
+)
+SHARD_MEMORY_MB = 1024
+"""What one group of images asks of a Ray node (rendering one built cell)."""
 
 
 def _report(summary: dict[str, object], json_out: bool) -> None:
@@ -23,8 +34,16 @@ def _report(summary: dict[str, object], json_out: bool) -> None:
     else:
         console.print(
             f"wrote {summary['images']} images to {summary['out']} in {summary['seconds']} s "
-            f"({summary['images_per_second']} images/s, {summary['workers']} worker(s))"
+            f"({summary['images_per_second']} images/s, "
+            + ("on Ray)" if summary.get("executor") == "ray" else f"{summary['workers']} worker(s))")
         )
+
+
+def _executor(workers: int, ray: str | None) -> Executor | None:
+    """Ray when asked for, else None: the generator's own choice from --workers."""
+    from graspfill.executors import make_executor
+
+    return None if ray is None else make_executor(workers, ray, memory_mb=SHARD_MEMORY_MB)
 
 
 @app.command("grasp")
@@ -37,13 +56,16 @@ def grasp_command(
     size: int = typer.Option(
         320, "--size", min=32, max=2048, help="Square image side in pixels (rendered at the camera's fovy)."
     ),
+    ray: str | None = typer.Option(None, "--ray", metavar="[ADDRESS]", help=RAY_HELP),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
 ) -> None:
     """A grasp dataset in the Jacquard format, seen from above the platform (see docs/sim.md)."""
     from graspfill.config import load_scenario
     from graspfill.synth.grasps import generate
 
-    _report(generate(load_scenario(scenario), out, count, seed=seed, size=size, workers=workers), json_out)
+    spec = load_scenario(scenario)
+    executor = _executor(workers, ray)
+    _report(generate(spec, out, count, seed=seed, size=size, workers=workers, executor=executor), json_out)
 
 
 @app.command("holes")
@@ -59,6 +81,7 @@ def holes_command(
     augment_prob: float = typer.Option(
         0.5, "--augment-prob", callback=finite(0.0, 1.0), help="Share of images augmented (rotation, crop, brightness)."
     ),
+    ray: str | None = typer.Option(None, "--ray", metavar="[ADDRESS]", help=RAY_HELP),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
 ) -> None:
     """A blast-hole dataset in YOLO format, seen from in front of the face, with per-image conditions."""
@@ -73,5 +96,6 @@ def holes_command(
         workers=workers,
         vary_color=vary_color,
         augment_prob=augment_prob,
+        executor=_executor(workers, ray),
     )
     _report(summary, json_out)

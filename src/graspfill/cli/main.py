@@ -10,7 +10,7 @@ from rich.markup import escape
 from graspfill import __version__
 from graspfill._runtime import configure
 from graspfill.cli import campaign, data, doctor, grasp, gripper, holes, job, models, service, sim
-from graspfill.cli.common import console
+from graspfill.cli.common import console, optional_values
 from graspfill.errors import GraspfillError
 
 app = typer.Typer(
@@ -47,7 +47,7 @@ def run() -> None:
     """Console entry point: project errors become `error: ...` on stderr and a non-zero exit, never a traceback."""
     configure()
     try:
-        app()
+        app(args=optional_values(sys.argv[1:]), prog_name="graspfill")
     except GraspfillError as exc:
         # escape(): messages such as "pip install 'graspfill[hardware]'" must not be read as rich markup
         console.print(f"[bold red]error:[/] {type(exc).__name__}: {escape(str(exc))}", highlight=False, soft_wrap=True)

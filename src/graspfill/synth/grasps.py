@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 
 from graspfill.config import Scenario, color_rgb, range_bounds
 from graspfill.errors import ConfigError
+from graspfill.executors import Executor
 
 GRASP_MARGIN = 0.012
 """Opening = cartridge diameter + this, metres (room for the fingers to come down beside the cartridge)."""
@@ -271,6 +272,7 @@ def generate(
     size: int = 320,
     workers: int = 1,
     show_progress: bool = True,
+    executor: Executor | None = None,
 ) -> dict[str, Any]:
     """Write `count` samples to `out`; returns a summary with the measured images per second."""
     from graspfill.synth.runner import run_groups
@@ -281,7 +283,7 @@ def generate(
         raise ConfigError(f"--size must be in [32, 1024] pixels, got {size}")
     out.mkdir(parents=True, exist_ok=True)
     job = GraspJob(scenario=scenario, out=out, seed=seed, size=size)
-    records, stats = run_groups(render_group, job, count, workers, "grasp set", show_progress)
+    records, stats = run_groups(render_group, job, count, workers, "grasp set", show_progress, executor)
     with (out / "meta.jsonl").open("w", encoding="utf-8") as handle:
         for r in records:
             handle.write(json.dumps(r) + "\n")
@@ -299,6 +301,7 @@ def generate(
         "images_without_grasps": sum(1 for r in records if r["grasps"] == 0),
         "grasps": sum(r["grasps"] for r in records),
         "workers": stats.workers,
+        "executor": stats.executor,
         "seconds": round(stats.seconds, 2),
         "images_per_second": round(stats.images_per_second, 2),
     }

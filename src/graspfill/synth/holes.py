@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 
 from graspfill.config import Scenario, range_bounds
 from graspfill.errors import ConfigError
+from graspfill.executors import Executor
 
 FACE_COLORS = ("yellow", "reddish-brown", "silver-gray")
 MAX_INCLINATION_DEG = 45.0
@@ -213,6 +214,8 @@ def render_group(job: HoleJob, group: int, indices: range) -> list[dict[str, Any
                 )
             split = _split(index)
             stem = f"{index:06d}"
+            for sub in ("images", "labels", "depth"):  # (a Ray worker's folder starts empty)
+                (job.out / sub / split).mkdir(parents=True, exist_ok=True)
             cv2.imwrite(str(job.out / "images" / split / f"{stem}.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
             (job.out / "labels" / split / f"{stem}.txt").write_text(
                 "\n".join(labels) + ("\n" if labels else ""), encoding="utf-8"
@@ -246,6 +249,7 @@ def generate(
     vary_color: bool = True,
     augment_prob: float = 0.5,
     show_progress: bool = True,
+    executor: Executor | None = None,
 ) -> dict[str, Any]:
     """Write `count` images to `out` in YOLO layout; returns a summary with the measured images per second."""
     from graspfill.synth.runner import run_groups
@@ -258,7 +262,7 @@ def generate(
         for split in ("train", "val"):
             (out / sub / split).mkdir(parents=True, exist_ok=True)
     job = HoleJob(scenario=scenario, out=out, seed=seed, vary_color=vary_color, augment_prob=augment_prob)
-    records, stats = run_groups(render_group, job, count, workers, "hole set", show_progress)
+    records, stats = run_groups(render_group, job, count, workers, "hole set", show_progress, executor)
     with (out / "meta.jsonl").open("w", encoding="utf-8") as handle:
         for r in records:
             handle.write(json.dumps(r) + "\n")
@@ -279,6 +283,7 @@ def generate(
         "images_without_boxes": sum(1 for r in records if r["labels"] == 0),
         "augmented": sum(1 for r in records if r["augment"]),
         "workers": stats.workers,
+        "executor": stats.executor,
         "seconds": round(stats.seconds, 2),
         "images_per_second": round(stats.images_per_second, 2),
     }

@@ -7,12 +7,16 @@ so the output does not depend on the number of workers or the order they finish 
 
 from __future__ import annotations
 
-import multiprocessing
+import contextlib
+import dataclasses
 import time
 from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
+
+from graspfill.errors import SimulationError
+from graspfill.executors import Executor, Failed, InProcess, Task, make_executor
 
 GROUP_SIZE = 10
 
@@ -22,6 +26,7 @@ class RunStats:
     images: int
     seconds: float
     workers: int
+    executor: str = "in-process"
 
     @property
     def images_per_second(self) -> float:
@@ -40,9 +45,11 @@ def run_groups(
     workers: int,
     label: str,
     show_progress: bool = True,
+    executor: Executor | None = None,
 ) -> tuple[list[dict[str, Any]], RunStats]:
-    """Call `work(job, group, indices)` for every group, in this process (workers <= 1) or in a pool of spawned
-    processes (spawn: each worker gets its own fresh GL context). Returns the records sorted by image index."""
+    """Call `work(job, group, indices)` for every group, in this process (workers <= 1), in a pool of spawned
+    processes (spawn: each worker gets its own fresh GL context) or on `executor` (e.g. Ray), which writes the
+    group's files under `job.out`. Returns the records sorted by image index."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
@@ -67,22 +74,29 @@ def run_groups(
             elapsed = time.perf_counter() - start
             progress.update(task, advance=len(batch), rate=len(records) / max(elapsed, 1e-9))
 
-        for batch in _execute(work, job, todo, workers):
+        executor = executor or (InProcess() if workers <= 1 else make_executor(workers))
+        for batch in _execute(executor, work, job, todo):
             advance(batch)
     seconds = time.perf_counter() - start
     records.sort(key=lambda r: r["index"])
-    return records, RunStats(images=len(records), seconds=seconds, workers=max(1, workers))
+    kind = str(executor.describe()["kind"])
+    return records, RunStats(images=len(records), seconds=seconds, workers=max(1, workers), executor=kind)
+
+
+def group_task(
+    root: str, work: Callable[[Any, int, range], list[dict[str, Any]]], job: Any, group: int, indices: range
+) -> list[dict[str, Any]]:
+    """The executor task of one group: `work` with the job's output folder moved to `root` (the same folder
+    here; a temporary one on a Ray worker, whose files the driver then writes into the job's folder)."""
+    return work(dataclasses.replace(job, out=Path(root)), group, indices)
 
 
 def _execute(
-    work: Callable[[Any, int, range], list[dict[str, Any]]], job: Any, todo: list[tuple[int, range]], workers: int
+    executor: Executor, work: Callable[[Any, int, range], list[dict[str, Any]]], job: Any, todo: list[tuple[int, range]]
 ) -> Iterator[list[dict[str, Any]]]:
-    if workers <= 1:
-        for g, indices in todo:
-            yield work(job, g, indices)
-        return
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        futures = [pool.submit(work, job, g, indices) for g, indices in todo]
-        for future in as_completed(futures):
-            yield future.result()
+    tasks = [Task(g, group_task, (work, job, g, indices)) for g, indices in todo]
+    with executor as running, contextlib.closing(running.run(tasks, Path(job.out))) as outcomes:
+        for outcome in outcomes:
+            if isinstance(outcome, Failed):  # a dataset with a hole in it is no dataset: stop, say which group
+                raise SimulationError(f"image group {outcome.key} failed: {outcome.error}")
+            yield outcome.value
