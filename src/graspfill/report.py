@@ -312,6 +312,26 @@ def _breakdown_tables(summary: dict[str, Any]) -> str:
     return "\n".join(parts)
 
 
+def _grid_table(summary: dict[str, Any]) -> str:
+    """Rates per cell of a scenario grid, with Wilson intervals; empty for a campaign without a grid."""
+    cells = summary.get("grid") or []
+    if not cells:
+        return ""
+    rows = [
+        [
+            row["cell"],
+            str(row["trials"]),
+            str(row["errors"]),
+            str(row["attempts"]),
+            f"{_pct(row.get('grasp_success_rate'))} ({_ci(row.get('grasp_success_ci95'))})",
+            f"{_pct(row.get('fill_success_rate'))} ({_ci(row.get('fill_success_ci95'))})",
+        ]
+        for row in cells
+    ]
+    headers = ["Cell", "Trials", "Errors", "Attempts", "Grasp success (95% CI)", "Fill success (95% CI)"]
+    return "<h2>By grid cell</h2>\n" + _table(headers, rows)
+
+
 def _trial_table(records: list[dict[str, Any]]) -> str:
     rows = []
     for r in records:
@@ -357,7 +377,7 @@ def write_report(summary: dict[str, Any], records: list[dict[str, Any]], out_dir
         "hole centre. Both rates are over all cartridge attempts, skipped cartridges included (the paper's combined "
         "rate). Intervals are Wilson score 95% intervals."
     )
-    title = f"graspfill campaign — {campaign.get('scenario_path', '')}"
+    title = f"graspfill campaign — {campaign.get('grid') or campaign.get('scenario_path', '')}"
     # Every value below comes from the summary/records and is escaped; the images are base64 (no markup).
     document = f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)}</title><style>{_STYLE}</style></head>
@@ -373,6 +393,7 @@ result analysis) are from its physical UR3 cell and are shown for reference only
 <h2>Success by condition (the form of the paper's Tables 7-9)</h2>
 <img alt="success rates by condition" src="data:image/png;base64,{images["rates"]}">
 {_breakdown_tables(summary)}
+{_grid_table(summary)}
 {reason_html}
 <h2>Cycle time</h2>
 <img alt="cycle time histogram" src="data:image/png;base64,{images["cycles"]}">

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import yaml
-from pydantic import Field, ValidationError
+from pydantic import Field, ValidationError, field_validator
 
 from graspfill.campaign.files import write_json_atomic
 from graspfill.config import Scenario, StrictModel, load_model, load_yaml
@@ -43,6 +43,14 @@ class GridSpec(StrictModel):
     """The base scenario file, relative to the grid file."""
     trials_per_cell: Annotated[int, Field(ge=1, le=10_000)] = 1
     axes: Annotated[dict[Name, Annotated[dict[Name, dict[str, Any]], Field(min_length=1)]], Field(min_length=1)]
+
+    @field_validator("axes", mode="before")
+    @classmethod
+    def _names_as_text(cls, v: Any) -> Any:
+        """A level named 70 or 1.5 in YAML is a number: use its text."""
+        if not isinstance(v, dict):
+            return v
+        return {str(a): {str(k): o for k, o in lv.items()} if isinstance(lv, dict) else lv for a, lv in v.items()}
 
 
 @dataclass(frozen=True)

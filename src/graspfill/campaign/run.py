@@ -210,7 +210,8 @@ def run_plan(
                             t.index, t.seed, t.scenario_path, outcome.error, outcome.traceback, keys[t.index]
                         )
                         record.update(t.tags)
-                        write_json_atomic(trial_dir(out, t.index) / RUN_FILE, record)
+                    # The driver writes every record (the commit file: see Task), last of the trial's files.
+                    write_json_atomic(trial_dir(out, t.index) / RUN_FILE, record)
                     records[t.index] = record
                     bar.tally(record)
 

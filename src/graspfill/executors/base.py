@@ -15,7 +15,8 @@ class Task:
     """One unit of work: `fn(root, *args)` writes its files under the folder `root` and returns a picklable value.
 
     `fn` must be importable by name (a module-level function) where it runs. `commit` names the files (relative
-    to `root`) whose presence marks the task done: an executor that ships files back writes them last."""
+    to `root`) whose presence marks the task done and that the caller writes itself from the reported value: an
+    executor that ships files back from another folder leaves them out (they would name the worker's paths)."""
 
     key: int
     fn: Callable[..., Any]

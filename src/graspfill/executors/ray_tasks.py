@@ -1,8 +1,9 @@
 """Tasks on a Ray cluster (`graspfill[cluster]`): each task one Ray task with its CPUs and memory declared.
 
 A task runs in a temporary folder on its worker; its files come back with its value and the driver writes them
-under the root (the task's `commit` files last), so the workers need no shared file system and the driver's
-folder looks exactly as if the task had run there. Ray retries a task whose worker process or node died, up to
+under the root (all but the task's `commit` files, which the caller writes from the value, with the worker's
+paths in it moved to the root), so the workers need no shared file system and the driver's folder looks exactly
+as if the task had run there. Ray retries a task whose worker process or node died, up to
 `retries` times (never one that raised); after that the task is reported as crashed with Ray's cause.
 
 This module imports Ray; nothing else in graspfill does, so without `--ray` Ray is never loaded.
@@ -75,7 +76,22 @@ class RayExecutor:
             except (ConnectionError, ValueError, RuntimeError) as exc:
                 raise ConfigError(f"--ray {self.address or ''}: cannot connect to a Ray cluster ({exc})") from exc
             self._started = True
+        try:
+            self._check_feasible()
+        except ConfigError:
+            self.__exit__()
+            raise
         return self
+
+    def _check_feasible(self) -> None:
+        """A task that no node can hold would wait for ever: refuse it here instead, in one line."""
+        nodes = [n.get("Resources", {}) for n in ray.nodes() if n.get("Alive")]
+        if not any(r.get("CPU", 0) >= self.cpus and r.get("memory", 0) >= self.memory_mb * 2**20 for r in nodes):
+            best = max(nodes, key=lambda r: r.get("memory", 0), default={})
+            raise ConfigError(
+                f"no Ray node can run a task of {self.cpus:g} CPU and {self.memory_mb} MB (the largest has "
+                f"{best.get('CPU', 0):g} CPU, {best.get('memory', 0) / 2**20:.0f} MB): add a larger node"
+            )
 
     def __exit__(self, *exc: object) -> None:
         if self._started:
@@ -131,8 +147,9 @@ class RayExecutor:
 
 
 def _write_files(root: Path, files: list[tuple[str, bytes]], commit: tuple[str, ...]) -> None:
-    last = set(commit)
-    for name, data in sorted(files, key=lambda f: f[0] in last):
+    for name, data in files:
+        if name in commit:  # the caller writes it from the value (see Task)
+            continue
         path = (root / name).resolve()
         if not path.is_relative_to(root.resolve()):
             raise ConfigError(f"a task returned a file outside its folder: {name}")

@@ -55,7 +55,7 @@ def run_groups(
 
     console = Console(stderr=True)  # progress on stderr: stdout carries only results
 
-    todo = groups(count)
+    todo = groups(count, GROUP_SIZE)
     records: list[dict[str, Any]] = []
     start = time.perf_counter()
     with Progress(
