@@ -22,7 +22,8 @@ from graspfill.errors import ConfigError, GraspfillError, InputError
 
 RAY_HELP = (
     "Run every trial as a Ray task (Ray: the cluster extra): on the cluster at ADDRESS (auto, HOST:6379, "
-    "ray://HOST:10001), or with no ADDRESS on $RAY_ADDRESS or a new local instance. --workers is then unused."
+    "ray://HOST:10001), or with no ADDRESS on $RAY_ADDRESS, this machine's cluster or a new local instance. "
+    "--workers is then unused."
 )
 TRIAL_MEMORY_MB = 2048
 """What one trial asks of a Ray node (a field trial peaks at about 1.3 GB resident: torch, YOLO, MuJoCo)."""

@@ -21,8 +21,8 @@ SCENARIO_HELP = "Scenario YAML file (scenarios/field.yaml or scenarios/lab.yaml)
 WORKERS_HELP = "Worker processes (each renders whole groups of images; the output does not depend on it)."
 RAY_HELP = (
     "Render every group of images as a Ray task (Ray: the cluster extra) on the cluster at ADDRESS (auto, "
-    "HOST:6379, ray://HOST:10001), or with no ADDRESS on $RAY_ADDRESS or a new local instance; the files come "
-    "back here. --workers is then unused."
+    "HOST:6379, ray://HOST:10001), or with no ADDRESS on $RAY_ADDRESS, this machine's cluster or a new local "
+    "instance; the files come back here. --workers is then unused."
 )
 SHARD_MEMORY_MB = 1024
 """What one group of images asks of a Ray node (rendering one built cell)."""

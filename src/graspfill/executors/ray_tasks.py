@@ -55,8 +55,9 @@ def _run_shipped(fn: Any, args: tuple[Any, ...], root: str) -> tuple[Any, list[t
 
 class RayExecutor:
     """Tasks as Ray tasks on the cluster at `address` ("auto", "HOST:6379", "ray://HOST:10001"; None: `ray.init()`'s
-    own choice, $RAY_ADDRESS or a new local instance). Each task asks for `cpus` CPUs and `memory_mb` of memory,
-    and runs with as many torch/OpenMP threads as CPUs. Ray is started here only when it is not already."""
+    own choice: $RAY_ADDRESS, else the cluster last started on this machine, else a new local instance). Each task
+    asks for `cpus` CPUs and `memory_mb` of memory, and runs with as many torch/OpenMP threads as CPUs. Ray is
+    started here only when it is not already."""
 
     def __init__(self, address: str | None, cpus: float = 1.0, memory_mb: int = 2048, retries: int = 2) -> None:
         if cpus <= 0 or memory_mb <= 0 or retries < 0:
