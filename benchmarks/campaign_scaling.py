@@ -51,7 +51,9 @@ def one(kind: str, workers: int, args: argparse.Namespace) -> dict[str, Any]:
         from graspfill.executors.ray_tasks import RayExecutor
 
         started = time.perf_counter()
-        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, logging_level="WARNING")
+        ray.init(
+            address="local", num_cpus=workers, include_dashboard=False, log_to_driver=False, logging_level="WARNING"
+        )
         ray_start_s = time.perf_counter() - started
         executor = RayExecutor(None)
     try:

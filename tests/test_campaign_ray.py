@@ -30,7 +30,7 @@ UNSTABLE = {"mean_wall_s_per_trial", "campaign"}
 @pytest.fixture(scope="module")
 def local_ray() -> Iterator[None]:
     """One small local Ray instance for the module (it takes several seconds to start)."""
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="WARNING")
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="WARNING")
     # The trial functions below live in this test module, which Ray's workers cannot import by name.
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
     yield
