@@ -21,11 +21,9 @@ cell:
   # Empty-hand straight moves up to 0.8 m/s and 3.5 m/s^2, joint moves up to 12 rad/s^2 (a UR3 allows 1 m/s), as
   # in the field cell; with a cartridge in the hand the controller keeps 0.4 m/s, 1.2 m/s^2 and 3.2 rad/s^2.
   limits: {max_tcp_speed: 0.8, max_tcp_acceleration: 3.5, max_joint_acceleration: 12.0}
-  # The bench's lower holes take the TCP down to z = -0.05 m and a little below on the push (the floor is at
-  # -0.45 m; the face, platform and floor are checked as obstacles on every move). With the default box's floor
-  # at -0.05 m, 6 of 104 lab fills were refused by the box; with it here, the collision check refuses those
-  # pushes instead (the arm would strike the cell): the box no longer hides the real reason.
-  workspace: {min: [-0.55, -0.55, -0.10], max: [0.60, 0.55, 0.75]}
+  # The workspace box and keep-out zones follow from this layout (graspfill.cell_limits): the box's floor 5 cm
+  # above the cell's floor (z = -0.45 m), so the bench's lower holes, whose pushes take the TCP below z = -0.05 m,
+  # are not refused by the box (a fixed floor at -0.05 m refused 6 of 104 lab fills).
 # The networks for this bench (docs/results.md): the field's hole detector finds 19 % of the lab's Ø12-14 mm
 # holes (recall at confidence 0.6 on 100 held-out lab images), holes-yolov8n-lab (fine-tuned from it on 400 lab
 # images, operating at 0.4) 93 % at precision 0.98; of the three grasp networks GRCNN detects the Ø7-9 mm

@@ -3,7 +3,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from graspfill.config import Scenario, load_scenario, sample, save_model
+from graspfill.config import Box, Scenario, load_scenario, sample, save_model
 from graspfill.errors import ConfigError
 
 GOOD = """
@@ -131,6 +131,9 @@ def test_every_float_of_a_scenario_refuses_nan_and_inf(tmp_path: Path) -> None:
 
     field = Path(__file__).resolve().parents[1] / "scenarios" / "field.yaml"
     scenario = load_scenario(field)
+    # With a workspace box stated (the field cell derives its own).
+    scenario = scenario.model_copy(update={"cell": scenario.cell.model_copy(update={"workspace": Box(
+        min=(-0.5, -0.5, -0.3), max=(0.6, 0.5, 0.8))})})  # fmt: skip
     data = scenario.model_dump(mode="json")
     paths = _every_float_path(scenario)
     assert len(paths) > 40  # every section of the scenario is covered, not a few fields
@@ -149,7 +152,8 @@ def test_every_float_of_a_scenario_refuses_nan_and_inf(tmp_path: Path) -> None:
     ("key", "value", "needle"),
     [
         (("cell", "face_center"), [4200.0, 0.0, 200.0], "face_center"),  # millimetres where metres belong
-        (("cell", "workspace", "max"), [0.6, 0.55, 750.0], "workspace"),
+        (("cell", "workspace"), {"min": [-0.55, -0.55, -0.4], "max": [0.6, 0.55, 750.0]}, "workspace"),
+        (("cell", "floor_z"), -450.0, "floor_z"),
         (("face", "holes", "spacing_mm"), 1e9, "spacing_mm"),
         (("face", "relief_mm"), [0.0, 400.0], "relief_mm"),
         (("cell", "platform_half"), [-0.3, 0.2], "platform_half"),

@@ -242,8 +242,15 @@ class CellSpec(StrictModel):
     """Direction the holes are drilled (the face's inward normal before tilt), degrees about base z from +x. Turned
     away from the base (the holes' axes across, not along, the line to the base axis), the push to depth of the
     holes nearest the robot keeps the flange out of the UR3's unreachable core."""
-    workspace: Box = Box(min=(-0.55, -0.55, -0.05), max=(0.60, 0.55, 0.75))
+    workspace: Box | None = None
+    """The box the flange and the TCP stay inside; None (the default): derived from the cell's geometry
+    (`graspfill.cell_limits`: above the floor, within the arm's reach). State one for a cell with a fence."""
     keep_out: list[Box] = Field(default_factory=list)
+    """Boxes the flange and the TCP stay out of, besides those derived from the cell (the platform's table, the
+    robot's mount: `graspfill.cell_limits.keep_out`)."""
+    floor_z: Metres | None = None
+    """Height of the cell's floor in the base frame; None: 0.45 m below the lower of the platform's top and the
+    face's centre (`graspfill.cell_limits.floor_z`, where the simulated cell puts it). A real cell states it."""
     limits: MotionLimits = MotionLimits()
     board: CharucoSpec = CharucoSpec()
     board_center: tuple[Metres, Metres, Metres] = (0.20, -0.25, 0.0)

@@ -6,6 +6,9 @@ them as one line and exits non-zero. Import nothing else of the project here.
 
 from __future__ import annotations
 
+from enum import StrEnum
+from typing import Any
+
 
 class GraspfillError(Exception):
     """Base of every error the project raises on purpose."""
@@ -39,8 +42,47 @@ class CalibrationError(GraspfillError):
     """Hand-eye calibration cannot be solved from the views it was given."""
 
 
+class Cause(StrEnum):
+    """What a safety check refused a motion for (`SafetyViolation.cause`): what the reach survey tells a person
+    to change. Decisions never read a refusal's text; they may read this."""
+
+    WORKSPACE = "workspace"
+    """The flange or the TCP would leave the workspace box."""
+    KEEP_OUT = "keep_out"
+    """The flange or the TCP would enter a keep-out zone (the platform's table, the robot's mount, the cell's)."""
+    FACE = "face"
+    """The hand would come within the face's margin."""
+    HELD_AT_FACE = "held_at_face"
+    """A held cartridge's end would come within the face's margin outside the insertion."""
+    HELD_NEAR_BASE = "held_near_base"
+    """A held cartridge's end would pass too near the robot's base axis."""
+    SPEED = "speed"
+    """A speed, acceleration or turning rate over the cell's caps."""
+    REACH = "reach"
+    """A pose the robot cannot reach."""
+    FOLLOW = "follow"
+    """A straight move the arm cannot follow on one branch (a singularity on the way) or a joint near its limit."""
+    COLLISION = "collision"
+    """The arm (or what it holds) would strike the cell."""
+    DETOUR = "detour"
+    """Reached only through a detour round the base with a cartridge held (not allowed)."""
+    INPUT = "input"
+    """A pose or setting that is no pose (not finite, not rigid, a width outside the stroke)."""
+
+
 class SafetyViolation(GraspfillError):
-    """A planned motion leaves the workspace, enters a keep-out zone, exceeds a cap or is unreachable."""
+    """A planned motion leaves the workspace, enters a keep-out zone, exceeds a cap or is unreachable.
+
+    `cause` says what kind of check refused it (None where not told), `step` the step's name and `point` where
+    (base frame, metres), where known."""
+
+    def __init__(
+        self, message: str = "", *, cause: Cause | None = None, step: str | None = None, point: Any = None
+    ) -> None:
+        super().__init__(message)
+        self.cause = cause
+        self.step = step
+        self.point = None if point is None else tuple(float(v) for v in point)
 
 
 class UnreachableError(SafetyViolation):

@@ -59,6 +59,7 @@ def calibrate_in_cell(
 ) -> tuple[CalibrationResult, dict[str, Any]]:
     """Eye-in-hand calibration in the simulated cell, with its error against the true mount (judge's view)."""
     from graspfill.calib.handeye import calibrate_scenario, mount_error
+    from graspfill.control.guarded import CheckedMoves
 
     cell = devices.sim_cell
     result = calibrate_scenario(
@@ -69,6 +70,7 @@ def calibrate_in_cell(
         views=views,
         method=method,
         T_tool_camera_nominal=cell.arm.T_tool_camera_nominal,
+        move=CheckedMoves.for_cell(devices.robot, scenario.cell, devices.geometry, devices.gripper).move_to,
     )
     t_mm, r_deg = mount_error(result.matrix(), cell.arm.T_tool_camera_true)
     info = {

@@ -17,6 +17,7 @@ from graspfill.frames import make_transform, rot_z
 GEOMETRY = GripperGeometry(T_tool_tcp=make_transform(translation=(0.0, 0.0, 0.15)))
 DOWN = np.diag([1.0, -1.0, -1.0])
 START = make_transform(DOWN, (0.1, -0.2, 0.4))
+ASIDE = make_transform(DOWN, (0.4, 0.1, 0.3))  # beside the platform, not over it
 
 
 def move(name: str, xyz, speed: float = 0.1, R=DOWN, **kw) -> Step:
@@ -51,17 +52,29 @@ def test_a_good_sequence_passes() -> None:
 
 
 def test_a_waypoint_outside_the_box_is_refused_naming_the_step() -> None:
-    robot = Reach()
-    steps = [move("above_pick", (0.2, -0.2, 0.3)), move("far_away", (0.75, 0.0, 0.3))]
+    robot = Reach(radius=5.0)  # an arm that reaches it: the box refuses it (0.79 m out, the UR3's reach and hand)
+    steps = [move("above_pick", (0.2, -0.2, 0.3)), move("far_away", (0.85, 0.0, 0.3))]
     with pytest.raises(SafetyViolation, match=r"step 'far_away': the (flange|TCP) .* leaves the workspace box"):
         check_steps(steps, START, CellSpec(), GEOMETRY, robot)
     assert robot.moves == 0
 
 
 def test_the_tcp_below_the_floor_is_refused_though_the_flange_is_inside() -> None:
-    # Flange at z = 0.1, TCP 0.15 m below it at -0.05 - 0.0: below the box floor (-0.05).
-    with pytest.raises(SafetyViolation, match=r"step 'pick': the TCP .* leaves the workspace"):
-        check_steps([move("pick", (0.2, -0.2, 0.09))], START, CellSpec(), GEOMETRY)
+    # The default cell's floor is 0.45 m below its platform (z = -0.45), the box's 5 cm above it. Flange at
+    # z = -0.26, beside the platform, the TCP 0.15 m below it at -0.41.
+    below = r"step 'low': the TCP .* leaves the workspace box .*below its floor"
+    with pytest.raises(SafetyViolation, match=below) as e:
+        check_steps([move("low", (0.4, 0.1, -0.26))], ASIDE, CellSpec(), GEOMETRY)
+    assert e.value.cause == "workspace"
+    check_steps([move("low", (0.4, 0.1, -0.24))], ASIDE, CellSpec(), GEOMETRY)  # 1 cm above it: inside
+
+
+def test_the_platform_table_is_a_keep_out_zone_below_its_top() -> None:
+    # Over the platform (0, -0.3), the TCP 1 cm below its top; 1 cm above it passes.
+    table = r"step 'pick': the TCP .* enters keep-out zone 0 \(the platform's table\)"
+    with pytest.raises(SafetyViolation, match=table):
+        check_steps([move("pick", (0.2, -0.2, 0.14))], START, CellSpec(), GEOMETRY)
+    check_steps([move("pick", (0.2, -0.2, 0.16))], START, CellSpec(), GEOMETRY)
 
 
 def test_a_segment_crossing_a_keep_out_box_is_refused_though_both_ends_are_clear() -> None:

@@ -13,7 +13,7 @@ z pointing down (`board_pose_in_base`).
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from graspfill.config import CalibrationResult, CharucoSpec, Scenario
-from graspfill.errors import CalibrationError, InputError, UnreachableError
+from graspfill.errors import CalibrationError, InputError, SafetyViolation
 from graspfill.frames import Intrinsics, Matrix4, compose, invert, look_at, make_transform
 from graspfill.interfaces import Camera, RGBDFrame, Robot
 
@@ -33,6 +33,11 @@ METHODS: dict[str, int] = {
     "andreff": cv2.CALIB_HAND_EYE_ANDREFF,
     "daniilidis": cv2.CALIB_HAND_EYE_DANIILIDIS,
 }
+
+Mover = Callable[[Matrix4, float, float], None]
+"""Moves the arm straight to a flange pose at (speed, acceleration), raising SafetyViolation (UnreachableError
+among them) with nothing moved when the move is refused: `graspfill.control.guarded.CheckedMoves.move_to` checks
+each as a cycle's moves are checked; a robot's own `move_linear` only where nothing else is in the cell (tests)."""
 
 # A camera looking along the tool z-axis, 6 cm off the flange axis: a guess good enough to aim the views.
 NOMINAL_T_TOOL_CAMERA: Matrix4 = make_transform(translation=(0.0, -0.06, 0.03))
@@ -182,26 +187,29 @@ def collect_views(
     speed: float = 0.25,
     acceleration: float = 1.2,
     via: Matrix4 | None = None,
+    move: Mover | None = None,
 ) -> list[View]:
     """Visit the poses, capture and detect the board at each.
 
-    A pose that is unreachable, or whose straight path from the last one is not (a singularity on the way), is
-    tried again through `via` (a pose over the board) and skipped if that fails too. The flange pose recorded is
-    the one stamped on the frame at capture, not the commanded one.
+    Each move is made by `move` (default: the robot's own `move_linear`), which refuses one it cannot make
+    safely; a pose that is unreachable, or whose move from the last one is refused, is tried again through `via`
+    (a pose over the board) and skipped if that is refused too. The flange pose recorded is the one stamped on
+    the frame at capture, not the commanded one.
     """
+    go = move or robot.move_linear
     views = []
     for T in poses:
         if not robot.is_reachable(T):
             continue
         try:
-            robot.move_linear(T, speed, acceleration)
-        except UnreachableError:
+            go(T, speed, acceleration)
+        except SafetyViolation:
             if via is None:
                 continue
             try:
-                robot.move_linear(via, speed, acceleration)
-                robot.move_linear(T, speed, acceleration)
-            except UnreachableError:
+                go(via, speed, acceleration)
+                go(T, speed, acceleration)
+            except SafetyViolation:
                 continue
         if robot.is_protective_stopped():
             raise CalibrationError("the robot reported a protective stop during calibration: clear it and retry")
@@ -321,12 +329,13 @@ def calibrate(
     plan_distance_range: tuple[float, float] = (0.22, 0.32),
     tilt_range_deg: tuple[float, float] = (15.0, 35.0),
     avoid_toward: Sequence[float] | None = None,
+    move: Mover | None = None,
 ) -> CalibrationResult:
     """Plan views over the board, visit them, detect the board and solve for T_tool_camera.
 
     The arm returns to where it started. `avoid_toward` keeps the views on the side of the board away from an
-    obstacle (pass the cell's face centre). Raises CalibrationError when too few views see the board or the views
-    do not rotate enough to determine the mount.
+    obstacle (pass the cell's face centre). `move` makes each move (see `collect_views`). Raises
+    CalibrationError when too few views see the board or the views do not rotate enough to determine the mount.
     """
     start = robot.tool_pose()
     poses = plan_views(
@@ -346,9 +355,11 @@ def calibrate(
     distance = float(np.mean(plan_distance_range))
     above = np.asarray(board_center, dtype=float) + np.array([0.0, 0.0, distance])
     hover = look_at(above, board_center, _away_up(board_center))
-    views = collect_views(robot, camera, poses, spec, speed, acceleration, via=hover @ invert(T_tool_camera_nominal))
-    with contextlib.suppress(UnreachableError):  # calibration is done; if the way back is blocked, the caller moves on
-        robot.move_linear(start, speed, acceleration)
+    views = collect_views(
+        robot, camera, poses, spec, speed, acceleration, via=hover @ invert(T_tool_camera_nominal), move=move
+    )
+    with contextlib.suppress(SafetyViolation):  # calibration is done; if the way back is refused, the caller moves on
+        (move or robot.move_linear)(start, speed, acceleration)
     return solve_from_views(views, method, n_planned=n_views)
 
 
@@ -361,10 +372,17 @@ def calibrate_scenario(
     views: int = 15,
     method: str = "park",
     T_tool_camera_nominal: Matrix4 = NOMINAL_T_TOOL_CAMERA,
+    move: Mover | None = None,
 ) -> CalibrationResult:
     """`calibrate` over the board where the scenario's cell puts it, the views leaning away from the face.
 
+    Every move is checked as a cycle's are (`move`; default: `graspfill.control.guarded.CheckedMoves` for the
+    scenario's cell with a nominal hand): the views, the way through the pose over the board, the way back.
     The same on every backend (simulated, HIL, a real UR): only the devices and the nominal mount differ."""
+    if move is None:
+        from graspfill.control.guarded import CheckedMoves
+
+        move = CheckedMoves.for_cell(robot, scenario.cell).move_to
     return calibrate(
         robot,
         camera,
@@ -377,6 +395,7 @@ def calibrate_scenario(
         # Lean the views away from the face's plane, not just its centre: the face is a wall, and a view on its
         # side of the board put the wrist camera into it (face 0.1 m beyond the board, field seed 100).
         avoid_toward=np.asarray(scenario.cell.board_center) + np.asarray(scenario.cell.face_inward),
+        move=move,
     )
 
 

@@ -327,6 +327,7 @@ def _calibrate_hardware(
     limits) before the arm moves to it, the board is detected at each, and the mount is solved from those seen."""
     from graspfill.calib.handeye import calibrate_scenario
     from graspfill.config import save_model
+    from graspfill.control.guarded import CheckedMoves
     from graspfill.wiring import hardware_devices
 
     if robot != "ur":
@@ -339,7 +340,9 @@ def _calibrate_hardware(
         raise ConfigError("calibration on hardware moves the arm over the board: add --execute (clear the cell first)")
     devices = hardware_devices(robot_host, camera, execute=True, limits=spec.cell.limits, speed_profile=speed_profile)
     try:
-        result = calibrate_scenario(devices.robot, devices.camera, spec, seed, views=poses, method=method)
+        moves = CheckedMoves.for_cell(devices.robot, spec.cell, devices.geometry, devices.gripper)
+        result = calibrate_scenario(devices.robot, devices.camera, spec, seed, views=poses, method=method,
+                                    move=moves.move_to)  # fmt: skip
     finally:
         devices.close()
     save_model(result, out)

@@ -23,7 +23,7 @@ from graspfill.control.routing import joint_path_poses, route
 from graspfill.control.safety import FacePlane, check_poses, interpolate_poses
 from graspfill.control.settings import ControllerConfig
 from graspfill.control.types import InHand, Step
-from graspfill.errors import SafetyViolation
+from graspfill.errors import Cause, SafetyViolation
 from graspfill.frames import Matrix4, make_transform, rotation_angle_between
 from graspfill.interfaces import Robot
 from graspfill.motion import trapezoid_duration
@@ -129,9 +129,17 @@ class Feasibility:
             if step.joint_target is not None:  # planned from elsewhere: it must be clear from here
                 q_next = np.asarray(step.joint_target, dtype=float)
                 if not self.within_limits(q_next):
-                    raise SafetyViolation(f"step '{step.name}': no arm configuration clear of the limits reaches it")
+                    raise SafetyViolation(
+                        f"step '{step.name}': no arm configuration clear of the limits reaches it",
+                        cause=Cause.FOLLOW,
+                        step=step.name,
+                    )
                 if not self.joint_move_ok(step, q, q_next, held, scene, width):
-                    raise SafetyViolation(f"step '{step.name}': the joint move there would strike the cell")
+                    raise SafetyViolation(
+                        f"step '{step.name}': the joint move there would strike the cell",
+                        cause=Cause.COLLISION,
+                        step=step.name,
+                    )
                 out.append(replace(step, joint_move=True))
                 q, T_prev = q_next, step.target
                 continue
@@ -156,18 +164,22 @@ class Feasibility:
                     raise error
                 if held is not None:  # (seen: none at run time either, and the run stopped with it in the hand)
                     raise SafetyViolation(
-                        f"step '{step.name}': no joint path there keeps the arm and the cartridge clear"
+                        f"step '{step.name}': no joint path there keeps the arm and the cartridge clear",
+                        cause=Cause.COLLISION,
+                        step=step.name,
                     )
                 # No joint path with the hand empty: the step runner's detour round the base finds a way and
                 # checks the rest from there.
                 return [*out, *steps[i:]], q
-            q_next = self.follow_line(T_prev, step.target, q, held, not step.held_may_touch, scene, width)
-            problem = self.problem_at(step, q_next, held, scene, width)
+            q_next, why = self.trace_line(
+                T_prev, step.target, q, held, not step.held_may_touch, scene, width, name=step.name
+            )
+            problem = self.problem_at(step, q_next, held, scene, width) if why is None else why
             if step.transit and depth > 0:
                 # A transit may arrive on any arm configuration: the straight move's own first, then the other
                 # IK branches, each kept only if everything after it can be followed from there (a pick low at
                 # the platform's far edge strikes it elbow-down but not elbow-up).
-                first_error: SafetyViolation | None = SafetyViolation(problem) if problem else None
+                first_error: SafetyViolation | None = problem
                 if q_next is not None and problem is None:
                     try:
                         rest, q_end = self._follow_from(steps[i + 1 :], step.target, q_next, held, scene, depth, width)
@@ -190,8 +202,8 @@ class Feasibility:
                     return [*out, replace(step, joint_move=True, joint_target=q_branch), *rest], q_end
                 assert first_error is not None
                 raise first_error
-            if problem:
-                raise SafetyViolation(problem)
+            if problem is not None:
+                raise problem
             out.append(step)
             assert q_next is not None
             q, T_prev = q_next, step.target
@@ -214,35 +226,81 @@ class Feasibility:
         the held cartridge) would strike the cell at a sample on the way (every fourth one, 2 cm apart): checked
         at its end only, an empty hand's detour to the rear end swept the housing through the cartridge just let
         go of in the hole (164 N, a protective stop)."""
+        return self.trace_line(T_a, T_b, q, held, held_vs_cell, scene, width, resolution, max_jump)[0]
+
+    def trace_line(
+        self,
+        T_a: Matrix4,
+        T_b: Matrix4,
+        q: Joints,
+        held: InHand | None,
+        held_vs_cell: bool,
+        scene: Scene,
+        width: float | None = None,
+        resolution: float = 0.005,
+        max_jump: float = 0.3,
+        name: str = "move",
+    ) -> tuple[Joints | None, SafetyViolation | None]:
+        """`follow_line`, with why the move cannot be followed where it cannot (None: it can, or it failed only at
+        its end, which `problem_at` tells)."""
         ik = self.abilities.inverse_kinematics
         assert ik is not None
         length = float(np.linalg.norm(np.asarray(T_b)[:3, 3] - np.asarray(T_a)[:3, 3]))
         angle = rotation_angle_between(np.asarray(T_a)[:3, :3], np.asarray(T_b)[:3, :3])
         n = max(2, int(np.ceil(length / resolution)), int(np.ceil(angle / np.deg2rad(2.0))))
-        for k, T in enumerate(interpolate_poses(np.asarray(T_a, dtype=float), np.asarray(T_b, dtype=float), n)[1:]):
+        poses = interpolate_poses(np.asarray(T_a, dtype=float), np.asarray(T_b, dtype=float), n)[1:]
+        for k, T in enumerate(poses):
             q_next = ik(T, q)
             if q_next is None or float(np.abs(np.asarray(q_next) - q).max()) > max_jump:
-                return None
+                if k == len(poses) - 1 and q_next is None:
+                    return None, None  # (at the target itself: `problem_at` says so)
+                return None, SafetyViolation(
+                    f"step '{name}': the arm cannot follow the straight move on one branch (it crosses a "
+                    f"singularity or leaves the reach) at {np.round(T[:3, 3], 3).tolist()}, "
+                    f"{(k + 1) / len(poses):.0%} of the way",
+                    cause=Cause.FOLLOW,
+                    step=name,
+                    point=T[:3, 3],
+                )
             q = np.asarray(q_next, dtype=float)
             if k % 4 == 3 and not self.clear(q, scene, held, held_vs_cell, width):
-                return None
-        return q
+                what = "the arm or the held cartridge" if held is not None else "the arm"
+                return None, SafetyViolation(
+                    f"step '{name}': {what} would strike the cell at {np.round(T[:3, 3], 3).tolist()}, "
+                    f"{(k + 1) / len(poses):.0%} of the way",
+                    cause=Cause.COLLISION,
+                    step=name,
+                    point=T[:3, 3],
+                )
+        return q, None
 
     def problem_at(
         self, step: Step, q: Joints | None, held: InHand | None, scene: Scene, width: float | None = None
-    ) -> str | None:
-        """Why the arm cannot end a step at configuration `q` (None when it can)."""
+    ) -> SafetyViolation | None:
+        """Why the arm cannot end a step at configuration `q`, as the refusal to raise (None when it can)."""
+        name, target = step.name, step.target[:3, 3]
         if q is None:
-            return (
-                f"step '{step.name}': the arm cannot follow the straight move on one branch (it crosses a "
-                f"singularity or leaves the reach) to {np.round(step.target[:3, 3], 3).tolist()}"
+            return SafetyViolation(
+                f"step '{name}': the arm cannot follow the straight move on one branch (it crosses a "
+                f"singularity or leaves the reach) to {np.round(target, 3).tolist()}",
+                cause=Cause.FOLLOW,
+                step=name,
+                point=target,
             )
         if not self.clear(q, scene, width=width):
-            return f"step '{step.name}': the arm would strike the cell at the target"
+            return SafetyViolation(
+                f"step '{name}': the arm would strike the cell at the target", cause=Cause.COLLISION, step=name,
+                point=target,
+            )  # fmt: skip
         if held is not None and not self.clear(q, scene, held, not step.held_may_touch, width):
-            return f"step '{step.name}': the held cartridge would strike the arm or the cell"
+            return SafetyViolation(
+                f"step '{name}': the held cartridge would strike the arm or the cell", cause=Cause.COLLISION,
+                step=name, point=target,
+            )  # fmt: skip
         if not self.within_limits(q):
-            return f"step '{step.name}': a joint ends too near its limit"
+            return SafetyViolation(
+                f"step '{name}': a joint ends too near its limit", cause=Cause.FOLLOW, step=name, point=target
+            )
         return None
 
     # ------------------------------------------------------------------ joint moves

@@ -132,7 +132,10 @@ def route(
                 out += moves
                 break
             else:
-                raise SafetyViolation(f"{first}; no detour round the base passes either") from None
+                raise SafetyViolation(
+                    f"{first}; no detour round the base passes either", cause=first.cause, step=first.step,
+                    point=first.point,
+                ) from None  # fmt: skip
         T_prev, q_prev = step.target, None
     return out
 

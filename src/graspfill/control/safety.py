@@ -19,9 +19,10 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation, Slerp
 
+from graspfill import cell_limits
 from graspfill.config import Box, CellSpec
 from graspfill.control.types import GripperGeometry, InHand, Step
-from graspfill.errors import SafetyViolation
+from graspfill.errors import Cause, SafetyViolation
 from graspfill.frames import Matrix4, make_transform, rotation_angle_between
 from graspfill.interfaces import Robot
 
@@ -102,6 +103,10 @@ def _box_text(box: Box) -> str:
     return f"min {tuple(round(v, 3) for v in box.min)} max {tuple(round(v, 3) for v in box.max)}"
 
 
+def _below_floor(p: NDArray[np.float64], box: Box) -> str:
+    return f" (below its floor at z = {box.min[2]:.3f} m)" if float(p[2]) < box.min[2] else ""
+
+
 @dataclass(frozen=True)
 class FacePlane:
     """The tunnel face as a plane the hand must stay in front of: `normal` points into the rock."""
@@ -172,6 +177,7 @@ def check_poses(
     if len(poses) and not np.all(np.isfinite(np.asarray(poses, dtype=float))):
         raise SafetyViolation(f"step '{name}': a pose along the move is not finite")
     T_tool_tcp = np.asarray(geometry.T_tool_tcp)
+    box_in, zones = cell_limits.workspace(cell), cell_limits.keep_out(cell)
     # A held end already too near the face where the move starts (a reading in the hand found the cartridge
     # further out than believed when the move there was planned) may move away from it, not nearer.
     start_depth = [-np.inf, -np.inf]
@@ -183,7 +189,10 @@ def check_poses(
                 if float(np.hypot(p[0], p[1])) < base_radius:
                     raise SafetyViolation(
                         f"step '{name}': the held cartridge's {label} end at {_fmt(p)} comes within "
-                        f"{base_radius * 1000:.0f} mm of the robot's base axis"
+                        f"{base_radius * 1000:.0f} mm of the robot's base axis",
+                        cause=Cause.HELD_NEAR_BASE,
+                        step=name,
+                        point=p,
                     )
                 # Only the insertion takes the cartridge into the face; anywhere else its ends stay in front.
                 # (Within the known face: the plane extended past it would claim open space over the platform.)
@@ -196,7 +205,10 @@ def check_poses(
                 ):
                     raise SafetyViolation(
                         f"step '{name}': the held cartridge's {label} end at {_fmt(p)} comes within "
-                        f"{face.margin * 1000:.0f} mm of the face"
+                        f"{face.margin * 1000:.0f} mm of the face",
+                        cause=Cause.HELD_AT_FACE,
+                        step=name,
+                        point=p,
                     )
         T_tcp = T @ T_tool_tcp
         flange, tcp = T[:3, 3], T_tcp[:3, 3]
@@ -207,19 +219,30 @@ def check_poses(
                     continue
                 if face.depth(p) > -face.margin:
                     raise SafetyViolation(
-                        f"step '{name}': the {label} at {_fmt(p)} comes within {face.margin * 1000:.0f} mm of the face"
+                        f"step '{name}': the {label} at {_fmt(p)} comes within {face.margin * 1000:.0f} mm of the face",
+                        cause=Cause.FACE,
+                        step=name,
+                        point=p,
                     )
         for label, p in (("flange", flange), ("TCP", tcp)):
-            if not cell.workspace.contains(p):
+            if not box_in.contains(p):
                 raise SafetyViolation(
-                    f"step '{name}': the {label} at {_fmt(p)} leaves the workspace box {_box_text(cell.workspace)}"
+                    f"step '{name}': the {label} at {_fmt(p)} leaves the workspace box {_box_text(box_in)}"
+                    f"{_below_floor(p, box_in)}",
+                    cause=Cause.WORKSPACE,
+                    step=name,
+                    point=p,
                 )
             if label == "TCP" and step.enters_hole:
                 continue
-            for k, box in enumerate(cell.keep_out):
+            for k, box in enumerate(zones):
                 if box.contains(p):
                     raise SafetyViolation(
-                        f"step '{name}': the {label} at {_fmt(p)} enters keep-out zone {k} {_box_text(box)}"
+                        f"step '{name}': the {label} at {_fmt(p)} enters keep-out zone {k} "
+                        f"({cell_limits.keep_out_name(cell, k)}) {_box_text(box)}",
+                        cause=Cause.KEEP_OUT,
+                        step=name,
+                        point=p,
                     )
 
 
@@ -245,12 +268,16 @@ def check_move(
     limits = cell.limits
     if not (0 < step.speed <= limits.max_tcp_speed + _EPS):
         raise SafetyViolation(
-            f"step '{name}': speed {step.speed:.3f} m/s is outside (0, {limits.max_tcp_speed}] m/s (max_tcp_speed)"
+            f"step '{name}': speed {step.speed:.3f} m/s is outside (0, {limits.max_tcp_speed}] m/s (max_tcp_speed)",
+            cause=Cause.SPEED,
+            step=name,
         )
     if not (0 < step.acceleration <= limits.max_tcp_acceleration + _EPS):
         raise SafetyViolation(
             f"step '{name}': acceleration {step.acceleration:.3f} m/s^2 is outside "
-            f"(0, {limits.max_tcp_acceleration}] m/s^2 (max_tcp_acceleration)"
+            f"(0, {limits.max_tcp_acceleration}] m/s^2 (max_tcp_acceleration)",
+            cause=Cause.SPEED,
+            step=name,
         )
     length = float(np.linalg.norm(T_to[:3, 3] - T_from[:3, 3]))
     angle = rotation_angle_between(T_from[:3, :3], T_to[:3, :3])
@@ -258,12 +285,16 @@ def check_move(
         if length < 1e-3:
             raise SafetyViolation(
                 f"step '{name}': turns the tool {np.rad2deg(angle):.1f} deg on a straight move of "
-                f"{length * 1000:.1f} mm: the rotation speed is unbounded"
+                f"{length * 1000:.1f} mm: the rotation speed is unbounded",
+                cause=Cause.SPEED,
+                step=name,
             )
         rate = angle * step.speed / length
         if rate > limits.max_joint_speed + _EPS:
             raise SafetyViolation(
-                f"step '{name}': the tool turns at {rate:.2f} rad/s, above max_joint_speed {limits.max_joint_speed}"
+                f"step '{name}': the tool turns at {rate:.2f} rad/s, above max_joint_speed {limits.max_joint_speed}",
+                cause=Cause.SPEED,
+                step=name,
             )
     n = max(1, int(np.ceil(length / resolution)), int(np.ceil(angle / np.deg2rad(2.0))))
     poses = interpolate_poses(np.asarray(T_from, dtype=float), T_to, n)
@@ -275,7 +306,12 @@ def check_move(
         for i in idx:
             if not robot.is_reachable(poses[i]):
                 where = "target" if i == len(poses) - 1 else f"point {i / (len(poses) - 1):.0%} of the way"
-                raise SafetyViolation(f"step '{name}': the {where} at {_fmt(poses[i][:3, 3])} is not reachable")
+                raise SafetyViolation(
+                    f"step '{name}': the {where} at {_fmt(poses[i][:3, 3])} is not reachable",
+                    cause=Cause.REACH,
+                    step=name,
+                    point=poses[i][:3, 3],
+                )
 
 
 def check_steps(

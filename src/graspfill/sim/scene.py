@@ -25,6 +25,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from graspfill import cell_limits
 from graspfill.config import CartridgeSpec, Scenario, color_rgb, sample
 from graspfill.errors import ConfigError, SimulationError
 from graspfill.frames import Matrix4, invert, look_at, make_transform, rot_y, rot_z, rotation_about
@@ -531,7 +532,7 @@ def build_cell(scenario: Scenario, seed: int, *, with_arm: bool = True, calibrat
     world = spec.worldbody
     cell = scenario.cell
     top = float(cell.platform_center[2])
-    floor_z = min(top, float(cell.face_center[2])) - 0.45
+    floor_z = cell_limits.floor_z(cell)
     floor = world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3.0, 3.0, 0.1], pos=[0, 0, floor_z])
     floor.material = "floor"
     px, py = cell.platform_center[:2]

@@ -21,7 +21,7 @@ from graspfill.control.rig import Rig
 from graspfill.control.state import CycleState
 from graspfill.control.steps import push_steps, transfer_and_fill_steps
 from graspfill.control.types import InHand, Step, StepName
-from graspfill.errors import SafetyViolation
+from graspfill.errors import Cause, SafetyViolation
 from graspfill.frames import Matrix4
 
 
@@ -97,7 +97,11 @@ def plan_fill(
     if fallback is not None:
         if allow_detour and rig.config.detour_with_cartridge:
             return fallback
-        raise SafetyViolation("this hole is reached only through a detour round the base with the cartridge held")
+        raise SafetyViolation(
+            "this hole is reached only through a detour round the base with the cartridge held",
+            cause=Cause.DETOUR,
+            step=StepName.IN_FRONT_OF_HOLE,
+        )
     raise error or SafetyViolation("no roll about the hole axis configured (CycleParams.rolls_deg is empty)")
 
 

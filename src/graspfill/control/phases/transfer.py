@@ -23,7 +23,7 @@ from graspfill.control.rig import Rig, Start
 from graspfill.control.state import CycleState, Hand
 from graspfill.control.steps import transfer_and_fill_steps
 from graspfill.control.types import CycleParams, InfeasiblePlan, InHand, Step, StepName
-from graspfill.errors import SafetyViolation
+from graspfill.errors import Cause, SafetyViolation
 from graspfill.frames import Matrix4
 
 
@@ -64,7 +64,11 @@ def plan_clearance(
             steps = feasibility.check([planned[0]], T_now, state.hand.in_hand, state.scene)
             if not rig.config.detour_with_cartridge and is_detour(steps):
                 # (seen: the via move turned the cartridge 19 deg in the grip and into the face)
-                raise SafetyViolation("step 'clearance_P3': reached only through a detour round the base")
+                raise SafetyViolation(
+                    "step 'clearance_P3': reached only through a detour round the base",
+                    cause=Cause.DETOUR,
+                    step=StepName.CLEARANCE_P3,
+                )
             steps, q_p3 = feasibility.follow(steps, T_now, q_now, state.hand.in_hand, state.scene)
         except SafetyViolation as exc:
             error = error or exc
