@@ -75,7 +75,10 @@ def test_remote_perception_plans_the_same_run_as_in_process(field_calibration: t
         server.stop()
         local.close()
     local_plan = dry_run_job(FIELD, 0, calib=path)
-    assert remote_plan.to_dict() == local_plan.to_dict()
+    remote, local_ = remote_plan.to_dict(), local_plan.to_dict()
+    for plan in (remote, local_):
+        plan["survey"].pop("seconds")  # how long the survey took, not what it planned
+    assert remote == local_
 
 
 @pytest.mark.slow

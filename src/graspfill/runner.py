@@ -184,6 +184,7 @@ def run_job(
         hooks = Hooks(
             after_lift=after_lift,
             on_outcome=on_outcome,
+            on_survey=lambda survey: say(survey.format()),
             on_detections=DetectionImages(out / "detections") if save_images else None,
         )
         if operator is not None:
@@ -339,6 +340,7 @@ def _record(
         "conditions": {k: cell.conditions.to_dict()[k] for k in ("face_color", "tilt_deg", "lux")},
         "holes_in_cell": len(cell.truth.holes),
         "holes_detected": len(report.holes),
+        "survey": None if report.survey is None else report.survey.to_dict(),
         "cartridges": cartridges,
         "summary": {
             "attempts": rates.attempts,
@@ -401,6 +403,32 @@ def dry_run_job(
         devices.close()
 
 
+def plan_job(
+    scenario_path: str | Path = "scenarios/field.yaml",
+    seed: int = 0,
+    out_dir: str | Path | None = None,
+    *,
+    calib: str | Path | None = None,
+    remote: str | Remote | None = None,
+    token: str | None = None,
+    grasp_model: str | Path | None = None,
+    hole_model: str | Path | None = None,
+) -> Any:
+    """The reach survey of a cell before anything moves (`graspfill plan`): the dry run's views at P1 and P2, the
+    holes and cartridges seen there, and for each whether it can be charged or picked, with the reason where not.
+    Writes `plan.json` (the survey) to `out_dir` when given; returns the dry run (its `survey` is the table)."""
+    plan = dry_run_job(
+        scenario_path, seed, calib=calib, remote=remote, token=token, grasp_model=grasp_model, hole_model=hole_model
+    )
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        survey = None if plan.survey is None else plan.survey.to_dict()
+        body = {"scenario_path": str(scenario_path), "seed": seed, "survey": survey, "violations": plan.violations}
+        (out / "plan.json").write_text(to_json(body) + "\n", encoding="utf-8")
+    return plan
+
+
 def _calibration_apart(
     scenario: Scenario, seed: int, calib: str | Path | None, views: int, method: str
 ) -> CalibrationResult:
@@ -446,4 +474,4 @@ def hil_dry_run_job(
         devices.close()
 
 
-__all__ = ["calibrate_in_cell", "dry_run_job", "hil_dry_run_job", "run_job"]
+__all__ = ["calibrate_in_cell", "dry_run_job", "hil_dry_run_job", "plan_job", "run_job"]

@@ -264,6 +264,15 @@ def test_a_pick_in_a_keep_out_zone_is_refused_and_recorded() -> None:
     cell = CELL.model_copy(update={"keep_out": [keep_out]})
     controller, robot, gripper = build(world, cell=cell)
     report = controller.run()
+    # The reach survey finds that no cartridge can be picked for the hole and refuses it up front, saying why...
+    assert report.outcomes == [] and "refused all 1 detected holes" in report.stopped
+    assert "the pick" in report.refused[0] and "cell.keep_out[0]" in report.refused[0]
+    (seen,) = report.survey.cartridges
+    assert not seen.pickable and "cell.keep_out[0]" in seen.reason
+    assert gripper.actions == []
+    # ...and without the survey the pick is refused at run time, before moving.
+    controller, robot, gripper = build(world, cell=cell, reach_survey=False)
+    report = controller.run()
     first = report.outcomes[0]
     assert first.reason.startswith("pick refused before moving")
     assert "keep-out zone 0" in first.reason

@@ -39,7 +39,8 @@ def test_a_fill_refused_at_its_hole_charges_another_free_hole_then_puts_the_last
     # One roll about the hole axis and one standoff: the refusals come sooner, and they are what is tested.
     params = replace(CycleParams(), rolls_deg=(0.0,), standoff_fallbacks=())
     cell = CELL.model_copy(update={"keep_out": [IN_FRONT_OF_HOLE_0]})
-    controller, _, _ = build(world, cell=cell, params=params)
+    # Without the reach survey, which refuses hole 0 up front (test_reach.py): here the refusal comes at run time.
+    controller, _, _ = build(world, cell=cell, params=params, reach_survey=False)
     report = controller.run()
     assert report.filled_holes == [1]
     moved, refused = report.outcomes
@@ -108,6 +109,8 @@ def test_every_listed_recovery_has_a_test_above(kind: FailureKind) -> None:
         FailureKind.INSERTION_BLOCKED: "test_a_blocked_insertion_is_backed_out_and_tried_again",
         FailureKind.TURNED_IN_GRIP: "test_a_cartridge_turned_in_the_grip_on_the_way_is_put_back_not_inserted",
         FailureKind.LOST_AT_HOLE: "test_controller.py::test_a_rear_end_deeper_than_believed_is_taken_further_in",
+        FailureKind.MOVE_REFUSED: "test_reach.py::test_a_move_refused_with_a_cartridge_held_puts_it_back_and_the_run",
+        FailureKind.UNREACHABLE: "test_reach.py::test_a_move_refused_with_a_cartridge_held_puts_it_back_and_the_run",
     }
     assert kind in covered
 

@@ -40,7 +40,9 @@ def test_events_follow_the_phases_and_the_motions() -> None:
     assert set(kinds) <= set(EVENTS) and {"holes_placed", "grasps_placed", "pick_chosen"} <= set(kinds)
     phases = [(k, d["phase"], d["cycle"]) for k, d in seen if k.startswith("phase_")]
     started = [(p, c) for k, p, c in phases if k == "phase_started"]
-    assert started == [("face", None), ("survey", 0), ("pick", 0), ("transfer", 0), ("fill", 0), ("home", None)]
+    assert started == [
+        ("face", None), ("reach", None), ("survey", 0), ("pick", 0), ("transfer", 0), ("fill", 0), ("home", None)
+    ]  # fmt: skip
     assert [(p, c) for k, p, c in phases if k == "phase_ended"] == started  # each ended, none with an error
     assert all(d["error"] is None for k, d in seen if k == "phase_ended")
     # every motion that started ended, and the last move ended where the robot now is

@@ -254,3 +254,32 @@ def test_a_face_plane_that_is_not_finite_and_unit_is_refused(point, normal, word
         with pytest.raises(SafetyViolation, match=words):
             check()
     assert robot.moves == 0 and robot.queries == 0
+
+
+def test_the_all_at_once_check_passes_exactly_what_the_pose_by_pose_check_passes(monkeypatch) -> None:
+    from graspfill.control import safety
+
+    rng = np.random.default_rng(3)
+    cell = CellSpec(keep_out=[Box(min=(0.1, 0.1, 0.0), max=(0.2, 0.2, 0.3))])
+    face = FacePlane(np.array([0.42, 0.0, 0.2]), np.array([1.0, 0.0, 0.0]), half_width=0.3)
+    held = InHand(T_tool_cartridge=make_transform(translation=(0.0, 0.0, 0.15)), front_length=0.1,
+                  rear_length=0.1, diameter=0.032)  # fmt: skip
+    verdicts = {True: [], False: []}
+    cases = []
+    for _ in range(300):
+        start = rng.uniform([-0.4, -0.4, -0.45], [0.5, 0.4, 0.6])
+        end = start + rng.normal(0.0, 0.15, 3)
+        R = rot_z(rng.uniform(-np.pi, np.pi)) @ DOWN
+        poses = safety.interpolate_poses(make_transform(R, start), make_transform(R, end), 20)
+        step = move("m", end, R=R, enters_hole=bool(rng.integers(2)), held_may_touch=bool(rng.integers(2)))
+        cases.append((step, poses, held if rng.integers(2) else None))
+    for fast in (True, False):
+        if not fast:
+            monkeypatch.setattr(safety, "_all_clear", lambda *a, **k: False)
+        for step, poses, hand in cases:
+            try:
+                safety.check_poses(step, poses, cell, GEOMETRY, face, hand, 0.12)
+                verdicts[fast].append(True)
+            except SafetyViolation:
+                verdicts[fast].append(False)
+    assert verdicts[True] == verdicts[False] and 30 < sum(verdicts[True]) < 270

@@ -29,7 +29,42 @@ METHODS = ("tsai", "park", "horaud", "andreff", "daniilidis")
 
 def register(app: typer.Typer) -> None:
     app.command("run")(run)
+    app.command("plan")(plan)
     app.command("calibrate")(calibrate)
+
+
+def plan(
+    scenario: Path = typer.Option(DEFAULT_SCENARIO, "--scenario", help="Scenario YAML of the simulated cell."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the cell's randomisation (same seed, same cell)."),
+    out: Path | None = typer.Option(None, "--out", help="Folder to write plan.json (the survey) to."),
+    calib: Path | None = typer.Option(None, "--calib", help="Use this calib.yaml instead of calibrating first."),
+    grasp_model: Path | None = typer.Option(None, "--grasp-model", help="Grasp model folder or checkpoint."),
+    hole_model: Path | None = typer.Option(None, "--hole-model", help="Hole detector model folder or .pt."),
+    remote: str | None = typer.Option(None, "--remote", help=REMOTE_HELP),
+    token_file: Path | None = typer.Option(None, "--token-file", help=TOKEN_FILE_HELP),
+    tls_ca: Path | None = typer.Option(None, "--tls-ca", help=TLS_CA_HELP),
+    tls_cert: Path | None = typer.Option(None, "--tls-cert", help=TLS_CERT_HELP),
+    tls_key: Path | None = typer.Option(None, "--tls-key", help=TLS_KEY_HELP),
+    json_out: bool = typer.Option(False, "--json", help="Print the survey as JSON."),
+) -> None:
+    """Before anything moves: which detected holes can be charged from the platform and which cartridges seen can
+    be picked, each refusal with what to change (the reach survey, from the views at P1 and P2)."""
+    from graspfill.runner import plan_job
+
+    service = remote_service(remote, token_file, tls_ca, tls_cert, tls_key)
+    planned = plan_job(scenario, seed, out, calib=calib, remote=service, grasp_model=grasp_model,
+                       hole_model=hole_model)  # fmt: skip
+    survey = planned.survey
+    if json_out:
+        emit_json(None if survey is None else survey.to_dict())
+    elif survey is None:
+        console.print("no hole seen from P1: nothing to survey", highlight=False)
+    else:
+        console.print(survey.format(), highlight=False, markup=False)
+    if out is not None:
+        console.print(f"wrote {out / 'plan.json'}", highlight=False)
+    if survey is None or survey.refused:
+        raise typer.Exit(1)
 
 
 def run(

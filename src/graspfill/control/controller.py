@@ -13,7 +13,6 @@ recorded with its `FailureKind`; every sequence is safety-checked before its fir
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -24,16 +23,15 @@ from graspfill.control.cycle import Home, run
 from graspfill.control.feasibility import Scene
 from graspfill.control.matching import match_grasps_to_holes
 from graspfill.control.perceive import grasps_from_frame, holes_from_frame
-from graspfill.control.phases.fill_plan import plan_fill
-from graspfill.control.phases.survey import choose_pick, platform_views, with_one_end
-from graspfill.control.phases.transfer import plan_clearance
+from graspfill.control.phases.survey import platform_views
+from graspfill.control.reach import ReachSurvey, plan_cycle, start_at, survey_reach
 from graspfill.control.records import DryRun, Hooks, RunReport
-from graspfill.control.rig import Localiser, Rig, Start
+from graspfill.control.rig import Localiser, Rig
 from graspfill.control.routing import route
 from graspfill.control.safety import FacePlane
 from graspfill.control.settings import ControllerConfig
-from graspfill.control.state import CycleState, Hand, PlatformView
-from graspfill.control.types import CyclePlan, InfeasiblePlan, Match, Step, StepName
+from graspfill.control.state import CycleState, PlatformView
+from graspfill.control.types import InfeasiblePlan, StepName
 from graspfill.errors import SafetyViolation
 from graspfill.frames import Matrix4
 from graspfill.interfaces import Camera, GraspDetector, Gripper, HoleDetector, RGBDFrame, Robot
@@ -122,41 +120,28 @@ class TaskController:
             face = FacePlane.from_holes([h.point for h in holes], [h.axis for h in holes])
             state = replace(state, scene=replace(state.scene, face=face))
         state = replace(state, platform=PlatformView(platform_frame, tuple(grasps)))
-        at_p2 = self._start_at(rig.P2)
+        at_p2 = start_at(rig, rig.P2)
         cycles = []
         for match in match_grasps_to_holes(grasps, holes, rig.params, rig.geometry):
             try:
-                cycles.append(self._planned_cycle(state, match, at_p2))
+                cycles.append(plan_cycle(rig, state, match, at_p2))
             except (SafetyViolation, InfeasiblePlan) as exc:
                 violations.append(f"hole {match.hole_index}: {exc}")
-        return DryRun(view_steps=views, cycles=cycles, violations=violations, holes=holes, grasps=grasps)
+        survey = None
+        if holes and platform_frame is not None:
+            survey = survey_reach(rig, state, holes, grasps, platform_frame, at_p2)
+        return DryRun(view_steps=views, cycles=cycles, violations=violations, holes=holes, grasps=grasps,
+                      survey=survey)  # fmt: skip
 
-    def _start_at(self, T: Matrix4) -> Start:
-        """A plan's start at pose `T`, with the arm's configuration there where the robot has IK."""
-        abilities = self.rig.feasibility.abilities
-        q_now = abilities.joints()
-        ik = abilities.joint_ik
-        q = None if ik is None or q_now is None else ik(T, q_now)
-        return np.asarray(T, dtype=float), None if q is None else np.asarray(q, dtype=float)
-
-    def _planned_cycle(self, state: CycleState, match: Match, at_p2: Start) -> CyclePlan:
+    def survey(self, face_frame: RGBDFrame, platform_frame: RGBDFrame | None) -> ReachSurvey:
+        """The reach survey (`control.reach`) of the holes seen in `face_frame` and the cartridges seen in
+        `platform_frame` (captured at P1 and P2), planned from P2; nothing moves."""
         rig = self.rig
-        if match.grasp.extent is None:  # both ends not seen from P2: as the run after its closer looks
-            (match,) = with_one_end(rig, [match], state.platform.frame)
-        state, choice = choose_pick(rig, state, [match], start=at_p2)
-        if choice.pick is None:
-            raise SafetyViolation(f"pick refused: {choice.refusal or 'no room for the fingers'}")
-        pick = choice.pick
-        nominal = pick.planned_hand
-        state = state.with_hand(Hand.holding(nominal))
-        T_lift = pick.steps[-1].target
-        lift = self._start_after(pick.steps, at_p2, state)
-        state, p3, q_p3 = plan_clearance(rig, state, match.hole, nominal, T_lift, start=lift)
-        fill = plan_fill(rig, state, match.hole, nominal, T_lift, start=(p3[-1].target, q_p3))
-        return CyclePlan(match=match, in_hand=nominal, steps=[*pick.steps, *p3, *fill])
-
-    def _start_after(self, steps: Sequence[Step], start: Start, state: CycleState) -> Start:
-        """Where checked steps end: the last move's pose and the arm's configuration there."""
-        _, q_end = self.rig.feasibility.follow(steps, start[0], start[1], None, state.scene)
-        T_end = next(s.target for s in reversed(steps) if s.action == "move")
-        return T_end, q_end
+        holes = holes_from_frame(rig, face_frame)
+        grasps = grasps_from_frame(rig, platform_frame) if platform_frame is not None else []
+        state = self.initial_state()
+        if holes:
+            face = FacePlane.from_holes([h.point for h in holes], [h.axis for h in holes])
+            state = replace(state, scene=replace(state.scene, face=face))
+        note = None if platform_frame is not None else "no platform frame: holes planned with stand-ins"
+        return survey_reach(rig, state, holes, grasps, platform_frame, start_at(rig, rig.P2), note=note)

@@ -20,10 +20,12 @@ from graspfill.control.phases.pick import check_width, pick_and_verify, put_back
 from graspfill.control.phases.survey import Pick, Refusal, find_pick
 from graspfill.control.phases.transfer import carry_to_p3
 from graspfill.control.phases.views import go_home, look_at_face
+from graspfill.control.reach import survey_here
 from graspfill.control.records import CartridgeOutcome, FailureKind, RunReport, Stopping, stopping_for
+from graspfill.control.recovery import Recovery, recoveries_for
 from graspfill.control.rig import Rig
 from graspfill.control.state import CycleState, Hand, Interrupted
-from graspfill.control.types import InfeasiblePlan, StepName
+from graspfill.control.types import InfeasiblePlan, Step, StepName
 from graspfill.errors import GraspfillError, HardwareError, SafetyViolation, UnreachableError
 from graspfill.frames import Matrix4
 
@@ -60,6 +62,24 @@ def run(rig: Rig, state: CycleState, home: Home, max_cycles: int | None = None) 
         report.stopped = "no hole detected on the face"
         return finish(rig, state, report, robot_t0, home)
     skipped: set[int] = set()
+    if rig.config.reach_survey:
+        try:
+            with rig.hooks.phase("reach"):
+                state, survey = survey_here(rig, state, report.holes)
+        except ProtectiveStop as exc:
+            _stop(report, FailureKind.PROTECTIVE_STOP, str(exc))
+            return finish(rig, state, report, robot_t0, None)
+        except StopRequested as exc:
+            _stop(report, *_classified(exc))
+            return finish(rig, state, report, robot_t0, None if exc.in_place else home)
+        report.survey = survey
+        if rig.hooks.on_survey:
+            rig.hooks.on_survey(survey)
+        report.refused = {h.index: h.reason or "refused" for h in survey.refused}
+        skipped |= set(report.refused)
+        if len(skipped) >= len(report.holes):
+            report.stopped = f"the reach survey refused all {len(report.holes)} detected holes (see the survey)"
+            return finish(rig, state, report, robot_t0, home)
     index, failed_in_a_row = 0, 0
     while limit is None or index < limit:
         unavailable = set(report.filled_holes) | skipped
@@ -89,7 +109,9 @@ def run(rig: Rig, state: CycleState, home: Home, max_cycles: int | None = None) 
     else:
         report.stopped = f"stopped after {limit} cycles (limit)"
     if report.stopped is None and len(report.filled_holes) < len(report.holes):
-        report.stopped = f"{len(report.holes) - len(report.filled_holes)} hole(s) left uncharged"
+        left = len(report.holes) - len(report.filled_holes)
+        refused = f", {len(report.refused)} of them refused up front" if report.refused else ""
+        report.stopped = f"{left} hole(s) left uncharged{refused}"
     return finish(rig, state, report, robot_t0, home)
 
 
@@ -158,6 +180,28 @@ def _classified(exc: BaseException) -> tuple[FailureKind, str]:
     return FailureKind.INTERNAL_ERROR, f"stopped: internal error {type(exc).__name__}: {exc}"
 
 
+def _put_back_after(
+    rig: Rig, state: CycleState, outcome: CartridgeOutcome, pick: list[Step], exc: BaseException
+) -> CycleState:
+    """A move refused with a cartridge in the hand (a recovery's, a transfer's): where the recovery table says so
+    for its kind, put the cartridge back where it was picked (checked from where the arm is, as every put-back
+    is) and end only the cycle, so that the other holes are still charged; else, or where the put-back is
+    refused too, the error ends the cycle with the hand full (the stopping rule then ends the run)."""
+    kind, detail = _classified(exc)
+    if Recovery.PUT_BACK not in recoveries_for(kind):
+        raise Interrupted(state, exc) from exc
+    try:
+        with rig.hooks.phase("put_back", outcome.index):
+            state = put_back(rig, state, pick)
+    except Interrupted:
+        raise
+    except Exception as again:
+        raise Interrupted(state, exc) from again
+    outcome.fail(kind, f"{detail}; the cartridge was put back")
+    outcome.recoveries.append(Recovery.PUT_BACK.value)
+    return state
+
+
 def charge_one(
     rig: Rig, state: CycleState, outcome: CartridgeOutcome, holes: list[BaseHole], unavailable: set[int]
 ) -> CycleState:
@@ -205,12 +249,19 @@ def charge_one(
             failures.append(problem)
             with phase("put_back", cycle):
                 state = put_back(rig, state, found.steps)
-    except Interrupted:
+    except Interrupted as interrupted:
+        pick = found if isinstance(found, Pick) else None
+        if isinstance(interrupted.cause, StopRequested):  # (a phase that knew the hand's state passed it on)
+            raise Interrupted(*_after_stop(rig, interrupted.state, pick, interrupted.cause)) from interrupted
+        if interrupted.state.hand.gripping and pick is not None:
+            return _put_back_after(rig, interrupted.state, outcome, pick.steps, interrupted.cause)
         raise
     except StopRequested as stop:
         pick = found if isinstance(found, Pick) else None
         raise Interrupted(*_after_stop(rig, state, pick, stop)) from stop
     except Exception as exc:
+        if state.hand.gripping and isinstance(found, Pick):
+            return _put_back_after(rig, state, outcome, found.steps, exc)
         raise Interrupted(state, exc) from exc
     outcome.fail(FailureKind.GRASP_FAILED, f"grasp failed {cfg.max_grasp_attempts} times: " + "; ".join(failures))
     return state

@@ -52,6 +52,13 @@ class FailureKind(StrEnum):
     back where it was picked where it can be, and the arm goes home."""
     OPERATOR_HALT = "operator_halt"
     """The operator refused a motion at the hole, or while the run was stopping: the arm is left where it is."""
+    REFUSED_UP_FRONT = "refused_up_front"
+    """A hole the reach survey found no fill of that can be planned and followed from the platform: never tried,
+    its reason in the survey (a hole's entry in `RunReport.uncharged`, not a cycle's failure)."""
+    NOT_ATTEMPTED = "not_attempted"
+    """A hole no cycle tried before the run ended for another reason than an empty platform (a hole left when the
+    platform is empty is `platform_empty`); why the run ended is in its reason (a hole's entry in
+    `RunReport.uncharged`, not a cycle's failure)."""
 
 
 class Stopping(StrEnum):
@@ -84,6 +91,9 @@ STOPPING: dict[FailureKind, Stopping] = {
     FailureKind.INTERNAL_ERROR: Stopping.RUN,
     FailureKind.OPERATOR_STOP: Stopping.RUN,
     FailureKind.OPERATOR_HALT: Stopping.RUN_IN_PLACE,
+    # A hole's, never a cycle's: nothing ran for them.
+    FailureKind.REFUSED_UP_FRONT: Stopping.CYCLE,
+    FailureKind.NOT_ATTEMPTED: Stopping.CYCLE,
 }
 """The stopping rule, decided once per kind (docs/control.md, "Failures and the stopping rule")."""
 
@@ -126,6 +136,8 @@ class Hooks:
     """Asked before each motion starts (pause, resume, stop, `--step`; `control.operator`)."""
     on_event: Callable[[str, dict[str, Any]], None] | None = None
     """Called with (kind, data) as the run goes, for logs and displays; the kinds and their data are `EVENTS`."""
+    on_survey: Callable[[Any], None] | None = None
+    """Called with the run's reach survey (`control.reach.ReachSurvey`) when it is made, before the first pick."""
 
     def emit(self, kind: str, **data: Any) -> None:
         if self.on_event is not None:
@@ -144,7 +156,7 @@ class Hooks:
 
 
 EVENTS: dict[str, str] = {
-    "phase_started": "phase (face, survey, pick, transfer, fill, put_back, home), cycle (None outside a cycle)",
+    "phase_started": "phase (face, reach, survey, pick, transfer, fill, put_back, home), cycle (None outside a cycle)",
     "phase_ended": "phase, cycle, error (None when the phase ran to its end)",
     "holes_placed": "holes: the BaseHoles seen from P1, in the order cycles refer to them by hole_index",
     "grasps_placed": "grasps: the BaseGrasps of one platform view, best first",
@@ -192,6 +204,21 @@ class CartridgeOutcome:
         return out
 
 
+@dataclass(frozen=True)
+class UnchargedHole:
+    """A detected hole the run left uncharged, with the kind of what left it so and the detail."""
+
+    hole_index: int
+    kind: FailureKind
+    reason: str
+    attempted: bool
+    """Whether a cycle tried it (a cartridge was matched to it)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"hole_index": self.hole_index, "kind": self.kind.value, "reason": self.reason,
+                "attempted": self.attempted}  # fmt: skip
+
+
 @dataclass
 class RunReport:
     outcomes: list[CartridgeOutcome] = field(default_factory=list)
@@ -204,6 +231,36 @@ class RunReport:
     protective_stop: bool = False
     robot_s: float = 0.0
     compute_s: float = 0.0
+    survey: Any = None
+    """The reach survey (`control.reach.ReachSurvey`), when the run made one."""
+    refused: dict[int, str] = field(default_factory=dict)
+    """The holes the survey refused, each with its reason: never tried."""
+
+    @property
+    def uncharged(self) -> list[UnchargedHole]:
+        """Every detected hole the run did not charge: refused up front by the survey, tried and failed (the last
+        cycle's kind for it), or never tried before the run ended (`not_attempted`, with why it ended)."""
+        out = []
+        charged = set(self.filled_holes)
+        for i in range(len(self.holes)):
+            if i in charged:
+                continue
+            if i in self.refused:
+                out.append(UnchargedHole(i, FailureKind.REFUSED_UP_FRONT, self.refused[i], False))
+                continue
+            tried = [o for o in self.outcomes if o.hole_index == i and o.failure is not None]
+            if tried:
+                last = tried[-1]
+                assert last.failure is not None
+                out.append(UnchargedHole(i, last.failure, last.reason or last.failure.value, True))
+                continue
+            why = self.stopped or "the run ended"
+            if self.stop_kind is FailureKind.PLATFORM_EMPTY:  # no cartridge left for it: the kit's count
+                out.append(UnchargedHole(i, FailureKind.PLATFORM_EMPTY, f"never tried: {why}", False))
+                continue
+            kind = f" ({self.stop_kind.value})" if self.stop_kind is not None else ""
+            out.append(UnchargedHole(i, FailureKind.NOT_ATTEMPTED, f"never tried: {why}{kind}", False))
+        return out
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -215,6 +272,8 @@ class RunReport:
             "protective_stop": self.protective_stop,
             "robot_s": self.robot_s,
             "compute_s": self.compute_s,
+            "survey": None if self.survey is None else self.survey.to_dict(),
+            "uncharged": [u.to_dict() for u in self.uncharged],
         }
 
 
@@ -227,6 +286,8 @@ class DryRun:
     violations: list[str]
     holes: list[BaseHole] = field(default_factory=list)
     grasps: list[BaseGrasp] = field(default_factory=list)
+    survey: Any = None
+    """The reach survey (`control.reach.ReachSurvey`) of the holes and cartridges seen, when both frames were."""
 
     @property
     def ok(self) -> bool:
@@ -240,15 +301,18 @@ class DryRun:
             "cycles": [c.to_dict() for c in self.cycles],
             "holes": [h.to_dict() for h in self.holes],
             "grasps": [g.to_dict() for g in self.grasps],
+            "survey": None if self.survey is None else self.survey.to_dict(),
         }
 
     def format(self) -> str:
-        """A plain-text listing of every step, for a person to read."""
+        """A plain-text listing of every step, for a person to read, then the reach survey's table."""
         lines = ["views:"] + [format_step(s) for s in self.view_steps]
         for i, c in enumerate(self.cycles):
             lines.append(f"cycle {i}: hole {c.match.hole_index}, grasp q={c.match.grasp.quality:.2f}")
             lines += [format_step(s) for s in c.steps]
         lines += [f"VIOLATION: {v}" for v in self.violations] or ["safety: all steps pass"]
+        if self.survey is not None:
+            lines.append(self.survey.format())
         return "\n".join(lines)
 
 

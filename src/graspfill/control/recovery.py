@@ -39,6 +39,10 @@ RECOVERIES: dict[FailureKind, tuple[Recovery, ...]] = {
     FailureKind.INSERTION_BLOCKED: (Recovery.BACK_OUT_AND_RETRY, Recovery.PUT_BACK),
     FailureKind.TURNED_IN_GRIP: (Recovery.PUT_BACK,),
     FailureKind.LOST_AT_HOLE: (Recovery.TAKE_FURTHER_IN,),
+    # A move refused with a cartridge in the hand (before it started): set it down where it was picked, if that
+    # is safe from where the arm stands, and only the cycle ends (`cycle._put_back_after`).
+    FailureKind.MOVE_REFUSED: (Recovery.PUT_BACK,),
+    FailureKind.UNREACHABLE: (Recovery.PUT_BACK,),
 }
 """Kinds not listed have no recovery: the failure is recorded as it happens."""
 

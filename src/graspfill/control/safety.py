@@ -178,6 +178,8 @@ def check_poses(
         raise SafetyViolation(f"step '{name}': a pose along the move is not finite")
     T_tool_tcp = np.asarray(geometry.T_tool_tcp)
     box_in, zones = cell_limits.workspace(cell), cell_limits.keep_out(cell)
+    if _all_clear(step, poses, T_tool_tcp, geometry, box_in, zones, face, held, base_radius):
+        return  # (the loop below finds the first violation and words it; most moves have none)
     # A held end already too near the face where the move starts (a reading in the hand found the cartridge
     # further out than believed when the move there was planned) may move away from it, not nearer.
     start_depth = [-np.inf, -np.inf]
@@ -244,6 +246,56 @@ def check_poses(
                         step=name,
                         point=p,
                     )
+
+
+def _all_clear(
+    step: Step,
+    poses: Sequence[Matrix4],
+    T_tool_tcp: NDArray[np.float64],
+    geometry: GripperGeometry,
+    box_in: Box,
+    zones: Sequence[Box],
+    face: FacePlane | None,
+    held: InHand | None,
+    base_radius: float,
+) -> bool:
+    """Whether no check of `check_poses` fails at any pose, all poses at once (True: nothing to report)."""
+    if not len(poses):
+        return True
+    T = np.asarray(poses, dtype=float)
+    flange = T[:, :3, 3]
+    T_tcp = T @ T_tool_tcp
+    tcp = T_tcp[:, :3, 3]
+
+    def inside(points: NDArray[np.float64], box: Box) -> NDArray[np.bool_]:
+        return np.all((points >= np.asarray(box.min)) & (points <= np.asarray(box.max)), axis=1)
+
+    if not (inside(flange, box_in).all() and inside(tcp, box_in).all()):
+        return False
+    for box in zones:
+        if inside(flange, box).any() or (not step.enters_hole and inside(tcp, box).any()):
+            return False
+    if face is not None:
+        n, p0 = np.asarray(face.normal, dtype=float), np.asarray(face.point, dtype=float)
+        points = [flange] if step.enters_hole else [flange, tcp, tcp + geometry.fingertip_below_tcp * T_tcp[:, :3, 2]]
+        if any(((q - p0) @ n > -face.margin).any() for q in points):
+            return False
+    if held is not None:
+        ends = np.array([[0.0, held.front_length, 0.0, 1.0], [0.0, -held.rear_length, 0.0, 1.0]])
+        E = (T @ np.asarray(held.T_tool_cartridge) @ ends.T).transpose(0, 2, 1)[:, :, :3]  # (n, 2, 3)
+        if (np.hypot(E[..., 0], E[..., 1]) < base_radius).any():
+            return False
+        if face is not None and not step.held_may_touch:
+            n, p0 = np.asarray(face.normal, dtype=float), np.asarray(face.point, dtype=float)
+            depth = (E - p0) @ n
+            near = depth > -face.margin - held_radius(held)
+            if face.half_width is not None:
+                d = E - p0
+                lateral = np.linalg.norm(d - depth[..., None] * n, axis=-1)
+                near &= lateral <= face.half_width
+            if (near & (depth > depth[:1] + 1e-4)).any():
+                return False
+    return True
 
 
 def check_move(

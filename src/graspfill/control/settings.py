@@ -120,6 +120,9 @@ class ControllerConfig:
     blinded_view_shift: float = 0.05
     """A platform view whose frame has no valid depth (near the base the arm's own upper link fills it) is tried
     once more this far further out from the base axis, metres."""
+    reach_survey: bool = True
+    """Whether a run surveys, after its first look at the face and at the platform, which holes it can charge
+    from the platform (`control.reach`), charges those and records the others as refused up front."""
     closer_looks: int = 2
     """Where not both ends of any fitting cartridge are in a platform view, look again from straight over the best
     one (at most this many times a cycle); then one end seen will do (with the kind's length)."""

@@ -108,16 +108,32 @@ def fill(
             in_hand, outcome.in_hand = trusted_measure(rig, in_hand)
             state = state.with_hand(Hand.holding(in_hand))
             continue
-        runner.run(steps[release:after_release], state.hand, state.scene)
-        state = state.with_hand(Hand.empty())
-        runner.carry(0.0)
-        state = _push(rig, state, outcome, hole, in_hand, steps[after_release:])
+        state = _let_go(rig, state, steps[release:after_release])
+        try:
+            state = _push(rig, state, outcome, hole, in_hand, steps[after_release:])
+        except Interrupted:
+            raise
+        except Exception as exc:  # the hand is empty from the release on: the stopping rule must know it
+            raise Interrupted(state, exc) from exc
         if outcome.failure is None:
             outcome.fill_done = True
             event_match = Match(match.grasp, hole, match.grasp_index, match.hole_index)
             outcome.scores.update(call_hook(rig, rig.hooks.after_push, outcome, event_match, None))
         return state
     raise AssertionError("unreachable")  # (the last attempt returns)
+
+
+def _let_go(rig: Rig, state: CycleState, steps: list[Step]) -> CycleState:
+    """The release, letting go and backing off: from the release on the hand is empty, whatever stops the back-off
+    (seen: an error after the release classified with the cartridge still believed in the hand ended the run with
+    the other holes left)."""
+    runner = rig.runner
+    try:
+        runner.run(steps, state.hand, state.scene)
+    except Exception as exc:
+        raise Interrupted(state.with_hand(Hand.empty()), exc) from exc
+    runner.carry(0.0)
+    return state.with_hand(Hand.empty())
 
 
 def _push(

@@ -11,7 +11,7 @@ import numpy as np
 from graspfill.control.phases.survey import Pick
 from graspfill.control.records import CartridgeOutcome, CycleEvent, Hook
 from graspfill.control.rig import Rig
-from graspfill.control.state import CycleState, Hand
+from graspfill.control.state import CycleState, Hand, Interrupted
 from graspfill.control.types import Match, Step, StepName
 
 
@@ -34,7 +34,10 @@ def pick_and_verify(rig: Rig, state: CycleState, pick: Pick, outcome: CartridgeO
     outcome.width_reached = width
     problem = check_width(rig, width, pick.match.grasp.opening)
     if problem is None:
-        rig.runner.run(steps[close_at + 1 :], state.hand, state.scene)
+        try:
+            rig.runner.run(steps[close_at + 1 :], state.hand, state.scene)
+        except Exception as exc:  # closed on it: the stopping rule must know the hand is full
+            raise Interrupted(state, exc) from exc
         after = rig.gripper.state().width
         if abs(after - (width or 0.0)) > cfg.slip_tolerance or after < cfg.min_grasp_width:
             problem = f"the cartridge slipped in the lift (width {(width or 0.0) * 1000:.1f} -> {after * 1000:.1f} mm)"
@@ -71,7 +74,10 @@ def put_back(rig: Rig, state: CycleState, pick: Sequence[Step]) -> CycleState:
     runner.run([open_step], state.hand, state.scene)
     state = state.with_hand(Hand.empty())
     runner.carry(0.0)
-    runner.go([by_name[StepName.LIFT]], state.hand, state.scene)
+    try:
+        runner.go([by_name[StepName.LIFT]], state.hand, state.scene)
+    except Exception as exc:  # set down and let go: the hand is empty, whatever stops the lift
+        raise Interrupted(state, exc) from exc
     return state
 
 

@@ -39,12 +39,19 @@ def transfer_plan(rig: Rig, hole: BaseHole, in_hand: InHand, T_lift: Matrix4, pa
 
 
 def plan_clearance(
-    rig: Rig, state: CycleState, hole: BaseHole, nominal: InHand, T_lift: Matrix4, start: Start | None = None
+    rig: Rig,
+    state: CycleState,
+    hole: BaseHole,
+    nominal: InHand,
+    T_lift: Matrix4,
+    start: Start | None = None,
+    first_way: bool = False,
 ) -> tuple[CycleState, list[Step], Joints | None]:
     """The checked move to P3 from `start` (default: where the arm is, at the lift): the first roll about the
     hole axis (and rise over the lift) for which P3 can be reached and the arm can follow it; the fill is
     planned again from there with the in-hand measurement, trying this roll first (the state's `roll_hint`).
-    Returns the state, the steps and the arm's configuration at P3."""
+    Returns the state, the steps and the arm's configuration at P3. `first_way`: the first candidate that goes
+    on into the hole straight, not the quickest (the reach survey asks whether there is a way, not which)."""
     feasibility = rig.feasibility
     error: SafetyViolation | None = None
     rises = (rig.params.clearance_rise, 0.0, -0.05)
@@ -95,6 +102,8 @@ def plan_clearance(
         if best is None or cost < best[0]:
             best = (cost, float(roll_deg), steps, q_p3)
         tried.add((roll_deg, on_arc))
+        if first_way and detour_cost == 0.0:
+            break
     if best is None:
         raise error or SafetyViolation("no roll about the hole axis configured (CycleParams.rolls_deg is empty)")
     return replace(state, roll_hint=best[1]), best[2], best[3]

@@ -21,6 +21,8 @@ def route_to(rig: Rig, state: CycleState, name: str, T: Matrix4) -> CycleState:
     or joint path, the planner finds: 1.5-2 s sooner than by the last clearance waypoint), through P3 when
     that is refused or a cartridge is held. The way through P3 is offered once: a refused look has used it."""
     runner = rig.runner
+    if state.back_via is None and _already_at(rig.robot.tool_pose(), T):
+        return state  # (the run's reach survey looked from P2 just before the first cycle looks from there)
     view = runner.move_step(name, T)
     ways = [[view]]
     if state.back_via is not None:
@@ -34,6 +36,12 @@ def route_to(rig: Rig, state: CycleState, name: str, T: Matrix4) -> CycleState:
             if k + 1 == len(ways):
                 raise
     raise AssertionError("unreachable")  # (ways is never empty)
+
+
+def _already_at(T_now: Matrix4, T: Matrix4, tolerance: float = 1e-4) -> bool:
+    """Whether the flange is at `T` already (0.1 mm, 0.1 mrad)."""
+    A, B = np.asarray(T_now, dtype=float), np.asarray(T, dtype=float)
+    return bool(np.linalg.norm(A[:3, 3] - B[:3, 3]) < tolerance and np.abs(A[:3, :3] - B[:3, :3]).max() < tolerance)
 
 
 def look_at_face(rig: Rig, state: CycleState) -> tuple[CycleState, list[BaseHole]]:

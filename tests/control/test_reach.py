@@ -1,0 +1,132 @@
+"""The reach survey before the first motion (control.reach), and what the run does with it and with refusals."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+from fakes import FakeRobot, make_world
+from test_controller import _frames_from_p1_and_p2, build
+
+from graspfill.control import cycle
+from graspfill.control.phases import insert
+from graspfill.control.records import FailureKind
+from graspfill.control.recovery import Recovery
+from graspfill.control.types import CycleParams
+from graspfill.errors import Cause, SafetyViolation
+
+REACH_Y = 0.03
+"""The short arm below reaches no pose further than this along base y: the second hole (y = +0.05) is beyond."""
+
+
+# One roll about the hole axis and one standoff: a refused hole is refused sooner (every candidate is tried).
+FEW = replace(CycleParams(), rolls_deg=(0.0,), standoff_fallbacks=())
+
+
+class ShortArm(FakeRobot):
+    def is_reachable(self, T_base_tool) -> bool:
+        return super().is_reachable(T_base_tool) and float(np.asarray(T_base_tool)[1, 3]) < REACH_Y
+
+
+def test_the_survey_refuses_an_unreachable_hole_with_its_reason_before_anything_moves() -> None:
+    world = make_world(2)
+    controller, robot, gripper = build(world, robot=ShortArm(), params=FEW)
+    survey = controller.survey(*_frames_from_p1_and_p2(world, controller))
+    assert robot.moves == [] and gripper.actions == []  # planned, checked, nothing moved
+    near, far = sorted(survey.holes, key=lambda h: h.point[1])
+    assert near.chargeable and near.reason is None and near.planned_with.startswith("cartridge")
+    assert not far.chargeable and far.cause is Cause.REACH
+    assert "out of the arm's reach" in far.reason and "move the face nearer the robot" in far.reason
+    assert survey.pickable == [0, 1]  # both cartridges seen can be picked (for the near hole)
+    text = survey.format()
+    assert "NO" in text and "1 of 2 holes chargeable" in text and far.reason in text
+    json.dumps(survey.to_dict())  # what run.json and plan.json record
+
+
+def test_the_run_charges_what_the_survey_allows_and_records_the_rest_as_refused_up_front() -> None:
+    world = make_world(2)
+    surveys = []
+    controller, _, _ = build(world, robot=ShortArm(), params=FEW)
+    controller.rig.hooks.on_survey = surveys.append
+    report = controller.run()
+    (survey,) = surveys
+    far = next(h.index for h in survey.refused)
+    assert report.refused.keys() == {far} and len(report.filled_holes) == 1
+    assert all(o.hole_index != far for o in report.outcomes)  # never tried
+    (uncharged,) = report.uncharged
+    assert uncharged.hole_index == far and uncharged.kind is FailureKind.REFUSED_UP_FRONT
+    assert "out of the arm's reach" in uncharged.reason and not uncharged.attempted
+    assert "refused up front" in report.stopped
+    record = report.to_dict()
+    assert record["survey"]["holes_refused"] == 1 and record["uncharged"][0]["kind"] == "refused_up_front"
+
+
+def test_a_refused_recovery_with_the_hand_empty_leaves_the_other_holes_to_be_charged(monkeypatch) -> None:
+    # The first fill's rear end is not where believed and the recovery's move (taking it further in) is refused:
+    # the cartridge was let go of in the hole, so only that cycle ends and the next cartridge charges the other.
+    world = make_world(2)
+    world.rear_found_within = 0.0
+    refused = []
+
+    def take_refused(*args, **kwargs):
+        refused.append(1)
+        world.rear_found_within = None
+        raise SafetyViolation("step 'close_further_in_1': refused (test)")
+
+    monkeypatch.setattr(insert, "take_further_in", take_refused)
+    controller, _, _ = build(world)
+    report = controller.run()
+    first, second = report.outcomes[:2]
+    assert refused == [1]
+    assert first.failure is FailureKind.MOVE_REFUSED and "refused (test)" in first.reason
+    assert second.fill_done and second.hole_index != first.hole_index
+    assert report.stop_kind is None
+    assert [u.hole_index for u in report.uncharged] == [first.hole_index]
+    assert report.uncharged[0].kind is FailureKind.MOVE_REFUSED and report.uncharged[0].attempted
+
+
+def test_a_move_refused_with_a_cartridge_held_puts_it_back_and_the_run_goes_on(monkeypatch) -> None:
+    world = make_world(2)
+    real = cycle.carry_to_p3
+    calls = []
+
+    def first_refused(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 1:
+            raise SafetyViolation("step 'clearance_P3': every candidate refused (test)")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(cycle, "carry_to_p3", first_refused)
+    controller, _, _ = build(world)
+    report = controller.run()
+    first = report.outcomes[0]
+    assert first.failure is FailureKind.MOVE_REFUSED and first.recoveries == [Recovery.PUT_BACK.value]
+    assert first.reason.endswith("the cartridge was put back")
+    assert sorted(report.filled_holes) == [0, 1] and report.stop_kind is None
+    assert report.uncharged == []
+
+
+def test_a_move_refused_with_a_cartridge_held_and_no_way_to_put_it_back_says_why_each_hole_was_left(
+    monkeypatch,
+) -> None:
+    world = make_world(2)
+
+    def refused(*args, **kwargs):
+        raise SafetyViolation("step 'clearance_P3': every candidate refused (test)")
+
+    def no_put_back(rig, state, pick):
+        raise SafetyViolation("step 'near_pick': refused (test)")
+
+    monkeypatch.setattr(cycle, "carry_to_p3", refused)
+    monkeypatch.setattr(cycle, "put_back", no_put_back)
+    controller, _, _ = build(world)
+    report = controller.run()
+    assert len(report.outcomes) == 1 and report.stop_kind is FailureKind.MOVE_REFUSED
+    tried = report.outcomes[0].hole_index
+    by_hole = {u.hole_index: u for u in report.uncharged}
+    assert set(by_hole) == {0, 1}
+    assert by_hole[tried].kind is FailureKind.MOVE_REFUSED and by_hole[tried].attempted
+    other = by_hole[1 - tried]
+    assert other.kind is FailureKind.NOT_ATTEMPTED and not other.attempted
+    assert "never tried" in other.reason and "move_refused" in other.reason
