@@ -429,3 +429,31 @@ def test_cli_campaign_passes_the_remote_with_its_token_file_and_ca(
     assert "very-secret-token" not in written  # paths are recorded, never the token
     result = CliRunner().invoke(app, [*args, "--token-file", str(token)])
     assert result.exit_code != 0 and "--remote" in str(result.exception)
+
+
+def test_holes_charged_of_chargeable_per_cell_and_every_hole_left_uncharged() -> None:
+    records = hand_records()
+    records[0]["accounting"] = {
+        "holes_in_cell": 6, "holes_detected": 6, "holes_reachable": 5, "holes_refused_up_front": 1,
+        "holes_chargeable": 5, "holes_charged": 4, "cartridges_available": 6,
+        "uncharged": [
+            {"hole": "hole_6", "kind": "refused_up_front", "reason": "out of the arm's reach", "attempted": False},
+            {"hole": "hole_2", "kind": "not_attempted", "reason": "never tried: the run ended", "attempted": False},
+        ],
+    }  # fmt: skip
+    records[1]["accounting"] = {
+        "holes_in_cell": 4, "holes_detected": 3, "holes_reachable": 3, "holes_refused_up_front": 0,
+        "holes_chargeable": 3, "holes_charged": 3, "cartridges_available": 3,
+        "uncharged": [{"hole": "hole_1", "kind": "not_detected", "reason": "not found", "attempted": False}],
+    }  # fmt: skip
+    holes = summarize(records)["holes"]
+    assert (holes["holes_charged"], holes["holes_chargeable"]) == (7, 8)
+    assert holes["charged_of_chargeable"] == pytest.approx(7 / 8)
+    assert holes["charged_of_chargeable_ci95"][0] < 7 / 8 < holes["charged_of_chargeable_ci95"][1]
+    assert holes["holes_refused_up_front"] == 1 and holes["runs_with_holes_not_attempted"] == 1
+    assert holes["uncharged_kinds"] == {"refused_up_front": 1, "not_attempted": 1, "not_detected": 1}
+    assert [(u["trial"], u["hole"]) for u in holes["uncharged"]] == [(0, "hole_6"), (0, "hole_2"), (1, "hole_1")]
+    assert [c["holes_charged"] for c in holes["cells"]] == [4, 3]
+    # A record written before the accounting is left out of it, and said to be.
+    del records[1]["accounting"]
+    assert summarize(records)["holes"]["cells_without"] == 1

@@ -107,6 +107,15 @@ def render_run_summary(record: dict[str, Any]) -> Table:
         caption += f", wall {_num(record.get('wall_s'), 1)} s"
     if record.get("error"):
         caption += f" — error: {escape(str(record['error']))}"
+    holes = record.get("accounting")
+    if isinstance(holes, dict):
+        caption += (
+            f"\nholes: {holes.get('holes_charged')} charged of {holes.get('holes_chargeable')} chargeable "
+            f"({holes.get('holes_in_cell')} in the cell, {holes.get('holes_detected')} detected, "
+            f"{holes.get('holes_refused_up_front')} refused up front, {holes.get('cartridges_available')} cartridges)"
+        )
+        for u in holes.get("uncharged") or []:
+            reasons.append(f"{escape(str(u.get('hole')))} uncharged, {u.get('kind')}: {escape(str(u.get('reason')))}")
     table.caption = "\n".join([caption, *reasons])
     return table
 
@@ -282,6 +291,43 @@ def _headline(summary: dict[str, Any]) -> str:
     )
 
 
+def _holes(summary: dict[str, Any]) -> str:
+    """Holes charged of holes chargeable, per cell and over the campaign, and every hole left uncharged."""
+    holes = summary.get("holes") or {}
+    cells = holes.get("cells") or []
+    if not cells:
+        return '<p class="note">No cell recorded its holes (run.json without `accounting`).</p>'
+    head = _table(
+        ["", "Ours", "Wilson 95% CI", "Project target"],
+        [
+            [
+                "Holes charged of holes chargeable",
+                f"{holes.get('holes_charged', 0)} / {holes.get('holes_chargeable', 0)} "
+                f"({_pct(holes.get('charged_of_chargeable'))})",
+                _ci(holes.get("charged_of_chargeable_ci95")),
+                f"≥ {_pct(PROJECT_TARGETS['charged_of_chargeable'])}",
+            ],
+            ["Holes refused up front by the reach survey", str(holes.get("holes_refused_up_front", 0)), "", ""],
+            ["Runs that ended with a hole not attempted", str(holes.get("runs_with_holes_not_attempted", 0)), "", ""],
+        ],
+    )
+    counts = ("holes_in_cell", "holes_detected", "holes_reachable", "holes_refused_up_front", "holes_chargeable",
+              "holes_charged", "cartridges_available")  # fmt: skip
+    per_cell = _table(
+        ["Trial", "Seed", "In cell", "Detected", "Reachable", "Refused", "Chargeable", "Charged", "Cartridges"],
+        [[str(c.get("trial", "")), str(c.get("seed", "")), *("–" if c.get(k) is None else str(c[k]) for k in counts)]
+         for c in cells],
+    )  # fmt: skip
+    left = holes.get("uncharged") or []
+    rows = [[str(u.get(k, "")) for k in ("trial", "seed", "hole", "kind")] + [str(u.get("reason") or "")] for u in left]
+    listed = (
+        _table(["Trial", "Seed", "Hole", "Kind", "Reason"], rows)
+        if left
+        else '<p class="note">Every hole of every cell was charged.</p>'
+    )
+    return f"{head}\n<h3>Per cell</h3>\n{per_cell}\n<h3>Holes left uncharged</h3>\n{listed}"
+
+
 def _counts(summary: dict[str, Any]) -> str:
     calibration = summary.get("calibration") or {}
     rows = [
@@ -400,6 +446,8 @@ result analysis) are from its physical UR3 cell and are shown for reference only
 {_headline(summary)}
 <p class="note">{html.escape(criteria)}</p>
 {_counts(summary)}
+<h2>Holes charged per cell</h2>
+{_holes(summary)}
 <h2>Success by condition (the form of the paper's Tables 7-9)</h2>
 <img alt="success rates by condition" src="data:image/png;base64,{images["rates"]}">
 {_breakdown_tables(summary)}

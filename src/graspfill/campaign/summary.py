@@ -19,6 +19,7 @@ PROJECT_TARGETS: dict[str, float] = {
     "fill_success_rate": 0.95,
     "mean_cycle_s": 20.0,
     "mean_compute_s": 0.3,
+    "charged_of_chargeable": 0.98,
 }
 # The judge's criteria (paper): grasp within ±5 mm of the gripper axis; fill within ±2 mm of depth, ±5 mm of centre.
 GRASP_OFFSET_LIMIT_MM = 5.0
@@ -167,6 +168,59 @@ def grid_levels(records: list[Record]) -> dict[str, list[dict[str, Any]]]:
     return {axis: [{"value": lv, **_rates(rows)} for lv, rows in levels.items()] for axis, levels in groups.items()}
 
 
+def accounting(records: list[Record]) -> dict[str, Any]:
+    """Per cell: holes in the cell, detected, chargeable by the reach survey, charged, cartridges available (each
+    run.json's `accounting`); over the campaign, holes charged of holes chargeable (Wilson interval) and every hole
+    left uncharged with its kind. Cells run before the accounting existed are left out (`cells_without`)."""
+    cells, uncharged = [], []
+    without = 0
+    for r in records:
+        if "error" in r:
+            continue
+        a = r.get("accounting")
+        if not isinstance(a, dict):
+            without += 1
+            continue
+        cells.append(
+            {
+                "trial": r.get("trial"),
+                "seed": r.get("seed"),
+                **{k: a.get(k) for k in ACCOUNTED},
+                "not_attempted": sum(u.get("kind") == "not_attempted" for u in a.get("uncharged") or []),
+            }
+        )
+        for u in a.get("uncharged") or []:
+            uncharged.append({"trial": r.get("trial"), "seed": r.get("seed"), **u})
+    charged = sum(int(c.get("holes_charged") or 0) for c in cells)
+    chargeable = sum(int(c.get("holes_chargeable") or 0) for c in cells)
+    kinds = Counter(str(u.get("kind")) for u in uncharged)
+    return {
+        "cells": cells,
+        "cells_without": without,
+        "holes_in_cells": sum(int(c.get("holes_in_cell") or 0) for c in cells),
+        "holes_charged": charged,
+        "holes_chargeable": chargeable,
+        "charged_of_chargeable": charged / chargeable if chargeable else None,
+        "charged_of_chargeable_ci95": wilson_interval(charged, chargeable),
+        "holes_refused_up_front": sum(int(c.get("holes_refused_up_front") or 0) for c in cells),
+        "runs_with_holes_not_attempted": sum(1 for c in cells if c["not_attempted"]),
+        "uncharged_kinds": dict(kinds.most_common()),
+        "uncharged": uncharged,
+    }
+
+
+ACCOUNTED = (
+    "holes_in_cell",
+    "holes_detected",
+    "holes_reachable",
+    "holes_refused_up_front",
+    "holes_chargeable",
+    "holes_charged",
+    "cartridges_available",
+)
+"""The per-cell counts of run.json's `accounting` that the campaign summary lists."""
+
+
 def summarize(records: list[Record]) -> dict[str, Any]:
     """Campaign numbers over every cartridge attempt of every finished trial (see docs/campaign.md)."""
     attempts = _attempts(records)
@@ -213,6 +267,7 @@ def summarize(records: list[Record]) -> dict[str, Any]:
         "breakdowns": {name: breakdown(records, name) for name in BREAKDOWNS},
         "grid": grid_cells(records),
         "grid_levels": grid_levels(records),
+        "holes": accounting(records),
         "criteria": {
             "grasp_offset_limit_mm": GRASP_OFFSET_LIMIT_MM,
             "fill_depth_limit_mm": FILL_DEPTH_LIMIT_MM,
