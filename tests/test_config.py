@@ -131,12 +131,14 @@ def test_every_float_of_a_scenario_refuses_nan_and_inf(tmp_path: Path) -> None:
 
     field = Path(__file__).resolve().parents[1] / "scenarios" / "field.yaml"
     scenario = load_scenario(field)
-    # With a workspace box stated (the field cell derives its own).
+    # With a workspace box stated (the field cell derives its own), and the variety's ranges too.
     scenario = scenario.model_copy(update={"cell": scenario.cell.model_copy(update={"workspace": Box(
         min=(-0.5, -0.5, -0.3), max=(0.6, 0.5, 0.8))})})  # fmt: skip
+    variety = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "variety.yaml")
+    scenario = scenario.model_copy(update={"variety": variety.variety})
     data = scenario.model_dump(mode="json")
     paths = _every_float_path(scenario)
-    assert len(paths) > 40  # every section of the scenario is covered, not a few fields
+    assert len(paths) > 60  # every section of the scenario is covered, not a few fields
     for path in paths:
         for value in (float("nan"), float("inf"), float("-inf")):
             f = tmp_path / "poisoned.yaml"
@@ -167,3 +169,44 @@ def test_physical_ranges(tmp_path: Path, key: tuple, value: object, needle: str)
     f.write_text(yaml.safe_dump(_poisoned(data, key, value)))
     with pytest.raises(ConfigError, match=needle):
         load_scenario(f)
+
+
+ROOT = Path(__file__).resolve().parents[1]
+VARIETY = ROOT / "scenarios" / "variety.yaml"
+
+
+def test_a_variety_scenario_draws_one_cell_per_seed_within_its_ranges() -> None:
+    variety = load_scenario(VARIETY)
+    assert variety.variety is not None
+    envelope = variety.variety.face_center
+    cells = [variety.for_seed(seed) for seed in range(9000, 9040)]
+    assert all(c.variety is None and c.variant is not None for c in cells)
+    kits = {c.variant["kit"] for c in cells}
+    assert kits == {"field", "lab"}
+    assert {c.face.holes.rows for c in cells} == {2, 3} and max(c.face.holes.cols for c in cells) >= 3
+    assert {c.cell.cartridge_layout for c in cells} == {"scattered", "parallel"}
+    for c in cells:
+        for value, bounds in zip(c.cell.face_center, (envelope.x, envelope.y, envelope.z), strict=True):
+            assert bounds[0] <= value <= bounds[1]
+        field = c.variant["kit"] == "field"
+        assert {k.diameter_mm for k in c.cartridges} == ({32.0} if field else {7.0, 9.0})
+        assert c.face.holes.diameters_mm == ([45.0] if field else [12.0, 14.0])
+        assert c.models.holes == ("holes-yolov8n" if field else "holes-yolov8n-lab")
+        assert c.variant["cartridges"] == c.cartridge_count
+    # The same seed draws the same cell; a scenario that is one cell is its own.
+    assert variety.for_seed(9003) == variety.for_seed(9003)
+    field = load_scenario(ROOT / "scenarios" / "field.yaml")
+    assert field.for_seed(9003) is field and [s.variant for s in variety.fixed()] != [None, None]
+
+
+def test_a_variety_s_bad_ranges_are_refused_naming_the_key(tmp_path: Path) -> None:
+    text = VARIETY.read_text()
+    bad = text.replace("spacing_mm: [45, 60]", "spacing_mm: [20, 60]")
+    with pytest.raises(ConfigError, match=r"variety\.kits\.1\.holes.*10 mm of rock"):
+        load_scenario(write(tmp_path, bad))
+    bad = text.replace("rows: [2, 3], cols: [2, 3]", "rows: [3, 2], cols: [2, 3]")
+    with pytest.raises(ConfigError, match=r"variety\.kits\.0\.holes\.rows"):
+        load_scenario(write(tmp_path, bad))
+    bad = text.replace("face_colors: [silver-gray", "face_colors: [mauve")
+    with pytest.raises(ConfigError, match="face_colors"):
+        load_scenario(write(tmp_path, bad))

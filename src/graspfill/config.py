@@ -257,6 +257,9 @@ class CellSpec(StrictModel):
     """Where the calibration board lies (face up) in the base frame."""
     view_distance: Annotated[float, Field(gt=0.1, le=1.0)] = 0.30
     """Camera distance from the platform / the face at the viewing points (the paper: about 0.3 m)."""
+    cartridge_layout: Literal["scattered", "parallel"] = "scattered"
+    """How the loader lays the cartridges on the platform: anywhere at any angle (`scattered`), or side by side
+    at one angle, a gap apart, as from a tray (`parallel`)."""
     cartridge_gap_mm: Annotated[float, Field(ge=0, le=200)] = 10.0
     """How far apart the loader lays the cartridges on the platform (the simulated cell draws layouts with at
     least this gap). A two-finger gripper picking from above needs about 17 mm of platform beside a cartridge
@@ -269,6 +272,141 @@ class CellSpec(StrictModel):
         return (math.cos(yaw), math.sin(yaw), 0.0)
 
 
+IntRange = int | tuple[int, int]
+"""A fixed whole number, or a `[min, max]` pair sampled uniformly per seed, both ends included."""
+
+
+def sample_int(value: IntRange, rng: np.random.Generator) -> int:
+    if isinstance(value, tuple):
+        lo, hi = value
+        return int(lo) if lo == hi else int(rng.integers(lo, hi + 1))
+    return int(value)
+
+
+def _check_int_range(value: IntRange, lo: int, hi: int) -> IntRange:
+    a, b = value if isinstance(value, tuple) else (value, value)
+    if a > b or a < lo or b > hi:
+        raise ValueError(f"must be a whole number or [min, max] within [{lo}, {hi}], got {value}")
+    return value
+
+
+class KitCartridge(CartridgeSpec):
+    """A cartridge kind of a kit; its count may be a range, sampled per seed."""
+
+    count: IntRange = 1  # type: ignore[assignment]
+
+    @field_validator("count")
+    @classmethod
+    def _count(cls, v: IntRange) -> IntRange:
+        return _check_int_range(v, 1, 24)
+
+
+class KitHoles(StrictModel):
+    """A kit's drilling plan: the bits and the depth fixed, the grid's rows, columns and spacing sampled."""
+
+    diameter_mm: float | list[float]
+    depth_mm: Annotated[float, Field(gt=0, le=2000)]
+    charge_depth_mm: Annotated[float, Field(ge=0, le=2000)] | None = None
+    rows: IntRange = 2
+    cols: IntRange = 3
+    spacing_mm: Range
+
+    @field_validator("rows", "cols")
+    @classmethod
+    def _grid(cls, v: IntRange) -> IntRange:
+        return _check_int_range(v, 1, 8)
+
+    @field_validator("spacing_mm")
+    @classmethod
+    def _spacing(cls, v: Range) -> Range:
+        return _check_range(v, 1.0, 1000.0)
+
+    @field_validator("diameter_mm")
+    @classmethod
+    def _positive(cls, v: float | list[float]) -> float | list[float]:
+        values = v if isinstance(v, list) else [v]
+        if not values or any(d <= 0 or d > 200 for d in values):
+            raise ValueError("hole diameters must be in (0, 200] mm")
+        return v
+
+    @model_validator(mode="after")
+    def _rock_between(self) -> KitHoles:
+        widest = max(self.diameter_mm if isinstance(self.diameter_mm, list) else [self.diameter_mm])
+        if range_bounds(self.spacing_mm)[0] <= widest + 10.0:
+            raise ValueError(
+                f"spacing_mm from {range_bounds(self.spacing_mm)[0]} mm leaves less than 10 mm of rock between "
+                f"holes of {widest} mm"
+            )
+        return self
+
+
+class Kit(StrictModel):
+    """One scale of charging job a variety cell may be: its cartridges, its holes, and the networks for them."""
+
+    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9._-]+$")]
+    weight: Annotated[float, Field(gt=0)] = 1.0
+    """How often this kit is drawn, relative to the others."""
+    cartridges: list[KitCartridge] = Field(min_length=1)
+    holes: KitHoles
+    relief_mm: Range | None = None
+    """The face's relief for this kit (None: the scenario's)."""
+    models: ModelsSpec = ModelsSpec()
+
+    @field_validator("cartridges", mode="before")
+    @classmethod
+    def _one_or_many(cls, v: Any) -> Any:
+        return [v] if isinstance(v, dict) else v
+
+
+class Envelope(StrictModel):
+    """Where the face's centre may be, metres in the robot base frame, each coordinate fixed or a range."""
+
+    x: Range
+    y: Range
+    z: Range
+
+    @field_validator("x", "y", "z")
+    @classmethod
+    def _metres(cls, v: Range) -> Range:
+        return _check_range(v, -5.0, 5.0)
+
+
+class VarietySpec(StrictModel):
+    """What a variety scenario samples per seed, on top of what every scenario samples (tilt, relief, light):
+    the kit (cartridge and hole scale), the hole grid, the face's centre within an envelope in front of the
+    robot and its turn about the vertical, its colour, the cartridges' number and how they are laid out. The
+    sampled cell is task data the controller is given (as a user's cell layout and drilling plan are); the face's
+    tilt stays the cell's hidden condition."""
+
+    kits: list[Kit] = Field(min_length=1)
+    face_center: Envelope
+    face_yaw_deg: Range = 0.0
+    face_colors: list[str] | None = None
+    cartridge_layouts: list[Literal["scattered", "parallel"]] = Field(default_factory=lambda: ["scattered"])
+    cartridge_gap_mm: Range | None = None
+
+    @field_validator("face_colors")
+    @classmethod
+    def _colors(cls, v: list[str] | None) -> list[str] | None:
+        for name in v or []:
+            color_rgb(name)
+        return v
+
+    @field_validator("face_yaw_deg")
+    @classmethod
+    def _yaw(cls, v: Range) -> Range:
+        return _check_range(v, -180.0, 180.0)
+
+    @field_validator("cartridge_gap_mm")
+    @classmethod
+    def _gap(cls, v: Range | None) -> Range | None:
+        return None if v is None else _check_range(v, 0.0, 200.0)
+
+
+VARIETY_STREAM = 0x7A71E7
+"""Spawn key of the random stream a variety scenario samples its cell from (apart from the simulated cell's)."""
+
+
 class Scenario(StrictModel):
     """One charging cell: what is on the platform, what the face looks like, light and camera."""
 
@@ -279,6 +417,10 @@ class Scenario(StrictModel):
     camera: CameraSpec = CameraSpec()
     cell: CellSpec = CellSpec()
     models: ModelsSpec = ModelsSpec()
+    variety: VarietySpec | None = None
+    """A family of cells, one per seed (`for_seed`); None: this one cell."""
+    variant: dict[str, Any] | None = None
+    """What `for_seed` drew for this cell (the kit, the grid, the face's place), for the run's record."""
 
     @field_validator("cartridges", mode="before")
     @classmethod
@@ -288,6 +430,66 @@ class Scenario(StrictModel):
     @property
     def cartridge_count(self) -> int:
         return sum(c.count for c in self.cartridges)
+
+    def for_seed(self, seed: int) -> Scenario:
+        """The cell of `seed`: this scenario itself unless it is a variety (then one cell drawn from it, with the
+        kit's cartridges, holes and networks, the grid, the face's place and turn, the cartridges' layout)."""
+        v = self.variety
+        if v is None:
+            return self
+        rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(VARIETY_STREAM,)))
+        weights = np.array([k.weight for k in v.kits], dtype=float)
+        kit = v.kits[int(rng.choice(len(v.kits), p=weights / weights.sum()))]
+        holes = kit.holes
+        grid = HoleGrid(
+            diameter_mm=holes.diameter_mm,
+            depth_mm=holes.depth_mm,
+            charge_depth_mm=holes.charge_depth_mm,
+            rows=sample_int(holes.rows, rng),
+            cols=sample_int(holes.cols, rng),
+            spacing_mm=round(sample(holes.spacing_mm, rng), 1),
+        )
+        cartridges = [
+            CartridgeSpec(**{**c.model_dump(exclude={"count"}), "count": sample_int(c.count, rng)})
+            for c in kit.cartridges
+        ]
+        centre = tuple(round(sample(getattr(v.face_center, k), rng), 4) for k in ("x", "y", "z"))
+        yaw = round(sample(v.face_yaw_deg, rng), 2)
+        color = str(rng.choice(v.face_colors)) if v.face_colors else self.face.color
+        layout = str(rng.choice(v.cartridge_layouts))
+        gap = self.cell.cartridge_gap_mm if v.cartridge_gap_mm is None else round(sample(v.cartridge_gap_mm, rng), 1)
+        face = self.face.model_copy(
+            update={"holes": grid, "color": color, **({} if kit.relief_mm is None else {"relief_mm": kit.relief_mm})}
+        )
+        cell = self.cell.model_copy(
+            update={"face_center": centre, "face_yaw_deg": yaw, "cartridge_layout": layout, "cartridge_gap_mm": gap}
+        )
+        models = kit.models if (kit.models.grasp or kit.models.holes) else self.models
+        variant = {
+            "kit": kit.name,
+            "rows": grid.rows,
+            "cols": grid.cols,
+            "spacing_mm": grid.spacing_mm,
+            "face_center": list(centre),
+            "face_yaw_deg": yaw,
+            "face_color": color,
+            "cartridge_layout": layout,
+            "cartridge_gap_mm": gap,
+            "cartridges": sum(c.count for c in cartridges),
+        }
+        data = self.model_dump(exclude={"variety", "variant", "cartridges", "face", "cell", "models"})
+        return Scenario(**data, cartridges=cartridges, face=face, cell=cell, models=models, variant=variant)
+
+    def fixed(self) -> list[Scenario]:
+        """Every kit's cell at the variety's first draw of the rest (for what does not depend on the layout, such
+        as which networks a campaign runs); [self] for a scenario that is one cell."""
+        if self.variety is None:
+            return [self]
+        out = []
+        for kit in self.variety.kits:
+            one = self.model_copy(update={"variety": self.variety.model_copy(update={"kits": [kit]})})
+            out.append(one.for_seed(0))
+        return out
 
 
 class RosTransformation(StrictModel):

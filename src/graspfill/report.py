@@ -351,8 +351,8 @@ def _breakdown_tables(summary: dict[str, Any]) -> str:
     parts = []
     for name, (title, _, _) in BREAKDOWNS.items():
         table = (summary.get("breakdowns") or {}).get(name) or []
-        if not table:
-            continue
+        if not table or all(row["value"] == "unknown" for row in table):
+            continue  # (a variety's breakdowns, in a campaign of one scenario)
         rows = [
             [
                 row["value"],

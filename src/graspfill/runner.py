@@ -120,7 +120,7 @@ def run_job(
     log = log if isinstance(log, LogOptions) else LogOptions(file=bool(log))
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    scenario = load_scenario(scenario_path)
+    scenario = load_scenario(scenario_path).for_seed(seed)  # a variety scenario: this seed's cell
     grasp_model, hole_model = scenario_models(scenario, grasp_model, hole_model)
     # Load the networks before the cell's first render: torch's lazily imported triton crashes the process
     # when its bundled LLVM loads after Mesa's (which the EGL/OSMesa renderer brings in).
@@ -339,6 +339,7 @@ def _record(
         "scenario_path": str(scenario_path),
         "seed": seed,
         "conditions": {k: cell.conditions.to_dict()[k] for k in ("face_color", "tilt_deg", "lux")},
+        "variant": scenario.variant,
         "holes_in_cell": len(cell.truth.holes),
         "holes_detected": len(report.holes),
         "survey": None if report.survey is None else report.survey.to_dict(),
@@ -435,7 +436,7 @@ def dry_run_job(
     kinematically (no physics step, no simulated time) and putting it back; calibration, when no file is given,
     runs in a separate copy of the same cell, so the planned cell itself never moves.
     """
-    scenario = load_scenario(scenario_path)
+    scenario = load_scenario(scenario_path).for_seed(seed)  # a variety scenario: this seed's cell
     grasp_model, hole_model = scenario_models(scenario, grasp_model, hole_model)
     senses = perception(grasp_model, hole_model, remote=remote, token=token)  # before any render: see run_job
     calibration = _calibration_apart(scenario, seed, calib, calib_views, calib_method)
@@ -520,7 +521,7 @@ def hil_dry_run_job(
     register set. Returns the plan and what the stand-ins received (`HilCell.summary`)."""
     from graspfill.hw_runner import dry_run_here
 
-    scenario = load_scenario(scenario_path)
+    scenario = load_scenario(scenario_path).for_seed(seed)  # a variety scenario: this seed's cell
     grasp_model, hole_model = scenario_models(scenario, grasp_model, hole_model)
     senses = perception(grasp_model, hole_model, remote=remote, token=token)  # before any render: see run_job
     calibration = _calibration_apart(scenario, seed, calib, calib_views, calib_method)

@@ -186,3 +186,25 @@ def test_a_bore_collides_as_one_seamless_wall_per_side() -> None:
         assert m.geom_group[g] >= 3  # not rendered
         assert 2 * m.geom_size[g][2] == pytest.approx(depth)
     assert all(m.geom_contype[g] == 0 and m.geom_conaffinity[g] == 0 for g in rings)
+
+
+def test_a_parallel_layout_lays_the_cartridges_side_by_side_a_gap_apart() -> None:
+    from graspfill.config import load_scenario
+
+    variety = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "variety.yaml")
+    seed = next(s for s in range(9000, 9100) if variety.for_seed(s).cell.cartridge_layout == "parallel")
+    cell = build_cell(variety, seed=seed, with_arm=False)  # drawn for the seed inside build_cell
+    chosen = variety.for_seed(seed)
+    assert cell.scenario == chosen and len(cell.truth.cartridges) == chosen.cartridge_count
+    yaws = []
+    centres = []
+    for c in cell.truth.cartridges:
+        body = cell.data.body(c.body)
+        axis = body.xmat.reshape(3, 3)[:, 2]
+        yaws.append(np.arctan2(axis[1], axis[0]) % np.pi)
+        centres.append(body.xpos[:2].copy())
+    assert np.ptp(yaws) < 1e-6  # one angle
+    across = np.array([-np.sin(yaws[0]), np.cos(yaws[0])])
+    spread = sorted(float(p @ across) for p in centres)
+    gaps = np.diff(spread) - max(c.diameter for c in cell.truth.cartridges)
+    assert np.all(gaps >= chosen.cell.cartridge_gap_mm / 1000.0 - 1e-6)

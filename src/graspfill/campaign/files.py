@@ -92,10 +92,11 @@ def campaign_inputs(scenario_path: str | Path, run_kwargs: dict[str, Any]) -> di
         from graspfill.config import load_scenario
         from graspfill.wiring import scenario_models
 
-        grasp, holes = scenario_models(
-            load_scenario(scenario_path), run_kwargs.get("grasp_model"), run_kwargs.get("hole_model")
-        )
-        inputs["models"] = {"grasp": _fingerprint(Path(grasp)), "holes": _fingerprint(Path(holes))}
+        models = []
+        for cell in load_scenario(scenario_path).fixed():  # a variety scenario: each kit's networks
+            grasp, holes = scenario_models(cell, run_kwargs.get("grasp_model"), run_kwargs.get("hole_model"))
+            models.append({"grasp": _fingerprint(Path(grasp)), "holes": _fingerprint(Path(holes))})
+        inputs["models"] = models[0] if len(models) == 1 else models
     return inputs
 
 

@@ -111,6 +111,14 @@ BREAKDOWNS: dict[str, tuple[str, Callable[[Record, dict[str, Any]], str], tuple[
         lambda r, c: lighting_bin((r.get("conditions") or {}).get("lux")),
         LIGHTING_BINS,
     ),
+    # A variety scenario's draw (run.json's `variant`; "unknown" for a scenario that is one cell).
+    "kit": ("Kit (variety)", lambda r, c: _category((r.get("variant") or {}).get("kit")), None),
+    "hole_rows": ("Rows of holes (variety)", lambda r, c: _category((r.get("variant") or {}).get("rows")), None),
+    "cartridge_layout": (
+        "Cartridge layout (variety)",
+        lambda r, c: _category((r.get("variant") or {}).get("cartridge_layout")),
+        None,
+    ),
 }
 
 

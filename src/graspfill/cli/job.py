@@ -245,6 +245,8 @@ def _run_hardware(
     if calib is None:
         raise ConfigError("on hardware, pass --calib calib.yaml from a calibration of this camera mount")
     spec = load_scenario(scenario)
+    if spec.variety is not None:
+        raise ConfigError(f"{scenario}: a variety scenario samples simulated cells; a real cell needs one scenario")
     calibration = load_model(calib, CalibrationResult)
     if hardware.gripper_calib is None and execute:
         raise ConfigError("on hardware, pass --gripper-calib gripper.yaml from `graspfill gripper calibrate`")
@@ -310,6 +312,9 @@ def calibrate(
     if backend not in ("sim", "hil"):
         raise ConfigError(f"--backend must be sim or hil, got {backend!r}")
     spec = load_scenario(scenario)
+    if robot != "sim" and spec.variety is not None:
+        raise ConfigError(f"{scenario}: a variety scenario samples simulated cells; a real cell needs one scenario")
+    spec = spec.for_seed(seed)
     if robot != "sim":
         if method == "all":
             raise ConfigError("on hardware, --method all is not offered: pick one method (no true mount to rank by)")

@@ -32,7 +32,7 @@ def view_command(
     from graspfill.sim.camera import CellRenderer
     from graspfill.sim.scene import build_cell
 
-    spec = load_scenario(scenario)
+    spec = load_scenario(scenario).for_seed(seed)
     cell = build_cell(spec, seed, calibration_board=board)
     out.mkdir(parents=True, exist_ok=True)
     names = [cell.model.camera(i).name for i in range(cell.model.ncam)]

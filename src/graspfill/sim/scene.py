@@ -424,6 +424,10 @@ def _place_cartridges(
     # Without `allow_fewer` every cartridge must be there (the grasp data generator re-places them anyway): a
     # layout that cannot keep the configured gap falls back to narrower ones, down to 10 mm.
     gaps = [gap] if allow_fewer else [gap, *(g for g in (0.02, 0.015, 0.01) if g < gap)]
+    if scenario.cell.cartridge_layout == "parallel":
+        row = _parallel_row(kinds, gaps[0], rng, (px, py), platform, blocked)
+        if row is not None:
+            return row
     attempts = [g for g in gaps for _ in range(50)]
     for gap in attempts:
         placed: list[tuple[CartridgeSpec, int, float, float, float]] = []
@@ -459,6 +463,57 @@ def _place_cartridges(
         f"could not place {len(kinds)} cartridges without overlap on the {2 * PLACEMENT_HALF[0]:.2f} x "
         f"{2 * PLACEMENT_HALF[1]:.2f} m placement area: reduce cartridges[].count or their size"
     )
+
+
+ROW_REACH = 0.04
+"""A parallel row's cartridge centres may lie this much beyond the placement area (a tray is wider than it)."""
+
+
+def _parallel_row(
+    kinds: list[tuple[CartridgeSpec, int]],
+    gap: float,
+    rng: np.random.Generator,
+    centre: tuple[float, float],
+    platform: object,
+    blocked: list[object],
+    tries: int = 200,
+) -> list[tuple[CartridgeSpec, int, float, float, float]] | None:
+    """The cartridges side by side at one angle, `gap` (plus up to 5 mm) apart, their ends staggered by up to
+    1 cm, the row anywhere on the placement area (its centres up to `ROW_REACH` beyond it) and clear of the
+    keep-out rectangles; None when no row fits in `tries` draws (the caller scatters them instead)."""
+    from shapely.geometry import Polygon
+
+    px, py = centre
+    for _ in range(tries):
+        yaw = rng.uniform(-math.pi, math.pi)
+        c, s = math.cos(yaw), math.sin(yaw)
+        across = np.array([-s, c])
+        widths = [spec.diameter for spec, _ in kinds]
+        steps = [0.0] + [
+            (widths[i - 1] + widths[i]) / 2.0 + gap + rng.uniform(0.0, 0.005) for i in range(1, len(kinds))
+        ]
+        offsets = np.cumsum(steps)
+        offsets -= offsets[-1] / 2.0
+        x0 = px + rng.uniform(-PLACEMENT_HALF[0], PLACEMENT_HALF[0])
+        y0 = py + rng.uniform(-PLACEMENT_HALF[1], PLACEMENT_HALF[1])
+        placed, ok = [], True
+        for (spec, k), off in zip(kinds, offsets, strict=True):
+            along = rng.uniform(-0.01, 0.01)
+            x, y = x0 + off * across[0] + along * c, y0 + off * across[1] + along * s
+            if abs(x - px) > PLACEMENT_HALF[0] + ROW_REACH or abs(y - py) > PLACEMENT_HALF[1] + ROW_REACH:
+                ok = False
+                break
+            hl, hr = spec.length / 2.0, spec.diameter / 2.0
+            shape = Polygon(
+                [(x + c * u - s * v, y + s * u + c * v) for u, v in ((-hl, -hr), (hl, -hr), (hl, hr), (-hl, hr))]
+            )
+            if not platform.contains(shape) or any(shape.intersects(b) for b in blocked):  # type: ignore[attr-defined]
+                ok = False
+                break
+            placed.append((spec, k, x, y, yaw))
+        if ok:
+            return placed
+    return None
 
 
 def cartridge_rotation(yaw: float) -> NDArray[np.float64]:
@@ -507,7 +562,9 @@ def _add_board(spec: mujoco.MjSpec, scenario: Scenario) -> tuple[Matrix4, tuple[
 
 
 def build_cell(scenario: Scenario, seed: int, *, with_arm: bool = True, calibration_board: bool = False) -> Cell:
-    """Build the cell of `scenario` with everything random drawn from `seed` (same seed, same cell)."""
+    """Build the cell of `scenario` with everything random drawn from `seed` (same seed, same cell); a variety
+    scenario is first drawn for the seed (`Scenario.for_seed`)."""
+    scenario = scenario.for_seed(seed)
     rng = _streams(int(seed))
     spec = _new_spec(scenario)
 
