@@ -59,3 +59,21 @@ def test_hardware_run_without_a_controller_is_one_line(tmp_path: Path) -> None:
         assert "graspfill[hardware]" in out.stderr
     else:  # the real ur_rtde finds no controller on this machine
         assert "UR controller at 127.0.0.1 is unreachable" in out.stderr
+
+
+def test_plan_is_a_command() -> None:
+    out = subprocess.run([*GRASPFILL, "plan", "--help"], capture_output=True, text=True, check=True)
+    assert "--scenario" in out.stdout and "--out" in out.stdout
+
+
+def test_a_variety_scenario_is_refused_on_a_real_cell_in_one_line(tmp_path: Path) -> None:
+    calib = tmp_path / "calib.yaml"
+    calib.write_text("T_tool_camera: [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]\nmethod: park\nn_views: 10\n")
+    variety = Path(__file__).resolve().parents[1] / "scenarios" / "variety.yaml"
+    out = subprocess.run(
+        [*GRASPFILL, "run", "--robot", "ur", "--robot-host", "127.0.0.1", "--camera", "realsense",
+         "--calib", str(calib), "--scenario", str(variety)],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert out.returncode != 0 and "Traceback" not in out.stderr
+    assert "ConfigError" in out.stderr and "variety scenario" in out.stderr

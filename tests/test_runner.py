@@ -56,6 +56,10 @@ def test_dry_run_plans_every_cycle_and_moves_nothing(field_calibration: tuple[Pa
             assert names.index(a) < names.index(b)
     text = plan.format()
     assert "face_view_P1" in text and "platform_view_P2" in text
+    # The reach survey of the same views: every hole seen and every cartridge seen, each with a verdict.
+    assert plan.survey is not None and len(plan.survey.holes) == len(plan.holes)
+    assert len(plan.survey.cartridges) == len(plan.grasps) and "reach survey" in text
+    assert all(h.chargeable or h.reason for h in plan.survey.holes)
     json.dumps(plan.to_dict())
 
 

@@ -6,15 +6,30 @@ import json
 from dataclasses import replace
 
 import numpy as np
-from fakes import FakeRobot, make_world
+from fakes import (
+    CELL,
+    FACE_X,
+    GEOMETRY,
+    T_TOOL_CAMERA,
+    FakeCamera,
+    FakeGraspDetector,
+    FakeGripper,
+    FakeHoleDetector,
+    FakeRobot,
+    face_localiser,
+    make_world,
+)
 from test_controller import _frames_from_p1_and_p2, build
 
 from graspfill.control import cycle
+from graspfill.control.controller import TaskController
 from graspfill.control.phases import insert
 from graspfill.control.records import FailureKind
 from graspfill.control.recovery import Recovery
+from graspfill.control.settings import ControllerConfig
 from graspfill.control.types import CycleParams
 from graspfill.errors import Cause, SafetyViolation
+from graspfill.interfaces import HoleDetection
 
 REACH_Y = 0.03
 """The short arm below reaches no pose further than this along base y: the second hole (y = +0.05) is beyond."""
@@ -130,3 +145,40 @@ def test_a_move_refused_with_a_cartridge_held_and_no_way_to_put_it_back_says_why
     other = by_hole[1 - tried]
     assert other.kind is FailureKind.NOT_ATTEMPTED and not other.attempted
     assert "never tried" in other.reason and "move_refused" in other.reason
+
+
+class EdgeHoleDetector(FakeHoleDetector):
+    """Boxes as a real detector draws them: cut off by the frame's edge."""
+
+    def detect_holes(self, frame):
+        w, h = frame.intrinsics.width, frame.intrinsics.height
+        out = []
+        for d in super().detect_holes(frame):
+            x1, y1, x2, y2 = d.box
+            box = (max(x1, 0.0), max(y1, 0.0), min(x2, w - 1.0), min(y2, h - 1.0))
+            if box[0] < box[2] and box[1] < box[3]:
+                out.append(HoleDetection(box, d.confidence))
+        return out
+
+
+def test_a_hole_cut_off_by_the_frame_s_edge_is_looked_at_again_in_the_middle_of_the_frame() -> None:
+    # Two holes, one low enough that at P1 the frame's lower edge cuts its box (a three-row face's bottom row).
+    world = make_world(2)
+    world.holes[1].point = np.array([FACE_X, 0.05, 0.2 - 0.105])
+    robot = FakeRobot()
+    camera = FakeCamera(world, robot)
+    config = ControllerConfig(geometry=GEOMETRY, cartridge_sizes=((0.032, 0.12),), trusted_in_hand_min_points=200)
+    controller = TaskController(
+        robot, FakeGripper(world, robot), camera, FakeGraspDetector(world), EdgeHoleDetector(world), face_localiser,
+        T_TOOL_CAMERA, CELL, config,
+    )  # fmt: skip
+    # From P1 alone the low hole's box is cut, its centre (and the point placed from it) too high.
+    scout = FakeRobot()
+    scout.move_linear(controller.P1, 0.1, 1.0)
+    first = FakeCamera(world, scout).capture()
+    (cut,) = [h for h in controller.holes_from_frame(first) if h.cut_off]
+    assert float(np.linalg.norm(cut.point - world.holes[1].point)) > 0.005
+    report = controller.run(max_cycles=2)
+    low = min(report.holes, key=lambda h: h.point[2])
+    assert not low.cut_off and float(np.linalg.norm(low.point - world.holes[1].point)) < 0.002
+    assert sorted(report.filled_holes) == [0, 1]

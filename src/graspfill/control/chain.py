@@ -67,6 +67,9 @@ class BaseHole:
     """Unit vector pointing into the hole."""
     diameter: float | None
     confidence: float = 0.0
+    cut_off: bool = False
+    """Its detection ran off the frame's edge: the box, so the size and the centre read from it, are short of the
+    hole's (`views.look_at_face` looks again with the hole in the middle of the frame)."""
 
     def to_dict(self) -> dict[str, object]:
         return {
@@ -74,6 +77,7 @@ class BaseHole:
             "axis": [float(v) for v in self.axis],
             "diameter": None if self.diameter is None else float(self.diameter),
             "confidence": float(self.confidence),
+            "cut_off": self.cut_off,
         }
 
 

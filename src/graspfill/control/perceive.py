@@ -40,7 +40,8 @@ def holes_from_frame(rig: Rig, frame: RGBDFrame) -> list[BaseHole]:
             try:
                 estimate = rig.localiser(det, frame)
                 hole = hole_to_base(estimate, frame.T_base_tool, rig.T_tool_camera)
-                holes.append(replace(hole, diameter=rig.config.hole_diameter_for(hole.diameter)))
+                diameter = rig.config.hole_diameter_for(hole.diameter)
+                holes.append(replace(hole, diameter=diameter, cut_off=cut_off(det.box, frame)))
             except LocalizationError:
                 continue
         return holes
@@ -124,6 +125,17 @@ def covers_any(box: tuple[float, float, float, float], pixels: NDArray[np.float6
     inside = (pixels[:, 0] >= x1 - margin_px) & (pixels[:, 0] <= x2 + margin_px)
     inside &= (pixels[:, 1] >= y1 - margin_px) & (pixels[:, 1] <= y2 + margin_px)
     return bool(inside.any())
+
+
+EDGE_PX = 3.0
+"""A detection box within this of the frame's edge is taken for cut off by it."""
+
+
+def cut_off(box: tuple[float, float, float, float], frame: RGBDFrame) -> bool:
+    """Whether an image box (x1, y1, x2, y2) runs to the frame's edge (what it boxes may go on beyond it)."""
+    x1, y1, x2, y2 = box
+    h, w = frame.depth.shape
+    return bool(x1 <= EDGE_PX or y1 <= EDGE_PX or x2 >= w - 1 - EDGE_PX or y2 >= h - 1 - EDGE_PX)
 
 
 def in_view(frame: RGBDFrame, T_tool_camera: Matrix4, point: NDArray[np.float64], margin_px: float = 20.0) -> bool:

@@ -305,9 +305,13 @@ def _hole_reach(
         # No cartridge seen that fits it can be picked: a stand-in of a fitting kind at the platform's centre.
         stand_ins = _stand_ins(rig, hole)
         if not stand_ins:
+            kinds = sorted({round(d * 1000.0) for d, _ in rig.config.cartridge_sizes})
+            read = "" if hole.diameter is None else f"read Ø{hole.diameter * 1000:.0f} mm, "
             return HoleReach(
                 j, point, hole.diameter, False,  # type: ignore[arg-type]
-                reason="no cartridge kind of the cell fits it (the hole is too narrow for every kind)",
+                reason=f"no cartridge kind of the cell fits it ({read}the cartridges Ø"
+                f"{', '.join(map(str, kinds)) or '?'} mm need {rig.params.min_clearance * 1000:.0f} mm of "
+                "clearance): drill it wider, or look at it again if it was misread",
             )  # fmt: skip
         empty = replace(state, platform=PlatformView(None, ()))
         for grasp in stand_ins:

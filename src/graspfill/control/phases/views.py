@@ -45,12 +45,49 @@ def _already_at(T_now: Matrix4, T: Matrix4, tolerance: float = 1e-4) -> bool:
 
 
 def look_at_face(rig: Rig, state: CycleState) -> tuple[CycleState, list[BaseHole]]:
-    """Move to P1, look at the face, return the holes in the base frame (and take the face plane from them)."""
+    """Move to P1, look at the face, return the holes in the base frame (and take the face plane from them).
+    A hole whose detection the frame's edge cuts off is looked at again from a view with it in the middle
+    (`look_again_at_cut_holes`)."""
     state = route_to(rig, state, StepName.FACE_VIEW_P1, rig.P1)
     holes = holes_from_frame(rig, rig.camera.capture())
+    state, holes = look_again_at_cut_holes(rig, state, holes)
     if holes:
         face = FacePlane.from_holes([h.point for h in holes], [h.axis for h in holes])
         state = replace(state, scene=replace(state.scene, face=face))
+    return state, holes
+
+
+def face_view_on(rig: Rig, point: np.ndarray) -> Matrix4:
+    """P1 moved square to its optical axis so that the axis meets `point` (a hole on the face)."""
+    V = np.array(rig.P1, dtype=float)
+    T_cam = V @ rig.T_tool_camera
+    ray, d = T_cam[:3, 2], np.asarray(point, dtype=float) - T_cam[:3, 3]
+    V[:3, 3] += d - float(d @ ray) * ray
+    return V
+
+
+def look_again_at_cut_holes(rig: Rig, state: CycleState, holes: list[BaseHole]) -> tuple[CycleState, list[BaseHole]]:
+    """Each hole whose detection the frame's edge cut off, looked at again with it in the middle of the frame
+    (`face_view_on`): its estimate is replaced by the nearest whole detection there within `hole_match_distance`.
+    A look that is refused or blinded leaves the estimate as it was. Measured: at P1 the bottom row of a
+    three-row field face lies on the frame's lower edge, its holes read Ø33-34 mm for Ø45 (a box cut by the
+    edge), too narrow for the cell's cartridges (variety seed 9000)."""
+    holes = list(holes)
+    for k in range(len(holes)):
+        if not holes[k].cut_off:
+            continue
+        try:
+            state = route_to(rig, state, StepName.FACE_VIEW_P1, face_view_on(rig, holes[k].point))
+            fresh = [h for h in holes_from_frame(rig, rig.camera.capture()) if not h.cut_off]
+        except (SafetyViolation, InputError):
+            state = without_back_via(state)
+            continue
+        for j, hole in enumerate(holes):
+            if not hole.cut_off or not fresh:
+                continue
+            nearest = min(fresh, key=lambda h, p=hole.point: float(np.linalg.norm(h.point - p)))
+            if float(np.linalg.norm(nearest.point - hole.point)) <= rig.config.hole_match_distance:
+                holes[j] = nearest
     return state, holes
 
 
@@ -78,6 +115,7 @@ def redetect(rig: Rig, state: CycleState, hole: BaseHole) -> tuple[CycleState, B
         fresh = holes_from_frame(rig, rig.camera.capture())
     except (SafetyViolation, InputError):
         return without_back_via(state), hole
+    fresh = [h for h in fresh if not h.cut_off] or fresh  # (a whole detection before one cut off by the edge)
     if not fresh:
         return state, hole
     nearest = min(fresh, key=lambda h: float(np.linalg.norm(h.point - hole.point)))
