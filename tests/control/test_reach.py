@@ -182,3 +182,31 @@ def test_a_hole_cut_off_by_the_frame_s_edge_is_looked_at_again_in_the_middle_of_
     low = min(report.holes, key=lambda h: h.point[2])
     assert not low.cut_off and float(np.linalg.norm(low.point - world.holes[1].point)) < 0.002
     assert sorted(report.filled_holes) == [0, 1]
+
+
+def test_holes_of_the_drilling_plan_not_seen_at_p1_are_looked_for_where_the_plan_puts_them() -> None:
+    # A column of three holes 0.14 m apart: at P1 (0.3 m from the face) the frame takes in the middle one only.
+    world = make_world(3)
+    for k, hole in enumerate(world.holes):
+        hole.point = np.array([FACE_X, 0.0, 0.2 + (1 - k) * 0.14])
+
+    def controller_with(grid):
+        robot = FakeRobot()
+        config = ControllerConfig(geometry=GEOMETRY, cartridge_sizes=((0.032, 0.12),), hole_grid=grid,
+                                  reach_survey=False)  # fmt: skip
+        return TaskController(
+            robot, FakeGripper(world, robot), FakeCamera(world, robot), FakeGraspDetector(world),
+            EdgeHoleDetector(world), face_localiser, T_TOOL_CAMERA, CELL, config,
+        )  # fmt: skip
+
+    controller = controller_with((3, 1, 0.14))
+    scout = FakeRobot()
+    scout.move_linear(controller.P1, 0.1, 1.0)
+    assert len(controller.holes_from_frame(FakeCamera(world, scout).capture())) == 1
+    report = controller.run(max_cycles=0)
+    seen = sorted(report.holes, key=lambda h: -h.point[2])
+    assert len(seen) == 3 and not any(h.cut_off for h in seen)
+    for hole, truth in zip(seen, world.holes, strict=True):
+        assert float(np.linalg.norm(hole.point - truth.point)) < 0.002
+    # Without the plan, the run knows of the one hole P1 shows.
+    assert len(controller_with(None).run(max_cycles=0).holes) == 1

@@ -78,6 +78,12 @@ class ControllerConfig:
     Ø12 and Ø14 mm holes 0.3-1.1 mm small, and a Ø12 read 10.9 mm refused the cell's last Ø9 mm cartridge (2 mm of
     clearance needed, lab seed 114)."""
     hole_snap_tolerance: float = 0.002
+    hole_grid: tuple[int, int, float] | None = None
+    """The drilling plan's grid: (rows, columns, spacing in metres), centred on the cell's `face_center` (the
+    scenario's face.holes); None where not known. Holes of the plan not seen at P1 are looked for where the plan
+    puts them (`views.look_for_planned_holes`)."""
+    max_plan_looks: int = 4
+    """At most this many looks for holes of the drilling plan not seen at P1."""
     measure_in_hand: bool = True
     max_in_hand_tilt_deg: float = 10.0
     trusted_in_hand_tilt_deg: float = 8.0
@@ -145,7 +151,9 @@ class ControllerConfig:
         depth_mm = scenario.face.holes.charge_depth_mm
         if depth_mm is not None:
             params = replace(params, charge_depth=depth_mm / 1000.0)
-        holes = tuple(d / 1000.0 for d in scenario.face.holes.diameters_mm)
+        grid = scenario.face.holes
+        holes = tuple(d / 1000.0 for d in grid.diameters_mm)
+        overrides.setdefault("hole_grid", (grid.rows, grid.cols, grid.spacing_mm / 1000.0))
         return cls(cartridge_sizes=sizes, cartridge_masses=masses, hole_diameters=holes, params=params, **overrides)
 
     def hole_diameter_for(self, estimate: float | None) -> float | None:

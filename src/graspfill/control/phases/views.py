@@ -51,6 +51,7 @@ def look_at_face(rig: Rig, state: CycleState) -> tuple[CycleState, list[BaseHole
     state = route_to(rig, state, StepName.FACE_VIEW_P1, rig.P1)
     holes = holes_from_frame(rig, rig.camera.capture())
     state, holes = look_again_at_cut_holes(rig, state, holes)
+    state, holes = look_for_planned_holes(rig, state, holes)
     if holes:
         face = FacePlane.from_holes([h.point for h in holes], [h.axis for h in holes])
         state = replace(state, scene=replace(state.scene, face=face))
@@ -88,6 +89,77 @@ def look_again_at_cut_holes(rig: Rig, state: CycleState, holes: list[BaseHole]) 
             nearest = min(fresh, key=lambda h, p=hole.point: float(np.linalg.norm(h.point - p)))
             if float(np.linalg.norm(nearest.point - hole.point)) <= rig.config.hole_match_distance:
                 holes[j] = nearest
+    return state, holes
+
+
+def _face_axes(rig: Rig) -> tuple[np.ndarray, np.ndarray]:
+    """Across the face (level) and up it, as the cell describes the face (before its tilt)."""
+    inward = np.asarray(rig.cell.face_inward, dtype=float)
+    across = np.cross([0.0, 0.0, 1.0], inward)
+    across /= max(float(np.linalg.norm(across)), 1e-9)
+    return across, np.cross(inward, across)
+
+
+def _on_face(rig: Rig, a: np.ndarray, b: np.ndarray) -> float:
+    """How far apart two points are across and up the face, ignoring depth (a tilt moves the rows in depth)."""
+    across, up = _face_axes(rig)
+    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    return float(np.hypot(d @ across, d @ up))
+
+
+def planned_points(rig: Rig, holes: list[BaseHole]) -> list[np.ndarray]:
+    """Where the drilling plan (`ControllerConfig.hole_grid`, centred on the cell's face centre) puts its holes,
+    on the face as the cell describes it (level rows), moved by how far the holes seen lie from the plan's
+    places nearest them on average. [] without a plan."""
+    grid = rig.config.hole_grid
+    if grid is None:
+        return []
+    rows, cols, spacing = grid
+    across, up = _face_axes(rig)
+    centre = np.asarray(rig.cell.face_center, dtype=float)
+    points = [
+        centre + across * (c - (cols - 1) / 2.0) * spacing + up * ((rows - 1) / 2.0 - r) * spacing
+        for r in range(rows)
+        for c in range(cols)
+    ]
+    offsets = []
+    for hole in holes:
+        nearest = min(points, key=lambda p, h=hole.point: _on_face(rig, p, h))
+        if _on_face(rig, nearest, hole.point) < spacing / 2.0:
+            offsets.append(hole.point - nearest)
+    shift = np.mean(offsets, axis=0) if offsets else np.zeros(3)
+    return [p + shift for p in points]
+
+
+def look_for_planned_holes(rig: Rig, state: CycleState, holes: list[BaseHole]) -> tuple[CycleState, list[BaseHole]]:
+    """The drilling plan's holes that no detection at P1 lies near (half a spacing across or up the face),
+    looked for where the plan puts them (`face_view_on`, at most `max_plan_looks` looks); each whole detection
+    found there near a place of the plan that is none of the holes already seen is added. Measured: the bottom
+    corners of a three-row field face tilted 29 deg lay below P1's frame, behind the open fingers, and were
+    never seen (variety seed 9002)."""
+    grid = rig.config.hole_grid
+    if grid is None:
+        return state, holes
+    spacing = grid[2]
+    holes = list(holes)
+    looks = 0
+    planned = planned_points(rig, holes)
+    for point in planned:
+        if looks >= rig.config.max_plan_looks:
+            break
+        if any(_on_face(rig, h.point, point) < spacing / 2.0 for h in holes):
+            continue
+        looks += 1
+        try:
+            state = route_to(rig, state, StepName.FACE_VIEW_P1, face_view_on(rig, point))
+            fresh = [h for h in holes_from_frame(rig, rig.camera.capture()) if not h.cut_off]
+        except (SafetyViolation, InputError):
+            state = without_back_via(state)
+            continue
+        for hole in fresh:  # a hole of the plan (not something else the look found) seen for the first time
+            of_plan = any(_on_face(rig, p, hole.point) < spacing / 2.0 for p in planned)
+            if of_plan and all(_on_face(rig, h.point, hole.point) >= spacing / 2.0 for h in holes):
+                holes.append(hole)
     return state, holes
 
 
