@@ -70,6 +70,34 @@ class Cause(StrEnum):
     """A pose or setting that is no pose (not finite, not rigid, a width outside the stroke)."""
 
 
+TELLING: tuple[Cause, ...] = (
+    Cause.REACH,
+    Cause.WORKSPACE,
+    Cause.KEEP_OUT,
+    Cause.HELD_NEAR_BASE,
+    Cause.FOLLOW,
+    Cause.COLLISION,
+    Cause.FACE,
+    Cause.HELD_AT_FACE,
+    Cause.DETOUR,
+    Cause.SPEED,
+    Cause.INPUT,
+)
+"""Of several refusals of the same plan's candidates, the one to report first: what the cell's geometry rules
+out (out of reach, out of the box) before what a particular path met (a collision, a speed cap)."""
+
+
+def more_telling(kept: SafetyViolation | None, new: SafetyViolation) -> SafetyViolation:
+    """The refusal to report of `kept` (the one so far) and `new`: the earlier by `TELLING`, `kept` on a tie."""
+    if kept is None:
+        return new
+
+    def rank(exc: SafetyViolation) -> int:
+        return TELLING.index(exc.cause) if exc.cause in TELLING else len(TELLING)
+
+    return new if rank(new) < rank(kept) else kept
+
+
 class SafetyViolation(GraspfillError):
     """A planned motion leaves the workspace, enters a keep-out zone, exceeds a cap or is unreachable.
 

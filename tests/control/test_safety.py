@@ -283,3 +283,14 @@ def test_the_all_at_once_check_passes_exactly_what_the_pose_by_pose_check_passes
             except SafetyViolation:
                 verdicts[fast].append(False)
     assert verdicts[True] == verdicts[False] and 30 < sum(verdicts[True]) < 270
+
+
+def test_of_several_refusals_the_cell_s_geometry_is_told_before_a_path_s_snag() -> None:
+    from graspfill.errors import Cause, more_telling
+
+    speed = SafetyViolation("a turn too fast", cause=Cause.SPEED)
+    reach = SafetyViolation("out of reach", cause=Cause.REACH)
+    untold = SafetyViolation("something")
+    assert more_telling(None, speed) is speed and more_telling(speed, reach) is reach
+    assert more_telling(reach, speed) is reach and more_telling(untold, speed) is speed
+    assert more_telling(speed, SafetyViolation("a second turn", cause=Cause.SPEED)) is speed  # the first on a tie

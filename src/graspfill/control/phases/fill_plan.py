@@ -21,7 +21,7 @@ from graspfill.control.rig import Rig
 from graspfill.control.state import CycleState
 from graspfill.control.steps import push_steps, transfer_and_fill_steps
 from graspfill.control.types import InHand, Step, StepName
-from graspfill.errors import Cause, SafetyViolation
+from graspfill.errors import Cause, SafetyViolation, more_telling
 from graspfill.frames import Matrix4
 
 
@@ -62,8 +62,9 @@ def plan_fill(
                 lambda r=roll, p=at: transfer_and_fill_steps(hole, in_hand, T_lift, geometry, p, limits, insert_roll=r)
             )
             n_insert = next(i for i, s in enumerate(planned) if s.name == StepName.BACK_OFF) + 1
-            insertion, q_end, exc = insertion_from(rig, state, planned[1:n_insert], T_now, q_now, joint_way_in)
-            error = error or exc
+            insertion, q_end, refused = insertion_from(rig, state, planned[1:n_insert], T_now, q_now, joint_way_in)
+            if refused is not None:
+                error = more_telling(error, refused)
             if not insertion:
                 continue
             T_end = insertion[-1].target
@@ -74,7 +75,7 @@ def plan_fill(
                 try:
                     checked = checked_push(rig, state, push, T_end, q_end, released)
                 except SafetyViolation as exc:
-                    error = error or exc
+                    error = more_telling(error, exc)
                     continue
                 # The roll whose turn moves the joints least: a long joint move swings the open hand wide, near
                 # the part of the cartridge that sticks out of the hole.

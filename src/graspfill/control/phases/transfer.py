@@ -23,7 +23,7 @@ from graspfill.control.rig import Rig, Start
 from graspfill.control.state import CycleState, Hand
 from graspfill.control.steps import transfer_and_fill_steps
 from graspfill.control.types import CycleParams, InfeasiblePlan, InHand, Step, StepName
-from graspfill.errors import Cause, SafetyViolation
+from graspfill.errors import Cause, SafetyViolation, more_telling
 from graspfill.frames import Matrix4
 
 
@@ -78,7 +78,7 @@ def plan_clearance(
                 )
             steps, q_p3 = feasibility.follow(steps, T_now, q_now, state.hand.in_hand, state.scene)
         except SafetyViolation as exc:
-            error = error or exc
+            error = more_telling(error, exc)
             continue
         # On from P3 into the hole as the fill planning will go (`insertion_from`), with no detour round the
         # base: a detour swings the cartridge sticking out of the hand past the arm (seen: into it).
