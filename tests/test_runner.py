@@ -56,6 +56,10 @@ def test_dry_run_plans_every_cycle_and_moves_nothing(field_calibration: tuple[Pa
             assert names.index(a) < names.index(b)
     text = plan.format()
     assert "face_view_P1" in text and "platform_view_P2" in text
+    # The reach survey of the same views: every hole seen and every cartridge seen, each with a verdict.
+    assert plan.survey is not None and len(plan.survey.holes) == len(plan.holes)
+    assert len(plan.survey.cartridges) == len(plan.grasps) and "reach survey" in text
+    assert all(h.chargeable or h.reason for h in plan.survey.holes)
     json.dumps(plan.to_dict())
 
 
@@ -75,7 +79,10 @@ def test_remote_perception_plans_the_same_run_as_in_process(field_calibration: t
         server.stop()
         local.close()
     local_plan = dry_run_job(FIELD, 0, calib=path)
-    assert remote_plan.to_dict() == local_plan.to_dict()
+    remote, local_ = remote_plan.to_dict(), local_plan.to_dict()
+    for plan in (remote, local_):
+        plan["survey"].pop("seconds")  # how long the survey took, not what it planned
+    assert remote == local_
 
 
 @pytest.mark.slow

@@ -59,6 +59,7 @@ def calibrate_in_cell(
 ) -> tuple[CalibrationResult, dict[str, Any]]:
     """Eye-in-hand calibration in the simulated cell, with its error against the true mount (judge's view)."""
     from graspfill.calib.handeye import calibrate_scenario, mount_error
+    from graspfill.control.guarded import CheckedMoves
 
     cell = devices.sim_cell
     result = calibrate_scenario(
@@ -69,6 +70,7 @@ def calibrate_in_cell(
         views=views,
         method=method,
         T_tool_camera_nominal=cell.arm.T_tool_camera_nominal,
+        move=CheckedMoves.for_cell(devices.robot, scenario.cell, devices.geometry, devices.gripper).move_to,
     )
     t_mm, r_deg = mount_error(result.matrix(), cell.arm.T_tool_camera_true)
     info = {
@@ -118,7 +120,7 @@ def run_job(
     log = log if isinstance(log, LogOptions) else LogOptions(file=bool(log))
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    scenario = load_scenario(scenario_path)
+    scenario = load_scenario(scenario_path).for_seed(seed)  # a variety scenario: this seed's cell
     grasp_model, hole_model = scenario_models(scenario, grasp_model, hole_model)
     # Load the networks before the cell's first render: torch's lazily imported triton crashes the process
     # when its bundled LLVM loads after Mesa's (which the EGL/OSMesa renderer brings in).
@@ -182,6 +184,7 @@ def run_job(
         hooks = Hooks(
             after_lift=after_lift,
             on_outcome=on_outcome,
+            on_survey=lambda survey: say(survey.format()),
             on_detections=DetectionImages(out / "detections") if save_images else None,
         )
         if operator is not None:
@@ -329,14 +332,18 @@ def _record(
             cartridges[-1]["back_on_platform"] = entry["back_on_platform"]
     counted = [c for c in cartridges if is_attempt(c)]
     rates = count(counted)
+    accounting = _accounting(cell, report, cartridges)
     return {
         "graspfill": __version__,
         "scenario": scenario.name,
         "scenario_path": str(scenario_path),
         "seed": seed,
         "conditions": {k: cell.conditions.to_dict()[k] for k in ("face_color", "tilt_deg", "lux")},
+        "variant": scenario.variant,
         "holes_in_cell": len(cell.truth.holes),
         "holes_detected": len(report.holes),
+        "survey": None if report.survey is None else report.survey.to_dict(),
+        "accounting": accounting,
         "cartridges": cartridges,
         "summary": {
             "attempts": rates.attempts,
@@ -351,6 +358,63 @@ def _record(
         },
         "calibration": calib_info,
         "models": models,
+    }
+
+
+HOLE_MATCH_M = 0.03
+"""A detected hole within this of a hole of the cell (its rim centre) is that hole."""
+
+
+def _accounting(cell: Any, report: Any, cartridges: list[dict[str, Any]]) -> dict[str, Any]:
+    """The cell's holes and cartridges and what became of each hole (judge's view): holes in the cell, detected,
+    chargeable per the reach survey, charged (the judge's fills), cartridges on the platform at the start; every
+    hole of the cell left uncharged with its kind (`not_detected`; the run's `refused_up_front`, `not_attempted`
+    or the cycle's failure kind; `judged_not_filled` where the controller pushed it home and the judge disagrees).
+    `holes_chargeable` is what the cell allows: its holes less those refused up front, at most one per cartridge."""
+    truth = cell.truth.holes
+    names = [h.name for h in truth]
+    detected: dict[str, int] = {}
+    for i, hole in enumerate(report.holes):
+        nearest = min(truth, key=lambda h: float(np.linalg.norm(h.rim_center - hole.point)))
+        if float(np.linalg.norm(nearest.rim_center - hole.point)) <= HOLE_MATCH_M:
+            detected.setdefault(nearest.name, i)
+    charged = {c["hole"] for c in cartridges if c.get("fill_ok") and c.get("hole")}
+    judged = {c["hole"]: c for c in cartridges if c.get("hole") and not c.get("fill_ok")}
+    why = {u.hole_index: u for u in report.uncharged}
+    # Whether the platform was empty when the run found it so (the judge's look after the last cycle).
+    left_empty = bool(cartridges and cartridges[-1].get("platform_empty"))
+    uncharged = []
+    for name in names:
+        if name in charged:
+            continue
+        entry: dict[str, Any] = {"hole": name, "detected_index": detected.get(name)}
+        i = detected.get(name)
+        if i is None:
+            entry.update(kind="not_detected", reason="the hole detector did not find it at P1", attempted=False)
+        elif i in why and why[i].kind.value == "platform_empty" and not left_empty:
+            # The controller found nothing more to pick, and the judge saw cartridges left: a perception miss.
+            entry.update(kind="not_attempted", reason=f"{why[i].reason} (cartridges were left on the platform)",
+                         attempted=False)  # fmt: skip
+        elif i in why:
+            entry.update(kind=why[i].kind.value, reason=why[i].reason, attempted=why[i].attempted)
+        elif name in judged:
+            entry.update(kind="judged_not_filled", reason=judged[name].get("fill_judgement"), attempted=True)
+        else:
+            entry.update(kind="judged_not_filled", reason="charged by the controller, not by the judge", attempted=True)
+        uncharged.append(entry)
+    refused = len(report.refused)
+    available = len(cell.truth.cartridges)
+    survey = report.survey
+    return {
+        "holes_in_cell": len(truth),
+        "holes_detected": len(report.holes),
+        "holes_reachable": len(survey.chargeable) if survey is not None else None,
+        "holes_refused_up_front": refused,
+        "cartridges_available": available,
+        "cartridges_seen": len(survey.cartridges) if survey is not None else None,
+        "holes_chargeable": min(len(truth) - refused, available),
+        "holes_charged": len(charged),
+        "uncharged": uncharged,
     }
 
 
@@ -372,7 +436,7 @@ def dry_run_job(
     kinematically (no physics step, no simulated time) and putting it back; calibration, when no file is given,
     runs in a separate copy of the same cell, so the planned cell itself never moves.
     """
-    scenario = load_scenario(scenario_path)
+    scenario = load_scenario(scenario_path).for_seed(seed)  # a variety scenario: this seed's cell
     grasp_model, hole_model = scenario_models(scenario, grasp_model, hole_model)
     senses = perception(grasp_model, hole_model, remote=remote, token=token)  # before any render: see run_job
     calibration = _calibration_apart(scenario, seed, calib, calib_views, calib_method)
@@ -397,6 +461,32 @@ def dry_run_job(
     finally:
         senses.close()
         devices.close()
+
+
+def plan_job(
+    scenario_path: str | Path = "scenarios/field.yaml",
+    seed: int = 0,
+    out_dir: str | Path | None = None,
+    *,
+    calib: str | Path | None = None,
+    remote: str | Remote | None = None,
+    token: str | None = None,
+    grasp_model: str | Path | None = None,
+    hole_model: str | Path | None = None,
+) -> Any:
+    """The reach survey of a cell before anything moves (`graspfill plan`): the dry run's views at P1 and P2, the
+    holes and cartridges seen there, and for each whether it can be charged or picked, with the reason where not.
+    Writes `plan.json` (the survey) to `out_dir` when given; returns the dry run (its `survey` is the table)."""
+    plan = dry_run_job(
+        scenario_path, seed, calib=calib, remote=remote, token=token, grasp_model=grasp_model, hole_model=hole_model
+    )
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        survey = None if plan.survey is None else plan.survey.to_dict()
+        body = {"scenario_path": str(scenario_path), "seed": seed, "survey": survey, "violations": plan.violations}
+        (out / "plan.json").write_text(to_json(body) + "\n", encoding="utf-8")
+    return plan
 
 
 def _calibration_apart(
@@ -431,7 +521,7 @@ def hil_dry_run_job(
     register set. Returns the plan and what the stand-ins received (`HilCell.summary`)."""
     from graspfill.hw_runner import dry_run_here
 
-    scenario = load_scenario(scenario_path)
+    scenario = load_scenario(scenario_path).for_seed(seed)  # a variety scenario: this seed's cell
     grasp_model, hole_model = scenario_models(scenario, grasp_model, hole_model)
     senses = perception(grasp_model, hole_model, remote=remote, token=token)  # before any render: see run_job
     calibration = _calibration_apart(scenario, seed, calib, calib_views, calib_method)
@@ -444,4 +534,4 @@ def hil_dry_run_job(
         devices.close()
 
 
-__all__ = ["calibrate_in_cell", "dry_run_job", "hil_dry_run_job", "run_job"]
+__all__ = ["calibrate_in_cell", "dry_run_job", "hil_dry_run_job", "plan_job", "run_job"]

@@ -29,7 +29,42 @@ METHODS = ("tsai", "park", "horaud", "andreff", "daniilidis")
 
 def register(app: typer.Typer) -> None:
     app.command("run")(run)
+    app.command("plan")(plan)
     app.command("calibrate")(calibrate)
+
+
+def plan(
+    scenario: Path = typer.Option(DEFAULT_SCENARIO, "--scenario", help="Scenario YAML of the simulated cell."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the cell's randomisation (same seed, same cell)."),
+    out: Path | None = typer.Option(None, "--out", help="Folder to write plan.json (the survey) to."),
+    calib: Path | None = typer.Option(None, "--calib", help="Use this calib.yaml instead of calibrating first."),
+    grasp_model: Path | None = typer.Option(None, "--grasp-model", help="Grasp model folder or checkpoint."),
+    hole_model: Path | None = typer.Option(None, "--hole-model", help="Hole detector model folder or .pt."),
+    remote: str | None = typer.Option(None, "--remote", help=REMOTE_HELP),
+    token_file: Path | None = typer.Option(None, "--token-file", help=TOKEN_FILE_HELP),
+    tls_ca: Path | None = typer.Option(None, "--tls-ca", help=TLS_CA_HELP),
+    tls_cert: Path | None = typer.Option(None, "--tls-cert", help=TLS_CERT_HELP),
+    tls_key: Path | None = typer.Option(None, "--tls-key", help=TLS_KEY_HELP),
+    json_out: bool = typer.Option(False, "--json", help="Print the survey as JSON."),
+) -> None:
+    """Before anything moves: which detected holes can be charged from the platform and which cartridges seen can
+    be picked, each refusal with what to change (the reach survey, from the views at P1 and P2)."""
+    from graspfill.runner import plan_job
+
+    service = remote_service(remote, token_file, tls_ca, tls_cert, tls_key)
+    planned = plan_job(scenario, seed, out, calib=calib, remote=service, grasp_model=grasp_model,
+                       hole_model=hole_model)  # fmt: skip
+    survey = planned.survey
+    if json_out:
+        emit_json(None if survey is None else survey.to_dict())
+    elif survey is None:
+        console.print("no hole seen from P1: nothing to survey", highlight=False)
+    else:
+        console.print(survey.format(), highlight=False, markup=False)
+    if out is not None:
+        console.print(f"wrote {out / 'plan.json'}", highlight=False)
+    if survey is None or survey.refused:
+        raise typer.Exit(1)
 
 
 def run(
@@ -210,6 +245,8 @@ def _run_hardware(
     if calib is None:
         raise ConfigError("on hardware, pass --calib calib.yaml from a calibration of this camera mount")
     spec = load_scenario(scenario)
+    if spec.variety is not None:
+        raise ConfigError(f"{scenario}: a variety scenario samples simulated cells; a real cell needs one scenario")
     calibration = load_model(calib, CalibrationResult)
     if hardware.gripper_calib is None and execute:
         raise ConfigError("on hardware, pass --gripper-calib gripper.yaml from `graspfill gripper calibrate`")
@@ -275,6 +312,9 @@ def calibrate(
     if backend not in ("sim", "hil"):
         raise ConfigError(f"--backend must be sim or hil, got {backend!r}")
     spec = load_scenario(scenario)
+    if robot != "sim" and spec.variety is not None:
+        raise ConfigError(f"{scenario}: a variety scenario samples simulated cells; a real cell needs one scenario")
+    spec = spec.for_seed(seed)
     if robot != "sim":
         if method == "all":
             raise ConfigError("on hardware, --method all is not offered: pick one method (no true mount to rank by)")
@@ -327,6 +367,7 @@ def _calibrate_hardware(
     limits) before the arm moves to it, the board is detected at each, and the mount is solved from those seen."""
     from graspfill.calib.handeye import calibrate_scenario
     from graspfill.config import save_model
+    from graspfill.control.guarded import CheckedMoves
     from graspfill.wiring import hardware_devices
 
     if robot != "ur":
@@ -339,7 +380,9 @@ def _calibrate_hardware(
         raise ConfigError("calibration on hardware moves the arm over the board: add --execute (clear the cell first)")
     devices = hardware_devices(robot_host, camera, execute=True, limits=spec.cell.limits, speed_profile=speed_profile)
     try:
-        result = calibrate_scenario(devices.robot, devices.camera, spec, seed, views=poses, method=method)
+        moves = CheckedMoves.for_cell(devices.robot, spec.cell, devices.geometry, devices.gripper)
+        result = calibrate_scenario(devices.robot, devices.camera, spec, seed, views=poses, method=method,
+                                    move=moves.move_to)  # fmt: skip
     finally:
         devices.close()
     save_model(result, out)
