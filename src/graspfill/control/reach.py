@@ -28,7 +28,7 @@ from graspfill.control.chain import BaseGrasp, BaseHole
 from graspfill.control.matching import fits
 from graspfill.control.phases.fill_plan import plan_fill
 from graspfill.control.phases.survey import choose_pick, with_one_end
-from graspfill.control.phases.transfer import plan_clearance
+from graspfill.control.phases.transfer import MAX_P3, plan_clearance
 from graspfill.control.phases.views import look_at_platform, without_back_via
 from graspfill.control.rig import Rig, Start
 from graspfill.control.state import CycleState, Hand, PlatformView
@@ -179,16 +179,37 @@ def plan_cycle(rig: Rig, state: CycleState, match: Match, start: Start, quick: b
     lift = _start_after(rig, pick.steps, start, state)
     held = state
     # A P3 that goes on into the hole straight first (the quickest is the run's business; searching all of them
-    # for each hole made the survey take 25 s a hole), then the run's own choice where the fill from it fails.
-    state, p3, q_p3 = plan_clearance(rig, held, match.hole, nominal, T_lift, start=lift, first_way=quick)
-    try:
-        fill = plan_fill(rig, state, match.hole, nominal, T_lift, start=(p3[-1].target, q_p3))
-    except (SafetyViolation, InfeasiblePlan):
-        if not quick:
-            raise
-        state, p3, q_p3 = plan_clearance(rig, held, match.hole, nominal, T_lift, start=lift)
-        fill = plan_fill(rig, state, match.hole, nominal, T_lift, start=(p3[-1].target, q_p3))
-    return CyclePlan(match=match, in_hand=nominal, steps=[*pick.steps, *p3, *fill])
+    # for each hole made the survey take 25 s a hole), then, where the fill from it fails, the run's own choice
+    # and every other P3 the run could go on to (`transfer.from_another_p3`): a hole is refused only when the
+    # fill fails from each (seen: refused from the quickest P3, charged from the other one).
+    tried: list[np.ndarray] = []
+    first_error: Exception | None = None
+    for attempt in range(MAX_P3):
+        try:
+            state, p3, q_p3 = plan_clearance(
+                rig, held, match.hole, nominal, T_lift, start=lift, first_way=quick and attempt == 0, skip=tried
+            )
+        except SafetyViolation:
+            if first_error is None:
+                raise
+            break
+        try:
+            # From the other P3s as the run's recovery plans (`transfer.from_another_p3`): no detour on the way.
+            fill = plan_fill(rig, state, match.hole, nominal, T_lift, allow_detour=attempt == 0,
+                             start=(p3[-1].target, q_p3))  # fmt: skip
+        except (SafetyViolation, InfeasiblePlan) as exc:
+            first_error = first_error or exc
+            tried.append(p3[-1].target)
+            continue
+        return CyclePlan(match=match, in_hand=nominal, steps=[*pick.steps, *p3, *fill])
+    assert first_error is not None
+    raise first_error
+
+
+CUT_OFF_NOTE = (
+    "seen cut off by the frame's edge, its size and centre uncertain (a run looks at such a hole again, centred "
+    "in the frame, before its survey)"
+)
 
 
 class _PickRefused(SafetyViolation):
@@ -250,7 +271,11 @@ def survey_reach(
                 CartridgeReach(gi, position, grasp.opening, False, fitting, explain(exc, rig.cell))  # type: ignore[arg-type]
             )
     for j, hole in enumerate(holes):
-        out.holes.append(_hole_reach(rig, state, j, hole, grasps, pickable, start, tries, out.plans))
+        reach = _hole_reach(rig, state, j, hole, grasps, pickable, start, tries, out.plans)
+        if not reach.chargeable and hole.cut_off:
+            # The run looks at such a hole again from a view centred on it before it surveys; a dry run does not.
+            reach = replace(reach, reason=f"{CUT_OFF_NOTE}; {reach.reason}")
+        out.holes.append(reach)
     out.seconds = time.perf_counter() - t0
     return out
 

@@ -24,7 +24,7 @@ from graspfill.control.state import CycleState, Hand
 from graspfill.control.steps import transfer_and_fill_steps
 from graspfill.control.types import CycleParams, InfeasiblePlan, InHand, Step, StepName
 from graspfill.errors import Cause, SafetyViolation, more_telling
-from graspfill.frames import Matrix4
+from graspfill.frames import Matrix4, rotation_angle_between
 
 
 def transfer_plan(rig: Rig, hole: BaseHole, in_hand: InHand, T_lift: Matrix4, params: CycleParams,
@@ -46,12 +46,14 @@ def plan_clearance(
     T_lift: Matrix4,
     start: Start | None = None,
     first_way: bool = False,
+    skip: Sequence[Matrix4] = (),
 ) -> tuple[CycleState, list[Step], Joints | None]:
     """The checked move to P3 from `start` (default: where the arm is, at the lift): the first roll about the
     hole axis (and rise over the lift) for which P3 can be reached and the arm can follow it; the fill is
     planned again from there with the in-hand measurement, trying this roll first (the state's `roll_hint`).
     Returns the state, the steps and the arm's configuration at P3. `first_way`: the first candidate that goes
-    on into the hole straight, not the quickest (the reach survey asks whether there is a way, not which)."""
+    on into the hole straight, not the quickest (the reach survey asks whether there is a way, not which).
+    `skip`: P3 poses already tried (the survey's next way when the fill from those failed)."""
     feasibility = rig.feasibility
     error: SafetyViolation | None = None
     rises = (rig.params.clearance_rise, 0.0, -0.05)
@@ -67,6 +69,8 @@ def plan_clearance(
             continue  # this roll already has its P3 (the first rise that worked)
         params = replace(rig.params, clearance_rise=rise, clearance_on_arc=on_arc)
         planned = transfer_plan(rig, hole, nominal, T_lift, params, roll_deg)
+        if any(same_pose(planned[0].target, T) for T in skip):
+            continue
         try:
             steps = feasibility.check([planned[0]], T_now, state.hand.in_hand, state.scene)
             if not rig.config.detour_with_cartridge and is_detour(steps):
@@ -105,8 +109,17 @@ def plan_clearance(
         if first_way and detour_cost == 0.0:
             break
     if best is None:
+        if error is None and skip:
+            raise SafetyViolation("no P3 left to try", cause=Cause.FOLLOW, step=StepName.CLEARANCE_P3)
         raise error or SafetyViolation("no roll about the hole axis configured (CycleParams.rolls_deg is empty)")
     return replace(state, roll_hint=best[1]), best[2], best[3]
+
+
+def same_pose(T_a: Matrix4, T_b: Matrix4, metres: float = 0.02, degrees: float = 5.0) -> bool:
+    """Whether two flange poses are the same way to the hole (within 2 cm and 5 deg)."""
+    A, B = np.asarray(T_a, dtype=float), np.asarray(T_b, dtype=float)
+    near = float(np.linalg.norm(A[:3, 3] - B[:3, 3])) < metres
+    return near and np.rad2deg(rotation_angle_between(A[:3, :3], B[:3, :3])) < degrees
 
 
 def carry_to_p3(
@@ -153,4 +166,33 @@ def from_another_p3(
             except (SafetyViolation, InfeasiblePlan):
                 break  # every roll is tried from there: the next hole
             return move, (index, hole, fill)
+        if index == holes[0][0]:
+            found = _from_the_next_p3s(rig, state, hole, in_hand, T_lift, (here, q_here))
+            if found is not None:
+                return found[0], (index, hole, found[1])
+    return None
+
+
+MAX_P3 = 4
+"""P3 poses tried for one hole before its fill is given up: the survey's and the run's (`from_another_p3`)."""
+
+
+def _from_the_next_p3s(
+    rig: Rig, state: CycleState, hole: BaseHole, in_hand: InHand, T_lift: Matrix4, here: Start
+) -> tuple[list[Step], list[Step]] | None:
+    """The next P3s by the clearance's own order (`plan_clearance` with those tried skipped), up to MAX_P3 in
+    all, and the fill from the first that has one: (the move there, the fill), or None. The reach survey asks
+    the same of a hole before it refuses it, so the run charges what the survey passed."""
+    tried = [here[0]]
+    while len(tried) < MAX_P3:
+        try:
+            at_p3, move, q_p3 = plan_clearance(rig, state, hole, in_hand, T_lift, start=here, skip=tried)
+        except SafetyViolation:
+            return None
+        if is_detour(move):
+            return None
+        try:
+            return move, plan_fill(rig, at_p3, hole, in_hand, T_lift, allow_detour=False, start=(move[-1].target, q_p3))
+        except (SafetyViolation, InfeasiblePlan):
+            tried.append(move[-1].target)
     return None
