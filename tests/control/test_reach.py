@@ -21,9 +21,10 @@ from fakes import (
 )
 from test_controller import _frames_from_p1_and_p2, build
 
-from graspfill.control import cycle
+from graspfill.control import cycle, reach
 from graspfill.control.controller import TaskController
 from graspfill.control.phases import insert
+from graspfill.control.phases.transfer import MAX_P3, same_pose
 from graspfill.control.records import FailureKind
 from graspfill.control.recovery import Recovery
 from graspfill.control.settings import ControllerConfig
@@ -210,3 +211,40 @@ def test_holes_of_the_drilling_plan_not_seen_at_p1_are_looked_for_where_the_plan
         assert float(np.linalg.norm(hole.point - truth.point)) < 0.002
     # Without the plan, the run knows of the one hole P1 shows.
     assert len(controller_with(None).run(max_cycles=0).holes) == 1
+
+
+def test_the_survey_goes_on_to_the_next_p3_before_it_refuses_a_hole(monkeypatch) -> None:
+    """A fill refused from the first P3 is planned from the next (as the run's recovery does) before the hole
+    is refused; refused from every P3, the hole is refused with the first refusal's reason."""
+    world = make_world(2)
+    controller, _, _ = build(world, params=FEW)
+    frames = _frames_from_p1_and_p2(world, controller)
+    real = reach.plan_fill
+    starts: list[np.ndarray] = []
+
+    def refused_from(first_n: int):
+        def plan_fill(rig, state, hole, in_hand, T_lift, allow_detour=True, joint_way_in=True, start=None):
+            starts.append(start[0])
+            if len(starts) <= first_n:
+                raise SafetyViolation("step 'push': the arm would strike the cell", cause=Cause.COLLISION, step="push")
+            return real(rig, state, hole, in_hand, T_lift, allow_detour, joint_way_in, start)
+
+        return plan_fill
+
+    monkeypatch.setattr(reach, "plan_fill", refused_from(1))
+    holes = controller.survey(*frames).holes
+    assert all(h.chargeable for h in holes)
+    assert len(starts) == 1 + len(holes) and not same_pose(starts[0], starts[1])  # the first hole from two P3s
+
+    starts.clear()
+    monkeypatch.setattr(reach, "plan_fill", refused_from(10**6))
+    survey = controller.survey(*frames)
+    assert not any(h.chargeable for h in survey.holes)
+    assert all(h.cause is Cause.COLLISION and "strike the cell" in h.reason for h in survey.holes)
+    # Each hole: every P3 there is, up to MAX_P3, for each of the two cartridges tried (not only the first
+    # P3 and the quickest).
+    distinct: list[np.ndarray] = []
+    for T in starts:
+        if not any(same_pose(T, U) for U in distinct):
+            distinct.append(T)
+    assert len(distinct) > 2 and len(starts) <= MAX_P3 * 2 * len(survey.holes)
