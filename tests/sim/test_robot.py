@@ -9,6 +9,7 @@ import pytest
 from conformance import assert_gripper_behaves, assert_robot_behaves
 
 from graspfill.config import load_scenario
+from graspfill.control.abilities import RobotAbilities
 from graspfill.errors import HardwareError, InputError, UnreachableError
 from graspfill.frames import make_transform
 from graspfill.sim.robot import make_sim_robot
@@ -137,6 +138,7 @@ def test_fast_request_is_slowed_to_the_joint_speed_limits() -> None:
 
 def test_protective_stop_on_pressing_into_the_platform() -> None:
     cell, robot, gripper = _cell_robot()
+    abilities = RobotAbilities.of(robot)  # as the controller meets the robot, before anything happened
     gripper.close()
     T = robot.tool_pose()
     x, y = cell.scenario.cell.platform_center[:2]
@@ -147,6 +149,8 @@ def test_protective_stop_on_pressing_into_the_platform() -> None:
     robot.move_linear(into, 0.05, 1.0)
     assert robot.is_protective_stopped()
     assert "platform" in (robot.protective_stop_reason or "")
+    # What the controller reports with the stop: the reason read when asked, not when it first met the robot.
+    assert abilities.stop_reason() == robot.protective_stop_reason
     assert robot.tool_pose()[2, 3] > into[2, 3] + 0.015  # it halted at the surface
     with pytest.raises(HardwareError, match="protective stop"):
         robot.move_linear(above, 0.05, 1.0)

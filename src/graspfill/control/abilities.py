@@ -75,7 +75,7 @@ class RobotAbilities:
             max_joint_speed=getattr(robot, "max_joint_speed", None),
             held_base_radius=held_base_radius(robot),
             set_payload=_callable(robot, "set_payload_for"),
-            _stop_reason=getattr(robot, "protective_stop_reason", None),
+            _stop_reason=_read_when_asked(robot, "protective_stop_reason"),
             _joint_positions=getattr(robot, "joint_positions", None),
         )
 
@@ -123,6 +123,19 @@ class GripperAbilities:
 def _callable(obj: object, name: str) -> Any:
     value = getattr(obj, name, None)
     return value if callable(value) else None
+
+
+def _read_when_asked(obj: object, name: str) -> Callable[[], object] | None:
+    """A reader of an attribute that is read each time it is asked: a property (the simulated arm's and the UR
+    driver's `protective_stop_reason`) read once here would keep the None of before the stop."""
+    if not hasattr(type(obj), name) and name not in getattr(obj, "__dict__", {}):
+        return None
+
+    def read() -> object:
+        value = getattr(obj, name, None)
+        return value() if callable(value) else value
+
+    return read
 
 
 def _array(value: object) -> NDArray[np.float64] | None:
