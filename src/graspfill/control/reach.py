@@ -372,6 +372,9 @@ def _stand_ins(rig: Rig, hole: BaseHole) -> list[BaseGrasp]:
 
 CORE_RADIUS = 0.13
 """A UR3's flange cannot be nearer its base axis than about this (`benchmarks/cell_reach.py`, docs/control.md)."""
+NEAR_CORE = 0.05
+"""Within this of the core a refused pose is told as the core's: how near the axis the flange can go depends on
+the hand's turn (seen: a push refused 0.14 m from the base axis, told as beyond the arm's 0.59 m reach)."""
 
 _PICK = {StepName.ABOVE_PICK, StepName.NEAR_PICK, StepName.PICK, StepName.LIFT, StepName.OPEN_FOR_PICK}
 _INSERT = {StepName.IN_FRONT_OF_HOLE, StepName.NEAR_HOLE, StepName.INSERT, StepName.RELEASE, StepName.LET_GO,
@@ -419,10 +422,11 @@ def explain(exc: Exception, cell: CellSpec | None = None) -> str:
         return f"{phase} enters {zone}{where}: move the face and the platform further apart"
     if cause is Cause.REACH and point is not None:
         r = float(np.hypot(point[0], point[1]))
-        if r < CORE_RADIUS:
+        if r < CORE_RADIUS + NEAR_CORE:
             return (
-                f"{phase} passes through the arm's unreachable core round its base axis ({r:.2f} m from it){where}: "
-                "move the face further out or turn it (cell.face_yaw_deg) so the hole's axis passes the base wider"
+                f"{phase} passes through or near the arm's unreachable core round its base axis ({r:.2f} m from "
+                f"it){where}: move the face further out or turn it (cell.face_yaw_deg) so the hole's axis passes "
+                "the base wider"
             )
         return (
             f"{phase} is out of the arm's reach{where} ({r:.2f} m from the base axis; a UR3's flange reaches "
