@@ -45,6 +45,11 @@ class Scene:
         return replace(self, obstacles=tuple(obstacles)[:8], obstacles_vs_fingers=vs_fingers)
 
 
+PROBE_JOINT_TRAVEL = 0.05
+"""rad: a straight move's arm is probed for collisions at least every this much joint travel (a joint move's
+poses are checked every 0.05 rad too, its arm every 0.02)."""
+
+
 @dataclass(frozen=True)
 class Feasibility:
     robot: Robot
@@ -249,6 +254,7 @@ class Feasibility:
         angle = rotation_angle_between(np.asarray(T_a)[:3, :3], np.asarray(T_b)[:3, :3])
         n = max(2, int(np.ceil(length / resolution)), int(np.ceil(angle / np.deg2rad(2.0))))
         poses = interpolate_poses(np.asarray(T_a, dtype=float), np.asarray(T_b, dtype=float), n)[1:]
+        swept = 0.0  # the largest joint travel since the last collision probe
         for k, T in enumerate(poses):
             q_next = ik(T, q)
             if q_next is None or float(np.abs(np.asarray(q_next) - q).max()) > max_jump:
@@ -262,8 +268,15 @@ class Feasibility:
                     step=name,
                     point=T[:3, 3],
                 )
+            swept += float(np.abs(np.asarray(q_next) - q).max())
             q = np.asarray(q_next, dtype=float)
-            if k % 4 == 3 and not self.clear(q, scene, held, held_vs_cell, width):
+            # A probe every fourth sample of the tool's path, and sooner where the arm moves much for little tool
+            # travel (near a singularity): seen, a turn near the base axis swinging the upper arm into the face
+            # wall between two probes (691 N, variety seed 9304).
+            probe = k % 4 == 3 or swept > PROBE_JOINT_TRAVEL
+            if probe:
+                swept = 0.0
+            if probe and not self.clear(q, scene, held, held_vs_cell, width):
                 what = "the arm or the held cartridge" if held is not None else "the arm"
                 return None, SafetyViolation(
                     f"step '{name}': {what} would strike the cell at {np.round(T[:3, 3], 3).tolist()}, "
