@@ -1,4 +1,4 @@
-"""A run's per-cell accounting (runner._accounting): every hole of the cell charged or listed with its kind."""
+"""A run's per-cell accounting (accounting.cell_accounting): every hole of the cell charged or listed with its kind."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from graspfill.accounting import cell_accounting
 from graspfill.control.chain import BaseHole
 from graspfill.control.records import CartridgeOutcome, FailureKind, RunReport
-from graspfill.runner import _accounting
 
 
 def _cell(n_holes: int, n_cartridges: int) -> SimpleNamespace:
@@ -32,7 +32,7 @@ def test_every_hole_of_the_cell_is_charged_or_listed_with_its_kind() -> None:
         {"hole": "hole_1", "fill_ok": False, "fill_judgement": "2.6 mm short of the depth"},
         {"hole": None, "fill_ok": False},
     ]
-    a = _accounting(cell, report, cartridges)
+    a = cell_accounting(cell, report, cartridges)
     assert (a["holes_in_cell"], a["holes_detected"], a["holes_refused_up_front"]) == (5, 4, 1)
     assert a["holes_charged"] == 1 and a["holes_chargeable"] == min(5 - 1, 4)
     kinds = {u["hole"]: (u["kind"], u["detected_index"]) for u in a["uncharged"]}

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from graspfill.config import CalibrationResult, load_model, load_scenario
-from graspfill.runner import calibrate_in_cell, dry_run_job
+from graspfill.dry_run import dry_run_job
+from graspfill.runner import calibrate_in_cell
 from graspfill.wiring import DEFAULT_GRASP_MODEL, DEFAULT_HOLE_MODEL, simulated_devices
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -20,9 +20,10 @@ from graspfill._runtime import configure
 configure()
 
 from graspfill import __version__  # noqa: E402
+from graspfill.accounting import cell_accounting  # noqa: E402
 from graspfill.config import CalibrationResult, Scenario, load_model, load_scenario, save_model  # noqa: E402
 from graspfill.drawing import DetectionImages  # noqa: E402
-from graspfill.errors import ConfigError, SimulationError  # noqa: E402
+from graspfill.errors import ConfigError  # noqa: E402
 from graspfill.hw_runner import (  # noqa: E402
     TRACE_FILE,
     LogOptions,
@@ -36,7 +37,6 @@ from graspfill.jsonsafe import jsonable, to_json  # noqa: E402
 from graspfill.rates import count, is_attempt  # noqa: E402
 from graspfill.wiring import (  # noqa: E402
     Devices,
-    build_controller,
     hil_devices,
     perception,
     scenario_models,
@@ -332,7 +332,7 @@ def _record(
             cartridges[-1]["back_on_platform"] = entry["back_on_platform"]
     counted = [c for c in cartridges if is_attempt(c)]
     rates = count(counted)
-    accounting = _accounting(cell, report, cartridges)
+    accounting = cell_accounting(cell, report, cartridges)
     return {
         "graspfill": __version__,
         "scenario": scenario.name,
@@ -361,177 +361,4 @@ def _record(
     }
 
 
-HOLE_MATCH_M = 0.03
-"""A detected hole within this of a hole of the cell (its rim centre) is that hole."""
-
-
-def _accounting(cell: Any, report: Any, cartridges: list[dict[str, Any]]) -> dict[str, Any]:
-    """The cell's holes and cartridges and what became of each hole (judge's view): holes in the cell, detected,
-    chargeable per the reach survey, charged (the judge's fills), cartridges on the platform at the start; every
-    hole of the cell left uncharged with its kind (`not_detected`; the run's `refused_up_front`, `not_attempted`
-    or the cycle's failure kind; `judged_not_filled` where the controller pushed it home and the judge disagrees).
-    `holes_chargeable` is what the cell allows: its holes less those refused up front, at most one per cartridge."""
-    truth = cell.truth.holes
-    names = [h.name for h in truth]
-    detected: dict[str, int] = {}
-    for i, hole in enumerate(report.holes):
-        nearest = min(truth, key=lambda h: float(np.linalg.norm(h.rim_center - hole.point)))
-        if float(np.linalg.norm(nearest.rim_center - hole.point)) <= HOLE_MATCH_M:
-            detected.setdefault(nearest.name, i)
-    charged = {c["hole"] for c in cartridges if c.get("fill_ok") and c.get("hole")}
-    judged = {c["hole"]: c for c in cartridges if c.get("hole") and not c.get("fill_ok")}
-    why = {u.hole_index: u for u in report.uncharged}
-    # Whether the platform was empty when the run found it so (the judge's look after the last cycle).
-    left_empty = bool(cartridges and cartridges[-1].get("platform_empty"))
-    uncharged = []
-    for name in names:
-        if name in charged:
-            continue
-        entry: dict[str, Any] = {"hole": name, "detected_index": detected.get(name)}
-        i = detected.get(name)
-        if i is None:
-            entry.update(kind="not_detected", reason="the hole detector did not find it at P1", attempted=False)
-        elif i in why and why[i].kind.value == "platform_empty" and not left_empty:
-            # The controller found nothing more to pick, and the judge saw cartridges left: a perception miss.
-            entry.update(kind="not_attempted", reason=f"{why[i].reason} (cartridges were left on the platform)",
-                         attempted=False)  # fmt: skip
-        elif i in why:
-            entry.update(kind=why[i].kind.value, reason=why[i].reason, attempted=why[i].attempted)
-        elif name in judged:
-            entry.update(kind="judged_not_filled", reason=judged[name].get("fill_judgement"), attempted=True)
-        else:
-            entry.update(kind="judged_not_filled", reason="charged by the controller, not by the judge", attempted=True)
-        uncharged.append(entry)
-    refused = len(report.refused)
-    available = len(cell.truth.cartridges)
-    survey = report.survey
-    return {
-        "holes_in_cell": len(truth),
-        "holes_detected": len(report.holes),
-        "holes_reachable": len(survey.chargeable) if survey is not None else None,
-        "holes_refused_up_front": refused,
-        "cartridges_available": available,
-        "cartridges_seen": len(survey.cartridges) if survey is not None else None,
-        "holes_chargeable": min(len(truth) - refused, available),
-        "holes_charged": len(charged),
-        "uncharged": uncharged,
-    }
-
-
-def dry_run_job(
-    scenario_path: str | Path = "scenarios/field.yaml",
-    seed: int = 0,
-    *,
-    calib: str | Path | None = None,
-    remote: str | Remote | None = None,
-    token: str | None = None,
-    grasp_model: str | Path | None = None,
-    hole_model: str | Path | None = None,
-    calib_views: int = 15,
-    calib_method: str = "park",
-) -> Any:
-    """Plan and safety-check a whole run without moving the arm in the run's cell.
-
-    The views at the face (P1) and the platform (P2) are rendered by placing the simulated arm there
-    kinematically (no physics step, no simulated time) and putting it back; calibration, when no file is given,
-    runs in a separate copy of the same cell, so the planned cell itself never moves.
-    """
-    scenario = load_scenario(scenario_path).for_seed(seed)  # a variety scenario: this seed's cell
-    grasp_model, hole_model = scenario_models(scenario, grasp_model, hole_model)
-    senses = perception(grasp_model, hole_model, remote=remote, token=token)  # before any render: see run_job
-    calibration = _calibration_apart(scenario, seed, calib, calib_views, calib_method)
-    devices = simulated_devices(scenario, seed, calibration_board=True)
-    try:
-        robot = devices.robot
-        controller = build_controller(devices, senses, calibration, scenario)
-        q0, t0 = robot.joint_positions(), robot.elapsed()
-        frames = []
-        for T in (controller.P1, controller.P2):
-            q = robot.inverse_kinematics(T, q0)
-            if q is None:
-                frames.append(None)
-                continue
-            robot.set_joint_positions(q)
-            frames.append(devices.camera.capture())
-        robot.set_joint_positions(q0)
-        plan = controller.dry_run(face_frame=frames[0], platform_frame=frames[1])
-        if robot.elapsed() != t0:
-            raise SimulationError("the dry run advanced simulated time: something moved")
-        return plan
-    finally:
-        senses.close()
-        devices.close()
-
-
-def plan_job(
-    scenario_path: str | Path = "scenarios/field.yaml",
-    seed: int = 0,
-    out_dir: str | Path | None = None,
-    *,
-    calib: str | Path | None = None,
-    remote: str | Remote | None = None,
-    token: str | None = None,
-    grasp_model: str | Path | None = None,
-    hole_model: str | Path | None = None,
-) -> Any:
-    """The reach survey of a cell before anything moves (`graspfill plan`): the dry run's views at P1 and P2, the
-    holes and cartridges seen there, and for each whether it can be charged or picked, with the reason where not.
-    Writes `plan.json` (the survey) to `out_dir` when given; returns the dry run (its `survey` is the table)."""
-    plan = dry_run_job(
-        scenario_path, seed, calib=calib, remote=remote, token=token, grasp_model=grasp_model, hole_model=hole_model
-    )
-    if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        survey = None if plan.survey is None else plan.survey.to_dict()
-        body = {"scenario_path": str(scenario_path), "seed": seed, "survey": survey, "violations": plan.violations}
-        (out / "plan.json").write_text(to_json(body) + "\n", encoding="utf-8")
-    return plan
-
-
-def _calibration_apart(
-    scenario: Scenario, seed: int, calib: str | Path | None, views: int, method: str
-) -> CalibrationResult:
-    """The calibration file, or a calibration in a separate copy of the cell (so the planned cell never moves)."""
-    if calib is not None:
-        return load_model(calib, CalibrationResult)
-    scratch = simulated_devices(scenario, seed, calibration_board=True)
-    try:
-        calibration, _info = calibrate_in_cell(scratch, scenario, seed, views=views, method=method)
-    finally:
-        scratch.close()
-    return calibration
-
-
-def hil_dry_run_job(
-    scenario_path: str | Path = "scenarios/field.yaml",
-    seed: int = 0,
-    out_dir: str | Path = "runs/dry-run",
-    *,
-    calib: str | Path | None = None,
-    remote: str | Remote | None = None,
-    token: str | None = None,
-    grasp_model: str | Path | None = None,
-    hole_model: str | Path | None = None,
-    calib_views: int = 15,
-    calib_method: str = "park",
-) -> tuple[Any, dict[str, Any]]:
-    """The hardware dry run (`hw_runner.dry_run_here`) through the hardware backends on the simulated cell:
-    one frame where the arm stands, perception, every cycle planned and checked, nothing moved, no gripper
-    register set. Returns the plan and what the stand-ins received (`HilCell.summary`)."""
-    from graspfill.hw_runner import dry_run_here
-
-    scenario = load_scenario(scenario_path).for_seed(seed)  # a variety scenario: this seed's cell
-    grasp_model, hole_model = scenario_models(scenario, grasp_model, hole_model)
-    senses = perception(grasp_model, hole_model, remote=remote, token=token)  # before any render: see run_job
-    calibration = _calibration_apart(scenario, seed, calib, calib_views, calib_method)
-    devices = hil_devices(scenario, seed, execute=False, calibration_board=True)
-    try:
-        plan = dry_run_here(devices, senses, calibration, scenario, Path(out_dir))
-        return plan, devices.stand_ins.summary()
-    finally:
-        senses.close()
-        devices.close()
-
-
-__all__ = ["calibrate_in_cell", "dry_run_job", "hil_dry_run_job", "plan_job", "run_job"]
+__all__ = ["calibrate_in_cell", "run_job"]

@@ -49,7 +49,7 @@ def plan(
 ) -> None:
     """Before anything moves: which detected holes can be charged from the platform and which cartridges seen can
     be picked, each refusal with what to change (the reach survey, from the views at P1 and P2)."""
-    from graspfill.runner import plan_job
+    from graspfill.dry_run import plan_job
 
     service = remote_service(remote, token_file, tls_ca, tls_cert, tls_key)
     planned = plan_job(scenario, seed, out, calib=calib, remote=service, grasp_model=grasp_model,
@@ -132,11 +132,12 @@ def run(
             max_cycles,
         )  # fmt: skip
         return
+    from graspfill.dry_run import dry_run_job
     from graspfill.report import render_run_summary
-    from graspfill.runner import dry_run_job, run_job
+    from graspfill.runner import run_job
 
     if dry_run and backend == "hil":
-        from graspfill.runner import hil_dry_run_job
+        from graspfill.dry_run import hil_dry_run_job
 
         plan, seen = hil_dry_run_job(
             scenario, seed, out, calib=calib, remote=service, grasp_model=grasp_model, hole_model=hole_model
