@@ -37,6 +37,7 @@ from graspfill.rates import count, is_attempt  # noqa: E402
 from graspfill.wiring import (  # noqa: E402
     Devices,
     build_controller,
+    cartridge_diameters,
     hil_devices,
     perception,
     scenario_models,
@@ -124,7 +125,9 @@ def run_job(
     grasp_model, hole_model = scenario_models(scenario, grasp_model, hole_model)
     # Load the networks before the cell's first render: torch's lazily imported triton crashes the process
     # when its bundled LLVM loads after Mesa's (which the EGL/OSMesa renderer brings in).
-    senses = perception(grasp_model, hole_model, remote=remote, token=token)
+    senses = perception(
+        grasp_model, hole_model, remote=remote, token=token, cartridge_diameters_m=cartridge_diameters(scenario)
+    )
     say(f"building the cell ({scenario.name}, seed {seed}, {backend} backends)")
     devices = _devices(backend, scenario, seed, hil_time_scale)
     cell = devices.sim_cell
@@ -438,7 +441,9 @@ def dry_run_job(
     """
     scenario = load_scenario(scenario_path).for_seed(seed)  # a variety scenario: this seed's cell
     grasp_model, hole_model = scenario_models(scenario, grasp_model, hole_model)
-    senses = perception(grasp_model, hole_model, remote=remote, token=token)  # before any render: see run_job
+    senses = perception(
+        grasp_model, hole_model, remote=remote, token=token, cartridge_diameters_m=cartridge_diameters(scenario)
+    )  # before any render: see run_job
     calibration = _calibration_apart(scenario, seed, calib, calib_views, calib_method)
     devices = simulated_devices(scenario, seed, calibration_board=True)
     try:
@@ -523,7 +528,9 @@ def hil_dry_run_job(
 
     scenario = load_scenario(scenario_path).for_seed(seed)  # a variety scenario: this seed's cell
     grasp_model, hole_model = scenario_models(scenario, grasp_model, hole_model)
-    senses = perception(grasp_model, hole_model, remote=remote, token=token)  # before any render: see run_job
+    senses = perception(
+        grasp_model, hole_model, remote=remote, token=token, cartridge_diameters_m=cartridge_diameters(scenario)
+    )  # before any render: see run_job
     calibration = _calibration_apart(scenario, seed, calib, calib_views, calib_method)
     devices = hil_devices(scenario, seed, execute=False, calibration_board=True)
     try:

@@ -207,6 +207,11 @@ def scenario_models(
     return grasp, holes
 
 
+def cartridge_diameters(scenario: Scenario) -> tuple[float, ...]:
+    """The diameters (metres) of a scenario's cartridge kinds: what a scale-aware grasp model needs to know."""
+    return tuple(c.diameter for c in scenario.cartridges)
+
+
 def perception(
     grasp_model: Path | str = DEFAULT_GRASP_MODEL,
     hole_model: Path | str = DEFAULT_HOLE_MODEL,
@@ -214,9 +219,12 @@ def perception(
     remote: str | Remote | None = None,
     token: str | None = None,
     inclined: bool = False,
+    cartridge_diameters_m: tuple[float, ...] = (),
 ) -> Perception:
     """The grasp and hole detectors, in process from model folders or through the inference service at `remote`
-    (an address with `token`, or a `Remote` with its token file and TLS settings)."""
+    (an address with `token`, or a `Remote` with its token file and TLS settings). `cartridge_diameters_m`: the
+    cell's cartridge kinds, which a scale-aware grasp model sizes its input from (`cartridge_diameters(scenario)`;
+    a remote service is given them when it starts)."""
     from graspfill.holes.localize import HoleLocalizer
 
     localiser = HoleLocalizer().localize
@@ -235,7 +243,7 @@ def perception(
     from graspfill.grasp.detector import GrcnnGraspDetector
     from graspfill.holes.detector import YoloHoleDetector
 
-    grasp_detector = GrcnnGraspDetector.from_path(grasp_model)
+    grasp_detector = GrcnnGraspDetector.from_path(grasp_model, cartridge_diameters_m=cartridge_diameters_m)
     hole_detector = YoloHoleDetector.from_path(hole_model)
     if inclined:
         hole_detector = hole_detector.with_options(conf=hole_detector.options.inclined_conf)

@@ -150,6 +150,13 @@ def train_command(
         0, "--workers", min=0, help="DataLoader worker processes (0 = load in the main process)."
     ),
     device: str = typer.Option("auto", "--device", help="auto (CUDA if present), cpu, cuda or cuda:N."),
+    px_per_diameter: float | None = typer.Option(
+        None,
+        "--px-per-diameter",
+        callback=finite(1.0, 1000.0),
+        help="Scale-aware input: crop so the thinnest cartridge spans this many input pixels (needs the set's "
+        "dataset.json to give intrinsics and cartridge_diameters_mm); unset: the centred square.",
+    ),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last.pt."),
     json_out: bool = typer.Option(False, "--json", help="Print the run summary as JSON on stdout."),
 ) -> None:
@@ -182,6 +189,7 @@ def train_command(
         val_images=val_images,
         workers=workers,
         device=device,
+        px_per_diameter=px_per_diameter,
     )
     import os
 
@@ -257,6 +265,18 @@ def predict_command(
     min_distance: int = typer.Option(
         5, "--min-distance", min=1, help="Smallest distance between grasps, in network pixels."
     ),
+    cartridge_mm: list[float] = typer.Option(
+        [],
+        "--cartridge-diameter-mm",
+        callback=lambda v: [finite(above=0.0, hi=80.0)(x) for x in v],
+        help="A cartridge kind's diameter (repeat for several): needed by a scale-aware model.",
+    ),
+    fovy_deg: float = typer.Option(
+        42.5,
+        "--fovy-deg",
+        callback=finite(10.0, 120.0),
+        help="Vertical field of view of the image, degrees (scale-aware model).",
+    ),
     json_out: bool = typer.Option(False, "--json", help="Print the grasps as JSON on stdout."),
 ) -> None:
     """Detect grasps on one RGB-D image: ranked list (full-image pixels) and an overlay picture."""
@@ -269,8 +289,15 @@ def predict_command(
     image = read_rgb(rgb)
     depth_map = read_depth(depth, image.shape[:2])
     settings = PostprocessSettings(max_grasps=max_grasps, quality_threshold=threshold, min_distance=min_distance)
-    detector = GrcnnGraspDetector.from_path(weights, settings=settings)
-    grasps = detector.detect(image, depth_map)
+    import math
+
+    from graspfill.frames import Intrinsics
+
+    detector = GrcnnGraspDetector.from_path(
+        weights, settings=settings, cartridge_diameters_m=[d / 1000.0 for d in cartridge_mm]
+    )
+    intrinsics = Intrinsics.from_fovy(math.radians(fovy_deg), image.shape[1], image.shape[0])
+    grasps = detector.detect(image, depth_map, intrinsics if detector.config.px_per_diameter is not None else None)
     if out is not None:
         overlay = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
         thick = max(1, round(min(image.shape[:2]) / 320))  # 2 px lines on a 640x480 frame, 1 px on small images

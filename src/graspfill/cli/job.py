@@ -234,7 +234,7 @@ def _run_hardware(
     state trace there."""
     from graspfill.config import CalibrationResult, GripperCalibration, load_model, load_scenario
     from graspfill.hw_runner import dry_run_here, run_here
-    from graspfill.wiring import hardware_devices, perception, scenario_models
+    from graspfill.wiring import cartridge_diameters, hardware_devices, perception, scenario_models
 
     if robot != "ur":
         raise ConfigError(f"--robot must be 'sim' or 'ur', got {robot!r}")
@@ -259,7 +259,9 @@ def _run_hardware(
         speed_profile=hardware.speed_profile,
         gripper_calibration=registers,
     )
-    senses = perception(*scenario_models(spec, grasp_model, hole_model), remote=remote)
+    senses = perception(
+        *scenario_models(spec, grasp_model, hole_model), remote=remote, cartridge_diameters_m=cartridge_diameters(spec)
+    )
     try:
         if not execute:
             plan = dry_run_here(devices, senses, calibration, spec, out)

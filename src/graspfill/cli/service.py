@@ -23,7 +23,7 @@ def _weights_file(path: Path) -> Path:
     return path
 
 
-def _load_grasp_detector(path: Path) -> tuple[Any, ModelCard]:
+def _load_grasp_detector(path: Path, diameters_m: tuple[float, ...] = ()) -> tuple[Any, ModelCard]:
     """torch for checkpoints and model folders, ONNX Runtime for `.onnx` files written by `graspfill export`."""
     from graspfill.holes.weights import sha256_file
     from graspfill.service.server import ModelCard
@@ -31,12 +31,12 @@ def _load_grasp_detector(path: Path) -> tuple[Any, ModelCard]:
     if path.suffix == ".onnx":
         from graspfill.service.export import OnnxGraspDetector
 
-        detector: Any = OnnxGraspDetector(path)
+        detector: Any = OnnxGraspDetector(path, cartridge_diameters_m=diameters_m)
         backend = "onnxruntime"
     else:
         from graspfill.grasp.detector import GrcnnGraspDetector
 
-        detector = GrcnnGraspDetector.from_path(path)
+        detector = GrcnnGraspDetector.from_path(path, cartridge_diameters_m=diameters_m)
         backend = "torch"
     details = {k: str(v) for k, v in detector.config.to_dict().items()}
     details["sha256"] = sha256_file(_weights_file(path))
@@ -85,6 +85,11 @@ def serve(
     hole_model: Path | None = typer.Option(
         None, "--hole-model", help="YOLO hole detector: models/NAME, a .safetensors or an exported .onnx."
     ),
+    cartridge_mm: list[float] = typer.Option(
+        [],
+        "--cartridge-diameter-mm",
+        help="A cartridge kind of the cell, mm (repeat for several): a scale-aware grasp model needs it.",
+    ),
     trust_pickled: bool = typer.Option(False, "--trust-pickled-weights", help=TRUST_PICKLED_HELP),
     hole_imgsz: int = typer.Option(
         320, min=32, max=4096, help="YOLO input size for an .onnx hole model (fixed at export)."
@@ -105,7 +110,7 @@ def serve(
     grasp_detector = hole_detector = localizer = None
     if grasp_model is not None:
         console.print(f"loading grasp model {grasp_model}")
-        grasp_detector, card = _load_grasp_detector(grasp_model)
+        grasp_detector, card = _load_grasp_detector(grasp_model, tuple(d / 1000.0 for d in cartridge_mm))
         cards.append(card)
     if hole_model is not None:
         console.print(f"loading hole model {hole_model}")

@@ -4,8 +4,9 @@ Three things load with `load_model(path)`:
 - a training run folder (`best.pt`, else `last.pt`, with `config.json`);
 - a checkpoint `.pt` written by training (it embeds the model settings as plain data);
 - a shipped model folder `models/<name>/` with `weights.pt` (a bare state_dict) and `model.json`
-  (`arch`, `in_channels`, `channels`, `input_size`, optionally `dropout`, `attention`, `activation`, and
-  `normalisation`, which must equal `graspfill.grasp.preprocess.normalisation_constants()`).
+  (`arch`, `in_channels`, `channels`, `input_size`, optionally `dropout`, `attention`, `activation`,
+  `px_per_diameter` (scale-aware input; absent: the centred square) and `normalisation`, which must equal
+  `graspfill.grasp.preprocess.normalisation_constants()`).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import torch  # noqa: E402
 
 from graspfill.errors import ModelError  # noqa: E402
 from graspfill.grasp.model import PRESETS, GraspNet, ModelConfig  # noqa: E402
-from graspfill.grasp.preprocess import normalisation_constants  # noqa: E402
+from graspfill.grasp.preprocess import SCALE_RULE, normalisation_constants  # noqa: E402
 
 CHECKPOINT_FORMAT = "graspfill-grasp-checkpoint/1"
 
@@ -92,7 +93,7 @@ def _config_from_model_json(data: dict[str, Any], source: Path) -> ModelConfig:
     for key in ("in_channels", "channels", "input_size"):
         if key not in data:
             raise ModelError(f"{source}: missing '{key}'")
-    keys = ("in_channels", "channels", "input_size", "dropout", "attention", "activation")
+    keys = ("in_channels", "channels", "input_size", "dropout", "attention", "activation", "px_per_diameter")
     try:
         return ModelConfig.preset(arch, **{k: data[k] for k in keys if k in data})
     except TypeError as exc:
@@ -147,6 +148,7 @@ def export_model(source: Path | str, folder: Path | str, **card: Any) -> Path:
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     torch.save(model.state_dict(), folder / "weights.pt")
-    meta = {**config.to_dict(), "normalisation": normalisation_constants(), **card}
+    scale = {"scale_rule": SCALE_RULE} if config.px_per_diameter is not None else {}
+    meta = {**config.to_dict(), "normalisation": normalisation_constants(), **scale, **card}
     (folder / "model.json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
     return folder

@@ -17,10 +17,18 @@ per rectangle, corner0 -> corner1 along the opening; a rectangle with any NaN co
 depth values above 20 are taken to be millimetres and converted to metres. The object id of an image comes from
 Cornell's `z.txt` (`<image number> <object id> ...` per line) when it is present under the root; otherwise each
 image is its own object.
+
+Scale-aware models (`px_per_diameter`, see `graspfill.grasp.preprocess`) need each image's intrinsics and its
+cell's cartridge kinds. A Jacquard-format set written by `graspfill data grasp` says both in its `dataset.json`
+(`intrinsics`: fx, fy, cx, cy, width, height in pixels, or else `fovy_deg` and `size`; `cartridge_diameters_mm`);
+the nearest `dataset.json` at or above a sample's folder (up to the root) is the one that applies. A set without
+them (Cornell, Jacquard itself, sets generated before) loads as before, and a scale-aware dataset over it is a
+DatasetError saying what to add.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import random
 import re
@@ -35,7 +43,15 @@ from numpy.typing import NDArray
 
 from graspfill import _runtime
 from graspfill.errors import DatasetError, InputError
-from graspfill.grasp.preprocess import View, network_input, prepare_view, target_maps
+from graspfill.frames import Intrinsics
+from graspfill.grasp.preprocess import (
+    ScaleContext,
+    View,
+    check_px_per_diameter,
+    network_input,
+    prepare_views,
+    target_maps,
+)
 from graspfill.grasp.rectangles import GraspRectangle
 
 DatasetFormat = Literal["jacquard", "cornell"]
@@ -60,6 +76,41 @@ class GraspSample:
     depth: NDArray[np.float32]
     rectangles: list[GraspRectangle]
     record: SampleRecord
+    scale: ScaleContext | None = None
+    """The camera and cartridge kinds of the image (from its dataset.json), when the set records them."""
+    scale_problem: str = ""
+    """Why `scale` is None (said when a scale-aware model needs it)."""
+
+
+def read_scale_context(path: Path, shape: tuple[int, int]) -> tuple[ScaleContext | None, str]:
+    """(context, "") from a `dataset.json`, or (None, why not) when it does not say both the intrinsics and the
+    cartridge diameters or says them wrongly. Never raises: only a scale-aware model needs them, and it raises
+    the reason (so an unreadable dataset.json changes nothing for any other model)."""
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        return None, f"{path}: not valid JSON ({exc})"
+    if not isinstance(meta, dict):
+        return None, f"{path}: expected a JSON object"
+    diameters = meta.get("cartridge_diameters_mm")
+    height, width = shape
+    try:
+        if isinstance(meta.get("intrinsics"), dict):
+            k = meta["intrinsics"]
+            intrinsics = Intrinsics(
+                fx=float(k["fx"]), fy=float(k["fy"]), cx=float(k["cx"]), cy=float(k["cy"]),
+                width=int(k["width"]), height=int(k["height"]),
+            )  # fmt: skip
+        elif "fovy_deg" in meta and meta.get("size") == width == height:
+            intrinsics = Intrinsics.from_fovy(math.radians(float(meta["fovy_deg"])), width, height)
+        else:
+            return None, f"{path} gives no intrinsics for a {width}x{height} image (add 'intrinsics')"
+        if diameters is None:
+            return None, f"{path} has no 'cartridge_diameters_mm' (add the set's cartridge kinds, e.g. [7, 9])"
+        context = ScaleContext(intrinsics, tuple(float(d) / 1000.0 for d in diameters))
+    except (KeyError, TypeError, ValueError, InputError) as exc:
+        return None, f"{path}: bad intrinsics or cartridge_diameters_mm ({exc})"
+    return context, ""
 
 
 def read_rgb(path: Path) -> NDArray[np.uint8]:
@@ -231,6 +282,7 @@ class JacquardReader(GraspDatasetReader):
             raise DatasetError(f"depth must be 'perfect' or 'stereo', got {depth!r}")
         records = []
         self.skipped = 0
+        self._scale_cache: dict[tuple[Path, tuple[int, int]], tuple[ScaleContext | None, str]] = {}
         for grasp_path in sorted(root.rglob("*_grasps.txt")):
             if skip_empty and not grasp_path.read_text(encoding="utf-8", errors="replace").strip():
                 self.skipped += 1
@@ -253,7 +305,22 @@ class JacquardReader(GraspDatasetReader):
         record = self.records[index]
         rgb = read_rgb(record.rgb_path)
         depth = read_depth(record.depth_path, rgb.shape[:2])
-        return GraspSample(rgb, depth, read_jacquard_grasps(record.grasp_path), record)
+        scale, problem = self._scale(record.grasp_path.parent, rgb.shape[:2])
+        return GraspSample(rgb, depth, read_jacquard_grasps(record.grasp_path), record, scale, problem)
+
+    def _scale(self, folder: Path, shape: tuple[int, int]) -> tuple[ScaleContext | None, str]:
+        cache = self._scale_cache
+        key = (folder, shape)
+        if key not in cache:
+            found: tuple[ScaleContext | None, str] = (None, f"no dataset.json at or above {folder}")
+            for parent in (folder, *folder.parents):
+                if (parent / "dataset.json").is_file():
+                    found = read_scale_context(parent / "dataset.json", shape)
+                    break
+                if parent == self.root:
+                    break
+            cache[key] = found
+        return cache[key]
 
 
 def _cornell_objects(root: Path) -> dict[int, str]:
@@ -298,7 +365,9 @@ class CornellReader(GraspDatasetReader):
             depth = read_pcd_depth(record.depth_path, rgb.shape[:2])
         else:
             depth = _millimetres_to_metres(read_depth(record.depth_path, rgb.shape[:2]))
-        return GraspSample(rgb, depth, read_cornell_grasps(record.grasp_path), record)
+        return GraspSample(
+            rgb, depth, read_cornell_grasps(record.grasp_path), record, None, "Cornell images carry no intrinsics"
+        )
 
 
 def open_dataset(root: Path | str, format: DatasetFormat, depth: DepthKind = "perfect") -> GraspDatasetReader:
@@ -379,32 +448,69 @@ class GraspMapDataset:
         input_size: int,
         in_channels: int = 4,
         augmentation: Augmentation | None = None,
+        px_per_diameter: float | None = None,
     ) -> None:
+        """`px_per_diameter`: the model's scale-aware input (None: the centred square, as every older model)."""
+        try:
+            check_px_per_diameter(px_per_diameter)
+        except InputError as exc:
+            raise DatasetError(str(exc)) from None
         self.reader = reader
         self.indices = list(indices)
         self.input_size = input_size
         self.in_channels = in_channels
         self.augmentation = augmentation
+        self.px_per_diameter = px_per_diameter
 
     def __len__(self) -> int:
         return len(self.indices)
 
-    def view(self, item: int) -> tuple[NDArray[np.float32], list[GraspRectangle], View]:
-        """The un-augmented network input and ground truth (in input pixels) of item `item`: for evaluation."""
-        sample = self.reader.load(self.indices[item])
-        rgb, depth, view = prepare_view(sample.rgb, sample.depth, self.input_size)
+    def _views(self, sample: GraspSample) -> list[tuple[NDArray[np.uint8], NDArray[np.float32], View]]:
+        """`preprocess.prepare_views` of a sample: the same call as evaluation and the live detector make."""
+        if self.px_per_diameter is not None and sample.scale is None:
+            raise DatasetError(
+                f"{sample.record.grasp_path}: a scale-aware model (px_per_diameter={self.px_per_diameter:g}) needs "
+                f"the image's intrinsics and cartridge kinds: {sample.scale_problem}"
+            )
         try:
-            x = network_input(rgb, depth, self.in_channels)
+            return prepare_views(sample.rgb, sample.depth, self.input_size, self.px_per_diameter, sample.scale)
         except InputError as exc:
             raise DatasetError(f"{sample.record.depth_path}: {exc}") from exc
-        return x, [view.to_input(r) for r in sample.rectangles], view
+
+    def _input(self, sample: GraspSample, rgb: NDArray[np.uint8], depth: NDArray[np.float32]) -> NDArray[np.float32]:
+        try:
+            return network_input(rgb, depth, self.in_channels)
+        except InputError as exc:
+            raise DatasetError(f"{sample.record.depth_path}: {exc}") from exc
+
+    def views(
+        self, item: int
+    ) -> tuple[list[tuple[NDArray[np.float32], list[GraspRectangle], View]], list[GraspRectangle]]:
+        """Every un-augmented view of item `item` as (network input, ground truth in that view's input pixels,
+        view), and the ground truth in image pixels: for evaluation, which runs all views as the detector does."""
+        sample = self.reader.load(self.indices[item])
+        out = [
+            (self._input(sample, rgb, depth), [view.to_input(r) for r in sample.rectangles], view)
+            for rgb, depth, view in self._views(sample)
+        ]
+        return out, sample.rectangles
+
+    def view(self, item: int) -> tuple[NDArray[np.float32], list[GraspRectangle], View]:
+        """The first un-augmented view of item `item` (the only one for a model that is not scale-aware)."""
+        return self.views(item)[0][0]
 
     def __getitem__(self, item: int) -> tuple[object, object, int]:
         _runtime.configure()
         import torch
 
         sample = self.reader.load(self.indices[item])
-        rgb, depth, view = prepare_view(sample.rgb, sample.depth, self.input_size)
+        views = self._views(sample)
+        if len(views) == 1:
+            rgb, depth, view = views[0]
+        elif self.augmentation is not None:  # one tile per draw; torch's generator is seeded per worker
+            rgb, depth, view = views[int(torch.randint(0, len(views), ()).item())]
+        else:
+            rgb, depth, view = views[len(views) // 2]
         rectangles = [view.to_input(r) for r in sample.rectangles]
         if self.augmentation is not None:
             # torch's generator is seeded per DataLoader worker, so workers draw different transforms.
@@ -416,9 +522,6 @@ class GraspMapDataset:
                 depth, affine, size, flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0
             )
             rectangles = [r.transformed(affine) for r in rectangles]
-        try:
-            x = network_input(rgb, depth, self.in_channels)
-        except InputError as exc:
-            raise DatasetError(f"{sample.record.depth_path}: {exc}") from exc
+        x = self._input(sample, rgb, depth)
         y = target_maps(rectangles, self.input_size)
         return torch.from_numpy(x), torch.from_numpy(y), item

@@ -1,11 +1,13 @@
 """Evaluation: the rectangle metric (IoU accuracy) and the pixel-wise accuracy, precision, recall and F1.
 
-Per image, the network sees the whole square view resized to its input size (`preprocess.prepare_view`), never
-a crop chosen from the labels. `iou_accuracy` is the fraction of images whose top-ranked grasp (top-k with
-`top_k`) matches a ground-truth rectangle (IoU > 0.25 and angle difference < 30°). The pixel metrics count, over
-every pixel of every image at network resolution, the smoothed quality map thresholded at `pixel_threshold`
-against the ground-truth grasp mask (the quality target: the central third of every rectangle); see
-`rectangles.PixelConfusion`.
+Per image, the network sees what the live detector would: `preprocess.prepare_views` (the whole centred square
+resized to the input size, or the tiles of a scale-aware model), never a crop chosen from the labels. With tiles,
+every tile runs and their grasps are merged in image pixels (`postprocess.grasps_in_image`) before the rectangle
+metric; the pixel metrics and the loss are those of every tile. `iou_accuracy` is the fraction of images whose
+top-ranked grasp (top-k with `top_k`) matches a ground-truth rectangle (IoU > 0.25 and angle difference < 30°).
+The pixel metrics count, over every pixel of every image at network resolution, the smoothed quality map
+thresholded at `pixel_threshold` against the ground-truth grasp mask (the quality target: the central third of
+every rectangle); see `rectangles.PixelConfusion`.
 """
 
 from __future__ import annotations
@@ -31,7 +33,13 @@ from graspfill.grasp.datasets import (  # noqa: E402
     open_dataset,
     split_indices,
 )
-from graspfill.grasp.postprocess import PostprocessSettings, decode_maps, grasp_rectangle, grasps_from_maps  # noqa: E402
+from graspfill.grasp.postprocess import (  # noqa: E402
+    PostprocessSettings,
+    decode_maps,
+    grasp_rectangle,
+    grasps_from_maps,
+    grasps_in_image,
+)
 from graspfill.grasp.preprocess import target_maps  # noqa: E402
 from graspfill.grasp.rectangles import PixelConfusion, grasp_success  # noqa: E402
 
@@ -55,23 +63,37 @@ def evaluate_model(
     successes, loss_sum, seconds = 0, 0.0, 0.0
     with torch.inference_mode():
         for start in range(0, len(dataset), batch_size):
-            items = [dataset.view(i) for i in range(start, min(start + batch_size, len(dataset)))]
+            images = [dataset.views(i) for i in range(start, min(start + batch_size, len(dataset)))]
+            items = [item for views, _ in images for item in views]
             x = torch.from_numpy(np.stack([item[0] for item in items])).to(device)
             t0 = time.perf_counter()
             out = model(x).float().cpu().numpy()
-            ranked = [grasps_from_maps(maps, settings) for maps in out]
+            ranked, first = [], 0
+            for views, _ in images:
+                tile_maps = out[first : first + len(views)]
+                if len(views) == 1:  # in input pixels, as always for a model that is not scale-aware
+                    ranked.append(grasps_from_maps(tile_maps[0], settings))
+                else:
+                    ranked.append(grasps_in_image(list(tile_maps), [v for _, _, v in views], settings))
+                first += len(views)
             seconds += time.perf_counter() - t0
-            for maps, grasps, (_, truth, _) in zip(out, ranked, items, strict=True):
+            first = 0
+            for (views, truth_image), grasps in zip(images, ranked, strict=True):
+                truth = views[0][1] if len(views) == 1 else truth_image
                 successes += grasp_success([grasp_rectangle(g) for g in grasps], truth, top_k=top_k)
-                targets = target_maps(truth, dataset.input_size)
-                loss_sum += float(
-                    torch.nn.functional.smooth_l1_loss(
-                        torch.from_numpy(maps), torch.from_numpy(targets), reduction="none"
+                image_loss = 0.0
+                for maps, (_, tile_truth, _) in zip(out[first : first + len(views)], views, strict=True):
+                    targets = target_maps(tile_truth, dataset.input_size)
+                    image_loss += float(
+                        torch.nn.functional.smooth_l1_loss(
+                            torch.from_numpy(maps), torch.from_numpy(targets), reduction="none"
+                        )
+                        .mean(dim=(1, 2))
+                        .sum()
                     )
-                    .mean(dim=(1, 2))
-                    .sum()
-                )
-                confusion.add(decode_maps(maps, settings).quality, targets[0] > 0.5, pixel_threshold)
+                    confusion.add(decode_maps(maps, settings).quality, targets[0] > 0.5, pixel_threshold)
+                loss_sum += image_loss / len(views)
+                first += len(views)
     n = len(dataset)
     return {
         "iou_accuracy": successes / n if n else 0.0,
@@ -126,7 +148,14 @@ def evaluate(
         indices = val_idx if split == "val" else train_idx
     else:
         raise DatasetError(f"split must be 'train', 'val' or 'all', got {split!r}")
-    dataset = GraspMapDataset(reader, indices, config.input_size, config.in_channels, augmentation=None)
+    dataset = GraspMapDataset(
+        reader,
+        indices,
+        config.input_size,
+        config.in_channels,
+        augmentation=None,
+        px_per_diameter=config.px_per_diameter,
+    )
     model.to(device)
     metrics = evaluate_model(model, dataset, batch_size=batch_size, top_k=top_k, device=device)
     return {
@@ -137,5 +166,6 @@ def evaluate(
         "depth": depth,
         "arch": config.arch,
         "input_size": config.input_size,
+        "px_per_diameter": config.px_per_diameter,
         "weights": str(weights),
     }

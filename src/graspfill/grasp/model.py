@@ -13,6 +13,7 @@ and the outputs are cropped back, so the four maps always have the input's resol
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
@@ -46,6 +47,10 @@ class ModelConfig:
     attention: str = "simam"
     activation: str = "mish"
     input_size: int = 224
+    px_per_diameter: float | None = None
+    """Scale-aware input (`graspfill.grasp.preprocess`, "The scale rule"): a cartridge's diameter spans this many
+    input pixels. None (every model trained before it): the centred square, as always. Not a network setting, but
+    the network was trained on it, so it travels with the weights."""
 
     def __post_init__(self) -> None:
         if self.in_channels not in (1, 3, 4):
@@ -58,6 +63,9 @@ class ModelConfig:
             raise ModelError(
                 f"bad model size: channels={self.channels}, dropout={self.dropout}, input_size={self.input_size}"
             )
+        p = self.px_per_diameter
+        if p is not None and not (isinstance(p, int | float) and math.isfinite(p) and 1.0 <= p <= 1000.0):
+            raise ModelError(f"px_per_diameter must be a number of input pixels in [1, 1000], got {p!r}")
 
     @classmethod
     def preset(cls, name: str, **overrides: Any) -> ModelConfig:
@@ -66,7 +74,11 @@ class ModelConfig:
         return cls(arch=name, **{**PRESETS[name], **overrides})
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        """Plain data; `px_per_diameter` only when set, so a model that is not scale-aware writes what it always did."""
+        data = asdict(self)
+        if data["px_per_diameter"] is None:
+            del data["px_per_diameter"]
+        return data
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str = "config") -> ModelConfig:

@@ -9,6 +9,7 @@ apart, become grasps, best first. The angle is ½·atan2(sin 2θ, cos 2θ) of th
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,7 +18,7 @@ from scipy.ndimage import gaussian_filter
 from skimage.feature import peak_local_max
 
 from graspfill.errors import InputError
-from graspfill.grasp.preprocess import decode_width
+from graspfill.grasp.preprocess import View, decode_width
 from graspfill.grasp.rectangles import GraspRectangle, wrap_angle
 from graspfill.interfaces import ImageGrasp
 
@@ -98,3 +99,36 @@ def grasp_rectangle(grasp: ImageGrasp) -> GraspRectangle:
 def angle_maps(angle: float) -> tuple[float, float]:
     """(cos 2θ, sin 2θ) of an angle: the encoding of the two angle maps."""
     return math.cos(2 * angle), math.sin(2 * angle)
+
+
+def to_image(grasp: ImageGrasp, view: View) -> ImageGrasp:
+    """A grasp in a view's input pixels -> the same grasp in the original image's pixels (angle unchanged: a view
+    is a crop and a uniform resize)."""
+    x, y, width = view.to_image(grasp.x, grasp.y, grasp.width)
+    return ImageGrasp(x=x, y=y, angle=grasp.angle, width=width, quality=grasp.quality, length=grasp.length / view.scale)
+
+
+def grasps_in_image(
+    maps: Sequence[NDArray[np.floating]], views: Sequence[View], settings: PostprocessSettings | None = None
+) -> list[ImageGrasp]:
+    """Ranked grasps in image pixels from the output maps of every view of one image (best first).
+
+    One view: its grasps mapped back, nothing else (every model that is not scale-aware). Several (the tiles of a
+    scale-aware view): all tiles' grasps by descending quality, each kept unless a better one lies within
+    `min_distance` input pixels of it (tiles overlap, so one cartridge is often seen twice), at most `max_grasps`.
+    """
+    s = settings or PostprocessSettings()
+    if len(maps) != len(views):
+        raise InputError(f"{len(maps)} output maps for {len(views)} views")
+    found = [to_image(g, view) for m, view in zip(maps, views, strict=True) for g in grasps_from_maps(m, s)]
+    if len(views) == 1:
+        return found
+    found.sort(key=lambda g: g.quality, reverse=True)
+    radius = max(1, s.min_distance) / min(v.scale for v in views)
+    kept: list[ImageGrasp] = []
+    for g in found:
+        if all(math.hypot(g.x - k.x, g.y - k.y) > radius for k in kept):
+            kept.append(g)
+            if len(kept) == s.max_grasps:
+                break
+    return kept

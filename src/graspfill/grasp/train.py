@@ -71,6 +71,9 @@ class TrainConfig:
     """Validate each epoch on the first N validation images only (0 = all; `grasp eval` always uses all)."""
     workers: int = 0
     device: str = "auto"
+    px_per_diameter: float | None = None
+    """Scale-aware input: a cartridge's diameter spans this many input pixels (`preprocess`, "The scale rule");
+    None: the centred square. Recorded in the checkpoints and model.json, so eval and the detector use it too."""
 
     def model_config(self) -> ModelConfig:
         return ModelConfig.preset(
@@ -79,6 +82,7 @@ class TrainConfig:
             channels=self.channels,
             dropout=self.dropout,
             input_size=self.input_size,
+            px_per_diameter=self.px_per_diameter,
         )
 
 
@@ -168,9 +172,14 @@ def _train(cfg: TrainConfig, rank: int, local_rank: int, world: int, *, resume: 
     reader = open_dataset(cfg.data, cfg.format, depth=cfg.depth)  # type: ignore[arg-type]
     train_idx, val_idx = split_indices(reader.records, cfg.split, cfg.val_fraction, cfg.seed)  # type: ignore[arg-type]
     augmentation = Augmentation() if cfg.augment else None
-    train_set = GraspMapDataset(reader, train_idx, cfg.input_size, cfg.in_channels, augmentation=augmentation)
+    scale = model_cfg.px_per_diameter
+    train_set = GraspMapDataset(
+        reader, train_idx, cfg.input_size, cfg.in_channels, augmentation=augmentation, px_per_diameter=scale
+    )
     epoch_val_idx = val_idx[: cfg.val_images] if cfg.val_images > 0 else val_idx
-    val_set = GraspMapDataset(reader, epoch_val_idx, cfg.input_size, cfg.in_channels, augmentation=None)
+    val_set = GraspMapDataset(
+        reader, epoch_val_idx, cfg.input_size, cfg.in_channels, augmentation=None, px_per_diameter=scale
+    )
     if len(train_set) == 0:
         raise DatasetError(f"{cfg.data}: the training split is empty")
     sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True, seed=cfg.seed)

@@ -2,7 +2,7 @@
 hole detector to ONNX (ultralytics' exporter), plus `OnnxGraspDetector`, a `GraspDetector` on ONNX Runtime.
 
 The grasp ONNX file carries its model settings and normalisation in its metadata (`graspfill` key), so the
-detector needs nothing but the file. It runs the same `prepare_view` / `network_input` / `grasps_from_maps` as the
+detector needs nothing but the file. It runs the same `prepare_views` / `network_input` / `grasps_from_maps` as the
 torch detector, so both give the same grasps up to float rounding.
 """
 
@@ -155,7 +155,14 @@ class OnnxGraspDetector:
     """A grasp network exported by `export_grasp_onnx`, on ONNX Runtime (CPU, or CUDA/TensorRT providers on a
     Jetson when onnxruntime-gpu is installed). Implements `graspfill.interfaces.GraspDetector`."""
 
-    def __init__(self, path: str | Path, settings: Any | None = None, providers: list[str] | None = None) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        settings: Any | None = None,
+        providers: list[str] | None = None,
+        cartridge_diameters_m: tuple[float, ...] = (),
+    ) -> None:
+        """`cartridge_diameters_m`: the cell's cartridge kinds (metres); needed by a scale-aware model only."""
         import onnxruntime as ort
 
         from graspfill.grasp.model import ModelConfig
@@ -185,25 +192,38 @@ class OnnxGraspDetector:
         self.config = ModelConfig.from_dict(meta["model_config"], source=str(self.source))
         self.settings = settings or PostprocessSettings()
         self.input_name = self.session.get_inputs()[0].name
+        from graspfill.grasp.detector import check_diameters
+
+        self.cartridge_diameters_m = check_diameters(self.config, cartridge_diameters_m, str(self.source))
+
+    def predict_all(
+        self, rgb: NDArray[np.uint8], depth: NDArray[np.floating], intrinsics: Any = None
+    ) -> tuple[list[NDArray[np.float32]], list[Any]]:
+        """Raw (4, S, S) maps of every view and the views that map them back to the image (as the torch detector:
+        the same `prepare_views`)."""
+        from graspfill.grasp.detector import scale_context
+        from graspfill.grasp.preprocess import network_input, prepare_views
+
+        context = scale_context(self.config, self.cartridge_diameters_m, intrinsics)
+        prepared = prepare_views(rgb, depth, self.config.input_size, self.config.px_per_diameter, context)
+        x = np.stack([network_input(r, d, self.config.in_channels) for r, d, _ in prepared])
+        maps = self.session.run(None, {self.input_name: np.ascontiguousarray(x, dtype=np.float32)})[0]
+        return list(maps), [view for _, _, view in prepared]
 
     def predict_maps(self, rgb: NDArray[np.uint8], depth: NDArray[np.floating]) -> tuple[NDArray[np.float32], Any]:
-        """Raw (4, S, S) maps and the view that maps them back to the image (as the torch detector)."""
-        from graspfill.grasp.preprocess import network_input, prepare_view
+        """Raw (4, S, S) maps and the view that maps them back to the image (a model that is not scale-aware)."""
+        maps, views = self.predict_all(rgb, depth)
+        return maps[0], views[0]
 
-        rgb_in, depth_in, view = prepare_view(rgb, depth, self.config.input_size)
-        x = network_input(rgb_in, depth_in, self.config.in_channels)[None]
-        maps = self.session.run(None, {self.input_name: np.ascontiguousarray(x, dtype=np.float32)})[0][0]
-        return maps, view
+    def detect(self, rgb: NDArray[np.uint8], depth: NDArray[np.floating], intrinsics: Any = None) -> list[ImageGrasp]:
+        from graspfill.grasp.postprocess import grasps_in_image
 
-    def detect(self, rgb: NDArray[np.uint8], depth: NDArray[np.floating]) -> list[ImageGrasp]:
-        from graspfill.grasp.detector import image_grasps
-
-        validate_rgbd(rgb, depth)
-        maps, view = self.predict_maps(rgb, depth)
-        return image_grasps(maps, view, self.settings)
+        validate_rgbd(rgb, depth, intrinsics)
+        maps, views = self.predict_all(rgb, depth, intrinsics)
+        return grasps_in_image(maps, views, self.settings)
 
     def detect_grasps(self, frame: RGBDFrame) -> list[ImageGrasp]:
-        return self.detect(frame.rgb, frame.depth)
+        return self.detect(frame.rgb, frame.depth, frame.intrinsics)
 
 
 def export_model(

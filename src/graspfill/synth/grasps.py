@@ -10,6 +10,8 @@ Files per sample (ID = `<index>_g<group>`; the grasp reader takes the part after
 id, so an object-wise split keeps images of one built cell together):
 - `ID_RGB.png`, `ID_perfect_depth.tiff` (float32 metres, 0 = nothing), `ID_stereo_depth.tiff` (the D435i noise
   model), `ID_mask.png` (255 on cartridges), `ID_grasps.txt`.
+- `dataset.json` (one per call): the settings, the render's `intrinsics` and the scenario's
+  `cartridge_diameters_mm` (what a scale-aware grasp model sizes its input from), and counts.
 - `ID_grasps.txt`: one `x;y;theta;opening;jaw_size` line per rectangle, pixels and degrees. theta is the
   direction of the opening (the line the fingers travel along) from the image x-axis towards +y (image down,
   clockwise as displayed), in (-90, 90]: the convention of `graspfill.grasp.datasets.read_jacquard_grasps`.
@@ -264,6 +266,13 @@ def render_group(job: GraspJob, group: int, indices: range) -> list[dict[str, An
     return records
 
 
+def _intrinsics(fovy_deg: float, size: int) -> dict[str, float | int]:
+    from graspfill.frames import Intrinsics
+
+    k = Intrinsics.from_fovy(math.radians(fovy_deg), size, size)
+    return {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "width": k.width, "height": k.height}
+
+
 def generate(
     scenario: Scenario,
     out: Path,
@@ -295,6 +304,10 @@ def generate(
         "images": stats.images,
         "size": size,
         "fovy_deg": scenario.camera.fovy_deg,
+        # What a scale-aware grasp model (graspfill.grasp.preprocess) sizes its input from: the render's camera
+        # and the cell's cartridge kinds (all of them, not those an image happens to show, as a live cell knows).
+        "intrinsics": _intrinsics(scenario.camera.fovy_deg, size),
+        "cartridge_diameters_mm": sorted({float(c.diameter_mm) for c in scenario.cartridges}),
         "theta_convention": "degrees from image x towards +y (image down), opening direction, (-90, 90]",
         "finger_width_m": finger_width(scenario),
         "opening_margin_m": job.margin,
