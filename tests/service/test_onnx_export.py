@@ -68,3 +68,31 @@ def test_export_errors(tiny_model: Path, tmp_path: Path) -> None:
     bare.write_bytes(b"not onnx")
     with pytest.raises(ModelError, match="cannot load"):
         OnnxGraspDetector(bare)
+
+
+def test_a_scale_aware_onnx_detector_tiles_as_the_torch_one(tiny_model: Path, tmp_path: Path) -> None:
+    """The ONNX detector calls the same `preprocess.prepare_views`: same tiles, same merged grasps."""
+    import json
+    import shutil
+
+    from graspfill.grasp.detector import GrcnnGraspDetector
+    from graspfill.grasp.postprocess import PostprocessSettings
+
+    folder = tmp_path / "scale-aware"
+    shutil.copytree(tiny_model, folder)
+    meta = json.loads((folder / "model.json").read_text())
+    (folder / "model.json").write_text(json.dumps({**meta, "px_per_diameter": 2.0}))
+    export_model(folder, "onnx", tmp_path / "grasp.onnx")
+    settings = PostprocessSettings(quality_threshold=0.0)
+    with pytest.raises(InputError, match="cartridge diameters"):
+        OnnxGraspDetector(tmp_path / "grasp.onnx", settings=settings)
+    kinds = (0.010,)
+    torch_detector = GrcnnGraspDetector.from_path(folder, settings=settings, cartridge_diameters_m=kinds)
+    onnx_detector = OnnxGraspDetector(tmp_path / "grasp.onnx", settings=settings, cartridge_diameters_m=kinds)
+    frame = make_frame(seed=2, width=64, height=48)
+    _, views = onnx_detector.predict_all(frame.rgb, frame.depth, frame.intrinsics)
+    assert len(views) == 4 and views == torch_detector.predict_all(frame.rgb, frame.depth, frame.intrinsics)[1]
+    expected, got = torch_detector.detect_grasps(frame), onnx_detector.detect_grasps(frame)
+    assert len(got) == len(expected) > 0
+    for a, b in zip(got, expected, strict=True):
+        assert (a.x, a.y) == pytest.approx((b.x, b.y), abs=1e-6) and a.quality == pytest.approx(b.quality, abs=1e-4)
