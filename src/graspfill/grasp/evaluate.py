@@ -166,6 +166,6 @@ def evaluate(
         "depth": depth,
         "arch": config.arch,
         "input_size": config.input_size,
-        "px_per_diameter": config.px_per_diameter,
+        **({"px_per_diameter": config.px_per_diameter} if config.px_per_diameter is not None else {}),
         "weights": str(weights),
     }
