@@ -317,3 +317,23 @@ def test_evaluation_of_a_model_that_is_not_scale_aware_is_unchanged(tiny_run) ->
     assert all(len(dataset.views(i)[0]) == 1 for i in range(len(dataset)))
     metrics = evaluate_model(model, dataset, batch_size=3)
     assert metrics["n_images"] == len(reader) and 0.0 <= metrics["iou_accuracy"] <= 1.0
+
+
+def test_the_cell_s_cartridge_kinds_reach_the_live_detector(monkeypatch) -> None:
+    """wiring.perception (what every runner calls) hands the scenario's diameters to the grasp detector."""
+    from graspfill import wiring
+    from graspfill.config import load_scenario
+    from graspfill.holes import detector as holes_detector
+
+    seen = {}
+
+    def grasp_from_path(path, settings=None, device="cpu", cartridge_diameters_m=()):
+        seen["diameters"] = tuple(cartridge_diameters_m)
+        return object()
+
+    monkeypatch.setattr(GrcnnGraspDetector, "from_path", staticmethod(grasp_from_path))
+    monkeypatch.setattr(holes_detector.YoloHoleDetector, "from_path", staticmethod(lambda *a, **k: object()))
+    lab = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "lab.yaml")
+    assert wiring.cartridge_diameters(lab) == pytest.approx((0.007, 0.009))
+    wiring.perception("models/x", "models/y", cartridge_diameters_m=wiring.cartridge_diameters(lab))
+    assert seen["diameters"] == pytest.approx((0.007, 0.009))
