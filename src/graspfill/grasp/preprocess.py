@@ -48,7 +48,7 @@ The crop is `side` frame pixels square, resized to `input_size`. Why each part:
   nothing the old view showed is lost; every tile is one network input of `input_size`, run as one batch. Grasps
   of all tiles are mapped to frame pixels and merged (`postprocess.grasps_in_image`). The cost is one forward
   pass per tile: the lab at P = 12, 160 px: side ~190 px of 480, 3x3 tiles; P = 8: side ~290, 2x2 tiles.
-  Pick P with that in mind (benchmarks/grasp_speed.py measures one tile; a frame costs n^2 of them).
+  Pick P with that in mind (`benchmarks/grasp_speed.py --batch N` times a frame of N tiles as one call).
 - Training takes one tile of each image per draw (chosen at random when augmenting, else the middle one);
   evaluation and live detection run every tile and merge. The width target stays `width / input_size` of the
   tile, so with P fixed the opening a network learns is the same number of input pixels at every scale.
