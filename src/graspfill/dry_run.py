@@ -18,7 +18,14 @@ from graspfill.config import CalibrationResult, Scenario, load_model, load_scena
 from graspfill.errors import SimulationError  # noqa: E402
 from graspfill.jsonsafe import to_json  # noqa: E402
 from graspfill.runner import calibrate_in_cell  # noqa: E402
-from graspfill.wiring import build_controller, hil_devices, perception, scenario_models, simulated_devices  # noqa: E402
+from graspfill.wiring import (  # noqa: E402
+    build_controller,
+    cartridge_diameters,
+    hil_devices,
+    perception,
+    scenario_models,
+    simulated_devices,
+)
 
 if TYPE_CHECKING:
     from graspfill.service.client import Remote
@@ -44,7 +51,9 @@ def dry_run_job(
     """
     scenario = load_scenario(scenario_path).for_seed(seed)  # a variety scenario: this seed's cell
     grasp_model, hole_model = scenario_models(scenario, grasp_model, hole_model)
-    senses = perception(grasp_model, hole_model, remote=remote, token=token)  # before any render: see run_job
+    senses = perception(
+        grasp_model, hole_model, remote=remote, token=token, cartridge_diameters_m=cartridge_diameters(scenario)
+    )  # before any render: see runner.run_job
     calibration = _calibration_apart(scenario, seed, calib, calib_views, calib_method)
     devices = simulated_devices(scenario, seed, calibration_board=True)
     try:
@@ -129,7 +138,9 @@ def hil_dry_run_job(
 
     scenario = load_scenario(scenario_path).for_seed(seed)  # a variety scenario: this seed's cell
     grasp_model, hole_model = scenario_models(scenario, grasp_model, hole_model)
-    senses = perception(grasp_model, hole_model, remote=remote, token=token)  # before any render: see run_job
+    senses = perception(
+        grasp_model, hole_model, remote=remote, token=token, cartridge_diameters_m=cartridge_diameters(scenario)
+    )  # before any render: see runner.run_job
     calibration = _calibration_apart(scenario, seed, calib, calib_views, calib_method)
     devices = hil_devices(scenario, seed, execute=False, calibration_board=True)
     try:

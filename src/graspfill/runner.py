@@ -37,6 +37,7 @@ from graspfill.jsonsafe import jsonable, to_json  # noqa: E402
 from graspfill.rates import count, is_attempt  # noqa: E402
 from graspfill.wiring import (  # noqa: E402
     Devices,
+    cartridge_diameters,
     hil_devices,
     perception,
     scenario_models,
@@ -124,7 +125,9 @@ def run_job(
     grasp_model, hole_model = scenario_models(scenario, grasp_model, hole_model)
     # Load the networks before the cell's first render: torch's lazily imported triton crashes the process
     # when its bundled LLVM loads after Mesa's (which the EGL/OSMesa renderer brings in).
-    senses = perception(grasp_model, hole_model, remote=remote, token=token)
+    senses = perception(
+        grasp_model, hole_model, remote=remote, token=token, cartridge_diameters_m=cartridge_diameters(scenario)
+    )
     say(f"building the cell ({scenario.name}, seed {seed}, {backend} backends)")
     devices = _devices(backend, scenario, seed, hil_time_scale)
     cell = devices.sim_cell
