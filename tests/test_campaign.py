@@ -206,6 +206,14 @@ def test_summary_numbers() -> None:
     assert s["mean_cycle_s"] == pytest.approx(10.5)
     assert s["median_cycle_s"] == pytest.approx(11.0)
     assert s["mean_compute_s"] == pytest.approx(0.2)
+    # Records without `standing_s`: all their compute is time the arm stood still for.
+    assert s["mean_standing_s"] == pytest.approx(0.2)
+    assert s["mean_cycle_with_standing_s"] == pytest.approx(10.7)
+    overlapped = hand_records()
+    for record in overlapped:
+        for c in record["cartridges"]:
+            c["standing_s"] = 0.0  # all of it ran while the arm moved
+    assert summarize(overlapped)["mean_cycle_with_standing_s"] == pytest.approx(10.5)
     assert s["mean_abs_depth_error_mm"] == pytest.approx(0.5)
     assert s["calibration"]["mean_translation_error_mm"] == pytest.approx(0.3)
     assert s["failure_reasons"] == {"no grasp found": 1}

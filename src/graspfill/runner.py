@@ -327,6 +327,8 @@ def _record(
                 "hole_estimate": outcome.hole,
                 "cycle_s": outcome.cycle_robot_s,
                 "compute_s": outcome.compute_s,
+                "standing_s": outcome.standing_s,
+                "cycle_with_standing_s": outcome.cycle_robot_s + outcome.standing_s,
             }
         )
         if entry.get("platform_empty"):

@@ -237,6 +237,10 @@ def summarize(records: list[Record]) -> dict[str, Any]:
     grasped = [c for c in cartridges if c.get("grasp_ok")]
     cycles = [_number(c.get("cycle_s")) for c in cartridges]
     computes = [_number(c.get("compute_s")) for c in cartridges]
+    # What an operator waits per cartridge: the robot's time plus the compute it stood still for (records from
+    # before `standing_s` existed: all of their compute, none of it ran during motion).
+    standing = [_number(c.get("standing_s", c.get("compute_s"))) for c in cartridges]
+    with_standing = [None if a is None or b is None else a + b for a, b in zip(cycles, standing, strict=True)]
     calibrations = [r.get("calibration") or {} for r in records if "error" not in r]
     reasons = Counter(str(c["reason"]) for c in cartridges if c.get("reason"))
     # Each attempt not filled, by the controller's failure kind (or the judge's verdict where the controller
@@ -258,6 +262,9 @@ def summarize(records: list[Record]) -> dict[str, Any]:
         "median_cycle_s": _median(cycles),
         "mean_compute_s": _mean(computes),
         "max_compute_s": max((v for v in computes if v is not None), default=None),
+        "mean_standing_s": _mean(standing),
+        "max_standing_s": max((v for v in standing if v is not None), default=None),
+        "mean_cycle_with_standing_s": _mean(with_standing),
         "mean_retries": _mean(_number(c.get("retries")) for c in cartridges),
         "mean_grasp_offset_mm": _mean(_number(c.get("grasp_offset_mm")) for c in grasped),
         "mean_abs_depth_error_mm": _mean(

@@ -82,6 +82,7 @@ def _print_summary(summary: dict[str, Any]) -> None:
     head.add_row("mean cycle s", sec(summary["mean_cycle_s"]), "", sec(PAPER_REFERENCE["mean_cycle_s"]))
     head.add_row("median cycle s", sec(summary["median_cycle_s"]), "", "")
     head.add_row("mean compute s", sec(summary["mean_compute_s"]), "", "")
+    head.add_row("mean cycle + standing s", sec(summary.get("mean_cycle_with_standing_s")), "", "")
     head.add_row("trials with errors", str(summary["n_errors"]), "", "")
     console.print(head)
 

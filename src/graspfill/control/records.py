@@ -186,6 +186,8 @@ class CartridgeOutcome:
     """The failure's detail, for a person."""
     cycle_robot_s: float = 0.0
     compute_s: float = 0.0
+    overlapped_s: float = 0.0
+    """Of `compute_s`, what ran while the arm moved (none yet: planning and perception wait for the arm)."""
     width_reached: float | None = None
     expected_diameter: float | None = None
     grasp: dict[str, Any] | None = None
@@ -195,12 +197,18 @@ class CartridgeOutcome:
     recoveries: list[str] = field(default_factory=list)
     """The recoveries this cycle needed and that worked, in order (e.g. "rear end taken further in")."""
 
+    @property
+    def standing_s(self) -> float:
+        """Compute the arm stood still for: what a real cell adds to the robot's time for this cycle."""
+        return max(0.0, self.compute_s - self.overlapped_s)
+
     def fail(self, kind: FailureKind, detail: str) -> None:
         self.failure, self.reason = kind, detail
 
     def to_dict(self) -> dict[str, Any]:
         out = asdict(self)
         out["failure"] = None if self.failure is None else self.failure.value
+        out["standing_s"] = self.standing_s
         return out
 
 
