@@ -9,7 +9,9 @@
 # The envelope is where the shipped cells' face stands (0.30, 0.24, 0.03 m: benchmarks/cell_reach.py, docs/results.md
 # "The cell layout") give or take a few centimetres: a UR3 does not reach much further (at (0.35, 0.22) the far
 # column of a field face leaves its reach; at (0.35, 0.15) the near column meets its unreachable core). Holes the
-# arm cannot charge from the platform are refused up front by the reach survey, each with its reason.
+# arm cannot charge from the platform are refused up front by the reach survey, each with its reason. A draw that
+# puts the face wall (the plane through the face's centre, turned) within 0.10 m of the robot's flange at home is
+# drawn again (config.HOME_WALL_CLEARANCE: the wrist camera's housing would touch the wall at home).
 name: variety
 cartridges: {diameter_mm: 32, length_mm: 200, mass_g: 200, colors: [yellow, off-white], count: 5}
 face:

@@ -3,7 +3,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from graspfill.config import Box, Scenario, load_scenario, sample, save_model
+from graspfill.config import (
+    HOME_WALL_CLEARANCE,
+    Box,
+    Scenario,
+    load_scenario,
+    sample,
+    save_model,
+    wall_clearance_at_home,
+)
 from graspfill.errors import ConfigError
 
 GOOD = """
@@ -193,10 +201,27 @@ def test_a_variety_scenario_draws_one_cell_per_seed_within_its_ranges() -> None:
         assert c.face.holes.diameters_mm == ([45.0] if field else [12.0, 14.0])
         assert c.models.holes == ("holes-yolov8n" if field else "holes-yolov8n-lab")
         assert c.variant["cartridges"] == c.cartridge_count
+        # A cell a person could build: the face wall clear of the robot at home (drawn again where not).
+        assert wall_clearance_at_home(c.cell.face_center, c.cell.face_yaw_deg) >= HOME_WALL_CLEARANCE
     # The same seed draws the same cell; a scenario that is one cell is its own.
     assert variety.for_seed(9003) == variety.for_seed(9003)
     field = load_scenario(ROOT / "scenarios" / "field.yaml")
     assert field.for_seed(9003) is field and [s.variant for s in variety.fixed()] != [None, None]
+
+
+def test_a_variety_cell_keeps_the_face_wall_clear_of_the_robot_at_home(tmp_path: Path) -> None:
+    """An envelope that reaches nearer the robot than the wall may stand: the draws that would put the wall
+    within HOME_WALL_CLEARANCE of the home flange are drawn again; one that never clears is refused."""
+    text = VARIETY.read_text()
+    near = load_scenario(write(tmp_path, text.replace("x: [0.28, 0.32]", "x: [0.20, 0.32]")))
+    clearances = [wall_clearance_at_home(c.cell.face_center, c.cell.face_yaw_deg)
+                  for c in (near.for_seed(seed) for seed in range(40))]  # fmt: skip
+    assert min(clearances) >= HOME_WALL_CLEARANCE
+    xs = [near.for_seed(seed).cell.face_center[0] for seed in range(40)]
+    assert min(xs) < 0.26  # the envelope's near part is still drawn where the wall clears
+    never = load_scenario(write(tmp_path, text.replace("x: [0.28, 0.32]", "x: [0.18, 0.20]")))
+    with pytest.raises(ConfigError, match="clear of the robot's home pose"):
+        never.for_seed(1)
 
 
 def test_a_variety_s_bad_ranges_are_refused_naming_the_key(tmp_path: Path) -> None:

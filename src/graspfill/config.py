@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Annotated, Any, Literal, TypeVar
 
@@ -405,6 +406,21 @@ class VarietySpec(StrictModel):
 
 VARIETY_STREAM = 0x7A71E7
 """Spawn key of the random stream a variety scenario samples its cell from (apart from the simulated cell's)."""
+HOME_FLANGE = (0.162, -0.154, 0.249)
+"""Where the UR3's flange is at its home joint angles (`sim.arm.UR3_HOME`), base frame, metres."""
+HOME_WALL_CLEARANCE = 0.10
+"""How far in front of the face wall (as a plane, before its tilt) a variety cell keeps the flange at home: the
+wrist camera's housing reaches about 0.085 m from it (seen: a wall 0.083 m from the flange touched the housing at
+home, 843 N at the first move; one 0.086 m off did not)."""
+MAX_FACE_REDRAWS = 50
+
+
+def wall_clearance_at_home(face_center: Sequence[float], face_yaw_deg: float) -> float:
+    """How far the home flange stands in front of the face wall's plane through `face_center`, turned
+    `face_yaw_deg` about base z (the wall spans the cell's side, so its plane is what the arm meets)."""
+    yaw = math.radians(face_yaw_deg)
+    inward = (math.cos(yaw), math.sin(yaw))
+    return -sum((HOME_FLANGE[i] - float(face_center[i])) * inward[i] for i in range(2))
 
 
 class Scenario(StrictModel):
@@ -455,6 +471,19 @@ class Scenario(StrictModel):
         ]
         centre = tuple(round(sample(getattr(v.face_center, k), rng), 4) for k in ("x", "y", "z"))
         yaw = round(sample(v.face_yaw_deg, rng), 2)
+        # A cell a person could build: the face wall clear of the robot at home. Where the draw puts the wall
+        # nearer, the face's place and turn are drawn again from their own stream (the other draws stay).
+        again = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(VARIETY_STREAM, 1)))
+        for _ in range(MAX_FACE_REDRAWS):
+            if wall_clearance_at_home(centre, yaw) >= HOME_WALL_CLEARANCE:
+                break
+            centre = tuple(round(sample(getattr(v.face_center, k), again), 4) for k in ("x", "y", "z"))
+            yaw = round(sample(v.face_yaw_deg, again), 2)
+        else:
+            raise ConfigError(
+                f"variety seed {seed}: no face place and turn in the envelope keeps the face wall "
+                f"{HOME_WALL_CLEARANCE} m clear of the robot's home pose (face_center, face_yaw_deg)"
+            )
         color = str(rng.choice(v.face_colors)) if v.face_colors else self.face.color
         layout = str(rng.choice(v.cartridge_layouts))
         gap = self.cell.cartridge_gap_mm if v.cartridge_gap_mm is None else round(sample(v.cartridge_gap_mm, rng), 1)

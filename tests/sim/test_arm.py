@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from graspfill.config import load_scenario
+from graspfill.config import HOME_FLANGE, load_scenario
 from graspfill.frames import invert, rotation_angle_between
 from graspfill.sim.arm import (
     GRIPPER_STROKE,
@@ -45,6 +45,12 @@ def test_flange_follows_the_dh_chain_and_ur3_dimensions() -> None:
     assert info.joint_names == ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
     assert np.rad2deg(info.max_joint_speed).tolist() == [180, 180, 180, 360, 360, 360]
     assert 9.0 < model.body_mass[1:].sum() < 13.0  # UR3 11 kg + gripper about 1 kg (world body excluded)
+
+
+def test_the_configuration_s_home_flange_is_the_arm_s() -> None:
+    """`config.HOME_FLANGE`, which keeps a variety cell's face wall clear of the robot at home, is where the
+    flange is at the arm's home joint angles."""
+    assert ur3_forward_kinematics(UR3_HOME)[:3, 3] == pytest.approx(HOME_FLANGE, abs=1e-3)
 
 
 def test_wrist_camera_mount_is_perturbed_and_known_only_as_truth() -> None:
