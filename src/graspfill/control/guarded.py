@@ -3,7 +3,7 @@
 Each move is planned and checked as every move of a cycle is (`Feasibility`: the workspace box and keep-out zones
 of `graspfill.cell_limits`, the face, the speed caps, reach and the arm's follow on one IK branch and, where the
 robot can tell, its collisions with the cell), then run by the step runner; a refused move raises
-`SafetyViolation` with nothing moved.
+`SafetyViolation` with nothing moved, a protective stop `errors.ProtectiveStop` with its cause.
 """
 
 from __future__ import annotations
@@ -12,9 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from graspfill import errors
 from graspfill.config import CellSpec
 from graspfill.control.abilities import GripperAbilities, RobotAbilities
-from graspfill.control.execute import StepRunner
+from graspfill.control.execute import ProtectiveStop, StepRunner
 from graspfill.control.feasibility import Feasibility, Scene
 from graspfill.control.pacing import Clock, Pacing
 from graspfill.control.safety import FacePlane
@@ -65,4 +66,7 @@ class CheckedMoves:
             speed=min(speed, limits.max_tcp_speed),
             acceleration=min(acceleration, limits.max_tcp_acceleration),
         )
-        self.runner.go([step], Hand.empty(), self.scene)
+        try:
+            self.runner.go([step], Hand.empty(), self.scene)
+        except ProtectiveStop as exc:  # outside a run's cycle nothing recovers from it: the caller's one-line error
+            raise errors.ProtectiveStop(f"{exc}: find the cause, then clear the stop on the robot and retry") from exc
