@@ -312,7 +312,10 @@ class Feasibility:
             )  # fmt: skip
         if not self.within_limits(q):
             return SafetyViolation(
-                f"step '{name}': a joint ends too near its limit", cause=Cause.FOLLOW, step=name, point=target
+                f"step '{name}': a joint ends too near its limit ({self.nearest_limit(q)})",
+                cause=Cause.FOLLOW,
+                step=name,
+                point=target,
             )
         return None
 
@@ -388,6 +391,16 @@ class Feasibility:
         if limits is None:
             return True
         return bool(np.all(q > limits[:, 0] + margin) and np.all(q < limits[:, 1] - margin))
+
+    def nearest_limit(self, q: Joints) -> str:
+        """Which joint is nearest its limit at `q`, in words (joint k counted from the base, 1-based)."""
+        limits = self.abilities.joint_range
+        if limits is None:
+            return "no limits published"
+        room = np.minimum(q - limits[:, 0], limits[:, 1] - q)
+        k = int(np.argmin(room))
+        lo, hi = np.rad2deg(limits[k])
+        return f"joint {k + 1} at {np.rad2deg(q[k]):.0f} deg, its range {lo:.0f} to {hi:.0f}"
 
     # ------------------------------------------------------------------ collision queries
 

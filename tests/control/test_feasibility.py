@@ -1,4 +1,5 @@
-"""How densely a straight move's arm is probed for collisions (`Feasibility.trace_line`)."""
+"""Feasibility's own checks: how densely a straight move's arm is probed for collisions (`trace_line`), and how a
+joint limit is told."""
 
 from __future__ import annotations
 
@@ -23,11 +24,11 @@ class Probe:
         return True
 
 
-def _feasibility(ik, probe: Probe) -> Feasibility:
+def _feasibility(ik, probe: Probe, joint_range: np.ndarray | None = None) -> Feasibility:
     abilities = RobotAbilities(
         inverse_kinematics=ik, joint_ik=None, forward_kinematics=None, ik_branches=None, collision_free=probe,
-        collision_keywords=None, move_linear_path=None, rotation_radius=0.0, joint_range=None, max_joint_speed=None,
-        held_base_radius=0.0,
+        collision_keywords=None, move_linear_path=None, rotation_radius=0.0, joint_range=joint_range,
+        max_joint_speed=None, held_base_radius=0.0,
     )  # fmt: skip
     cell, config = CellSpec(), ControllerConfig()
     return Feasibility(None, abilities, cell, config, Pacing(cell, config), Clock(), 0.085)  # type: ignore[arg-type]
@@ -49,3 +50,11 @@ def test_the_arm_is_probed_by_its_joint_travel_not_only_by_the_tool_s() -> None:
         assert why is None and q_end is not None
         counts[gain] = len(probe.probed)
     assert counts[1.0] == 2 and counts[40.0] >= 8
+
+
+def test_a_joint_limit_refusal_names_the_joint_and_its_angle() -> None:
+    limits = np.tile([-2 * np.pi, 2 * np.pi], (6, 1))
+    feasibility = _feasibility(None, Probe(), limits)
+    q = np.deg2rad([10.0, -90.0, 80.0, -90.0, -90.0, 355.0])
+    assert not feasibility.within_limits(q)
+    assert feasibility.nearest_limit(q) == "joint 6 at 355 deg, its range -360 to 360"
