@@ -20,6 +20,8 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 Matrix4 = NDArray[np.float64]
+_EYE3 = np.eye(3)
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
 
 
 def make_transform(rotation: ArrayLike | None = None, translation: ArrayLike | None = None) -> Matrix4:
@@ -46,9 +48,10 @@ def check_transform(T: ArrayLike, name: str = "transform", tol: float = 1e-6) ->
     if not np.all(np.isfinite(M)):
         raise ValueError(f"{name} contains NaN or infinite values")
     R = M[:3, :3]
-    if not np.allclose(R @ R.T, np.eye(3), atol=tol * 100) or abs(np.linalg.det(R) - 1.0) > tol * 100:
+    # `np.allclose` written out (|a - b| <= atol + rtol |b|, b finite): the IK's every call comes through here.
+    if not (np.abs(R @ R.T - _EYE3) <= tol * 100 + 1e-5 * _EYE3).all() or abs(np.linalg.det(R) - 1.0) > tol * 100:
         raise ValueError(f"{name} has a rotation part that is not orthonormal with det +1")
-    if not np.allclose(M[3], [0, 0, 0, 1]):
+    if not (np.abs(M[3] - _LAST_ROW) <= 1e-8 + 1e-5 * _LAST_ROW).all():
         raise ValueError(f"{name} has a last row other than [0, 0, 0, 1]")
     return M
 
