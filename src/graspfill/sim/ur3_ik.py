@@ -9,10 +9,12 @@ from numpy.typing import NDArray
 from graspfill.frames import Matrix4, make_transform
 from graspfill.sim.stepper import SimStepper
 from graspfill.sim.trajectory import rot_error
-from graspfill.ur3 import nearest_in_range, ranked_branches, ur_ik_solutions
+from graspfill.ur3 import ranked_branches, ur_ik_solutions
 
 IK_POSITION_TOL = 2e-5
 IK_ROTATION_TOL = 1e-4
+MEMO_SIZE = 50_000
+"""Entries kept by each of `FlangeIK`'s memos before they are emptied (a field run makes about 60 000 solves)."""
 
 
 class FlangeIK:
@@ -29,6 +31,23 @@ class FlangeIK:
         self.hi = stepper.joint_range[:, 1]
         self.jacp = np.zeros((3, self.model.nv))
         self.jacr = np.zeros((3, self.model.nv))
+        # Asked again and again by the planner for the same pose and seed: the reach survey and the run plan the
+        # same moves, and the safety check asks whether every sample of a move is reachable each time a sequence is
+        # checked. The branches are a function of the pose and the seed alone. A solve's polish is too, but for the
+        # last bits of the Jacobian: MuJoCo takes it about the centre of mass of the arm's whole subtree, fingers
+        # included, whose opening in this MjData is what the last collision query set; it is part of the key.
+        root = int(self.model.body_rootid[self.model.site_bodyid[self.site]])
+        width = {mujoco.mjtJoint.mjJNT_FREE: 7, mujoco.mjtJoint.mjJNT_BALL: 4}
+        in_subtree = [
+            adr + k
+            for j in range(self.model.njnt)
+            if int(self.model.body_rootid[self.model.jnt_bodyid[j]]) == root
+            for adr in [int(self.model.jnt_qposadr[j])]
+            for k in range(width.get(self.model.jnt_type[j], 1))
+        ]
+        self.context = np.array([a for a in in_subtree if a not in set(self.qadr.tolist())], dtype=int)
+        self._solved: dict[bytes, NDArray[np.float64] | None] = {}
+        self._ranked: dict[bytes, list[NDArray[np.float64]]] = {}
 
     def fk(self, q: NDArray[np.float64]) -> Matrix4:
         self.data.qpos[self.qadr] = q
@@ -36,31 +55,47 @@ class FlangeIK:
         s = self.data.site(self.site)
         return make_transform(s.xmat.reshape(3, 3).copy(), s.xpos.copy())
 
-    def _nearest_in_range(self, q: NDArray[np.float64], seed: NDArray[np.float64]) -> NDArray[np.float64] | None:
-        return nearest_in_range(q, seed, self.lo, self.hi)
-
     def branches(self, T: Matrix4, q_seed: NDArray[np.float64]) -> list[NDArray[np.float64]]:
         """Every closed-form solution within the joint limits, the seed's configuration class first
         (`graspfill.ur3.ranked_branches`)."""
-        return ranked_branches(T, q_seed, self.lo, self.hi)
+        T, seed = np.asarray(T, dtype=float), np.asarray(q_seed, dtype=float)
+        key = T.tobytes() + seed.tobytes()
+        found = self._ranked.get(key)
+        if found is None:
+            found = _remembered(self._ranked, key, self._ranked_branches(T, seed))
+        return [q.copy() for q in found]
+
+    def _ranked_branches(self, T: Matrix4, seed: NDArray[np.float64]) -> list[NDArray[np.float64]]:
+        return ranked_branches(T, seed, self.lo, self.hi)
 
     def solve(
         self, T: Matrix4, q_seed: NDArray[np.float64], max_jump: float | None = None
     ) -> NDArray[np.float64] | None:
         """The solution nearest `q_seed` (largest joint change smallest), or None. With `max_jump`, None also when
         even the nearest solution needs a joint to move more than that (a branch change: a singularity)."""
-        seed = np.asarray(q_seed, dtype=float)
-        best, best_cost = None, np.inf
-        for q in ur_ik_solutions(T):
-            qn = self._nearest_in_range(q, seed)
-            if qn is None:
-                continue
-            cost = float(np.abs(qn - seed).max())
-            if cost < best_cost:
-                best, best_cost = qn, cost
-        if best is None or (max_jump is not None and best_cost > max_jump):
+        T, seed = np.asarray(T, dtype=float), np.asarray(q_seed, dtype=float)
+        key = T.tobytes() + seed.tobytes() + self.data.qpos[self.context].tobytes() + repr(max_jump).encode()
+        q = self._solved[key] if key in self._solved else _remembered(self._solved, key, self._solve(T, seed, max_jump))
+        return None if q is None else q.copy()
+
+    def _solve(self, T: Matrix4, seed: NDArray[np.float64], max_jump: float | None) -> NDArray[np.float64] | None:
+        solutions = ur_ik_solutions(T)
+        if not solutions:
             return None
-        return self._polish(T, best)
+        # `nearest_in_range` and the cost of every branch at once: the same arithmetic element by element.
+        q = np.asarray(solutions)
+        out = q + 2 * np.pi * np.round((seed - q) / (2 * np.pi))
+        out = np.where(out > self.hi, out - 2 * np.pi, out)
+        out = np.where(out < self.lo, out + 2 * np.pi, out)
+        ok = ~(np.any(out > self.hi, axis=1) | np.any(out < self.lo, axis=1))
+        cost = np.abs(out - seed).max(axis=1)
+        ok &= cost < np.inf  # (the first branch strictly cheaper than infinity wins, as one by one)
+        if not ok.any():
+            return None
+        i = int(np.argmin(np.where(ok, cost, np.inf)))
+        if max_jump is not None and float(cost[i]) > max_jump:
+            return None
+        return self._polish(T, out[i])
 
     def _polish(self, T: Matrix4, q: NDArray[np.float64], iters: int = 3) -> NDArray[np.float64] | None:
         p_t, R_t = T[:3, 3], T[:3, :3]
@@ -76,3 +111,11 @@ class FlangeIK:
             J = np.vstack([self.jacp[:, self.dadr], self.jacr[:, self.dadr]])
             q = np.clip(q + J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(6), e), self.lo, self.hi)
         return None
+
+
+def _remembered(memo: dict, key: bytes, value):  # type: ignore[no-untyped-def]
+    """Keep `value` under `key` in `memo` (emptied when full) and return it."""
+    if len(memo) >= MEMO_SIZE:
+        memo.clear()
+    memo[key] = value
+    return value
