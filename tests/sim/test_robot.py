@@ -225,3 +225,32 @@ def test_seen_obstacles_and_the_platform_box_are_checked_against_the_arm() -> No
     at_tip = [(0.004, 0.02, make_transform(np.eye(3), tip))]
     assert robot.collision_free(q, obstacles=at_tip)
     assert not robot.collision_free(q, obstacles=at_tip, obstacles_vs_fingers=True)
+
+
+def test_remembered_ik_and_collision_answers_are_the_ones_computed_afresh() -> None:
+    """The memos of `FlangeIK` and `collision_free` give what a fresh arm computes, to the bit: a solve's polish
+    depends (in its last bits) on the fingers' opening in the planning data, which is part of its key; a
+    remembered collision answer leaves that data as computing it would have."""
+    cell, robot, _ = _cell_robot()
+    _, fresh, _ = _cell_robot()
+    rng = np.random.default_rng(3)
+    q0 = robot.joint_positions()
+    poses = [robot.forward_kinematics(q0 + rng.normal(0.0, 0.3, 6)) for _ in range(30)]
+    for width in (None, 0.0, 0.04, 0.085, 0.04, None):
+        for T in poses:
+            for r in (robot, fresh):
+                r.collision_free(q0, gripper_width=width)
+            for max_jump in (None, 0.25):
+                a, b = robot._ik.solve(T, q0, max_jump), fresh._ik.solve(T, q0, max_jump)
+                fresh._ik._solved.clear()
+                assert (a is None and b is None) or a.tobytes() == b.tobytes()
+            a_br, b_br = robot.ik_branches(T, q0), fresh.ik_branches(T, q0)
+            fresh._ik._ranked.clear()
+            assert [x.tobytes() for x in a_br] == [x.tobytes() for x in b_br]
+            q = robot.inverse_kinematics(T, q0)
+            if q is not None:
+                for kw in ({}, {"gripper_width": 0.02}, {"obstacles": [(0.02, 0.1, T)], "obstacles_vs_fingers": True}):
+                    assert robot.collision_free(q, **kw) == fresh.collision_free(q, **kw)
+                    fresh._clear.clear()
+                    np.testing.assert_array_equal(robot._ik.data.qpos, fresh._ik.data.qpos)
+    assert robot._ik._solved and robot._clear  # (they were used)

@@ -51,6 +51,8 @@ at 0.25 m/s takes as long as 0.2 m of travel."""
 MAX_JOINT_STEP = 0.25
 """rad: between two 10 ms path samples no joint may need more; more means the path crosses a singularity
 (a branch change), which a real UR refuses as well."""
+CLEAR_MEMO_SIZE = 50_000
+"""Answers `SimRobot.collision_free` keeps before it empties its memo (a field run asks about 60 000)."""
 
 
 def _quat_of(R: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -97,6 +99,13 @@ class SimRobot:
         self.rotation_radius: float = ROTATION_RADIUS
         """A straight move's speed holds along the longer of the flange's travel and this times its turn (rad)."""
         self.last_trajectory: JointTrajectory | None = None
+        m = self.stepper.model
+        self._upper_geom = np.isin(m.geom_bodyid, [m.body(n).id for n in UPPER_ARM_BODIES])
+        self._probe_ids: dict[str, int] = {}
+        self._clear: dict[tuple[object, ...], bool] = {}
+        """`collision_free`'s answers by what decides them (`_clear_key`): the planner asks the same again and
+        again (the reach survey and the run plan the same moves; a straight move's samples are checked for each
+        candidate plan that contains it)."""
 
     @classmethod
     def from_cell(cls, cell: object) -> SimRobot:
@@ -167,12 +176,42 @@ class SimRobot:
         grasp does. `upper_arm_keep_out` = (half extents, T_base_box) is a box the upper arm and forearm must stay
         out of (over the platform, up to its loads' top: where cartridges out of the camera's view may lie); with
         `hand_keep_out` the wrist, gripper and fingers too (carrying a cartridge away)."""
-        st = self.stepper
-        m, d = st.model, self._ik.data
+        st, d = self.stepper, self._ik.data
         d.qpos[:] = st.data.qpos
         d.qpos[st.qadr] = q
         if gripper_width is not None:
             d.qpos[st.finger_qadr] = (GRIPPER_STROKE - float(np.clip(gripper_width, 0.0, GRIPPER_STROKE))) / 2.0
+        key = None
+        if held is None:
+            key = self._clear_key(
+                d, held_cylinder, held_vs_cell, obstacles, obstacles_vs_fingers, upper_arm_keep_out, hand_keep_out
+            )
+            known = self._clear.get(key)
+            if known is not None:
+                return known
+        clear = self._query(
+            q, held, held_cylinder, held_vs_cell, obstacles, obstacles_vs_fingers, upper_arm_keep_out, hand_keep_out
+        )
+        if key is not None:
+            if len(self._clear) >= CLEAR_MEMO_SIZE:
+                self._clear.clear()
+            self._clear[key] = clear
+        return clear
+
+    def _query(
+        self,
+        q: NDArray[np.float64],
+        held: tuple[str, Matrix4] | None,
+        held_cylinder: tuple[float, float, Matrix4] | None,
+        held_vs_cell: bool,
+        obstacles: Sequence[tuple[float, float, Matrix4]],
+        obstacles_vs_fingers: bool,
+        upper_arm_keep_out: tuple[NDArray[np.float64], Matrix4] | None,
+        hand_keep_out: bool,
+    ) -> bool:
+        """`collision_free` with the arm and the fingers already placed in the planning MjData."""
+        st = self.stepper
+        m, d = st.model, self._ik.data
         T_tool = self._ik.fk(q)
         held_body = -1
         if held is not None:
@@ -188,7 +227,7 @@ class SimRobot:
         # Probes: (geom id, half extents, base-frame pose, what they must not touch).
         robot = st.robot_geom
         arm = robot & ~st.finger_geom  # the arm other than the fingers
-        upper = np.isin(m.geom_bodyid, [m.body(n).id for n in UPPER_ARM_BODIES])
+        upper = self._upper_geom
         probes: list[tuple[int, NDArray[np.float64], Matrix4, NDArray[np.bool_]]] = []
 
         def cylinder(r: float, h: float) -> NDArray[np.float64]:
@@ -236,10 +275,44 @@ class SimRobot:
                 hit |= ((g[:, 0] == gid) & against[g[:, 1]]) | ((g[:, 1] == gid) & against[g[:, 0]])
         return not bool(hit.any())
 
+    def _clear_key(
+        self,
+        d: mujoco.MjData,
+        held_cylinder: tuple[float, float, Matrix4] | None,
+        held_vs_cell: bool,
+        obstacles: Sequence[tuple[float, float, Matrix4]],
+        obstacles_vs_fingers: bool,
+        upper_arm_keep_out: tuple[NDArray[np.float64], Matrix4] | None,
+        hand_keep_out: bool,
+    ) -> tuple[object, ...]:
+        """What decides a collision query without a ground-truth `held` body: the arm's and the fingers' joints as
+        placed in `d` (the loose objects' poses count for nothing in the answer) and the probes."""
+
+        def pose(T: object) -> bytes:
+            return np.asarray(T, dtype=float).tobytes()
+
+        st = self.stepper
+        return (
+            d.qpos[st.qadr].tobytes(),
+            d.qpos[self._ik.context].tobytes(),
+            None
+            if held_cylinder is None
+            else (float(held_cylinder[0]), float(held_cylinder[1]), pose(held_cylinder[2])),
+            bool(held_vs_cell),
+            tuple((float(r), float(h), pose(T)) for r, h, T in (obstacles or ())),
+            bool(obstacles_vs_fingers),
+            None if upper_arm_keep_out is None else (pose(upper_arm_keep_out[0]), pose(upper_arm_keep_out[1])),
+            bool(hand_keep_out),
+        )
+
     def _probe_id(self, name: str) -> int:
+        gid = self._probe_ids.get(name)
+        if gid is not None:
+            return gid
         gid = mujoco.mj_name2id(self.stepper.model, mujoco.mjtObj.mjOBJ_GEOM, name)
         if gid < 0:
             raise InputError(f"this cell has no probe {name!r} (built by an older graspfill.sim.arm)")
+        self._probe_ids[name] = int(gid)
         return int(gid)
 
     def joint_path_clear(
