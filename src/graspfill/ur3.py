@@ -17,13 +17,16 @@ UR3_JOINT_RANGE = np.deg2rad([[-360, 360], [-360, 360], [-175, 175], [-360, 360]
 """(6, 2) rad: the joints' ranges (the elbow's kept clear of the arm's own links)."""
 _COS_ALPHA = np.cos(UR3_ALPHA)
 _SIN_ALPHA = np.sin(UR3_ALPHA)
+_COS_ALPHA_F = tuple(float(c) for c in _COS_ALPHA)
+_SIN_ALPHA_F = tuple(float(s) for s in _SIN_ALPHA)
 
 
 def dh_link(i: int, theta: float) -> Matrix4:
     """The UR3's link `i` (0 to 5) at joint angle `theta`: the standard DH transform Rz(theta) Tz(d) Tx(a) Rx(alpha),
     written out (it is the IK's inner loop). The one DH chain: the model, `ur3_forward_kinematics` and the IK."""
-    ct, st = np.cos(theta), np.sin(theta)
-    ca, sa = _COS_ALPHA[i], _SIN_ALPHA[i]
+    # (Python floats: the same products as numpy's scalars, at a fraction of the cost of building the array)
+    ct, st = float(np.cos(theta)), float(np.sin(theta))
+    ca, sa = _COS_ALPHA_F[i], _SIN_ALPHA_F[i]
     a, d = UR3_A[i], UR3_D[i]
     return np.array(
         [[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0.0, sa, ca, d], [0.0, 0.0, 0.0, 1.0]]
@@ -73,13 +76,13 @@ def ur_ik_branches(T: Matrix4) -> list[tuple[NDArray[np.float64], tuple[int, int
     for i1, t1 in enumerate((psi + phi, psi + np.pi - phi)):
         z1 = np.array([np.sin(t1), -np.cos(t1), 0.0])
         c5 = float(np.clip(R[:, 2] @ z1, -1.0, 1.0))
+        T10_T = _rigid_inv(dh_link(0, t1)) @ T  # (the same for both wrist signs)
         for i5, t5 in enumerate((np.arccos(c5), -np.arccos(c5))):
             s5 = np.sin(t5)
             # at the wrist singularity (s5 = 0) wrist 3 is free; take 0
             t6 = 0.0 if abs(s5) < 1e-9 else float(np.arctan2(-(R[:, 1] @ z1) / s5, (R[:, 0] @ z1) / s5))
-            T01 = dh_link(0, t1)
             T46 = dh_link(4, t5) @ dh_link(5, t6)
-            T14 = _rigid_inv(T01) @ T @ _rigid_inv(T46)
+            T14 = T10_T @ _rigid_inv(T46)
             px, py = T14[0, 3], T14[1, 3]
             c3 = (px * px + py * py - a2 * a2 - a3 * a3) / (2 * a2 * a3)
             if abs(c3) > 1.0:
