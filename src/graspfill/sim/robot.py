@@ -67,23 +67,26 @@ def _probes_sized(model: mujoco.MjModel, probes: list[tuple[int, NDArray[np.floa
     sizes and let them collide, for one collision query only: the model is the physics' too, where the probes
     must stay inert. The body's contype and conaffinity (the broad phase's filter) are switched with the geom's."""
     saved = []
+    size_of, rbound_of, aabb_of = model.geom_size, model.geom_rbound, model.geom_aabb
+    geom_contype, geom_conaffinity = model.geom_contype, model.geom_conaffinity
+    body_contype, body_conaffinity = model.body_contype, model.body_conaffinity
     for gid, half in probes:
         body = int(model.geom_bodyid[gid])
-        size, aabb = model.geom_size[gid].copy(), model.geom_aabb[gid].copy()
-        saved.append((gid, body, size, float(model.geom_rbound[gid]), aabb))
+        size, aabb = size_of[gid].copy(), aabb_of[gid].copy()
+        saved.append((gid, body, size, float(rbound_of[gid]), aabb))
         is_box = model.geom_type[gid] == mujoco.mjtGeom.mjGEOM_BOX
-        model.geom_size[gid] = half if is_box else [half[0], half[2], 0.0]
-        model.geom_rbound[gid] = float(np.linalg.norm(half))
-        model.geom_aabb[gid] = [0.0, 0.0, 0.0, *half]  # centre, then half extents in the geom frame
-        model.geom_contype[gid] = model.geom_conaffinity[gid] = 1
-        model.body_contype[body] = model.body_conaffinity[body] = 1
+        size_of[gid] = half if is_box else [half[0], half[2], 0.0]
+        rbound_of[gid] = float(np.linalg.norm(half))
+        aabb_of[gid] = [0.0, 0.0, 0.0, *half]  # centre, then half extents in the geom frame
+        geom_contype[gid] = geom_conaffinity[gid] = 1
+        body_contype[body] = body_conaffinity[body] = 1
     try:
         yield
     finally:
         for gid, body, size, rbound, aabb in saved:
-            model.geom_size[gid], model.geom_rbound[gid], model.geom_aabb[gid] = size, rbound, aabb
-            model.geom_contype[gid] = model.geom_conaffinity[gid] = 0
-            model.body_contype[body] = model.body_conaffinity[body] = 0
+            size_of[gid], rbound_of[gid], aabb_of[gid] = size, rbound, aabb
+            geom_contype[gid] = geom_conaffinity[gid] = 0
+            body_contype[body] = body_conaffinity[body] = 0
 
 
 class SimRobot:
@@ -102,6 +105,7 @@ class SimRobot:
         m = self.stepper.model
         self._upper_geom = np.isin(m.geom_bodyid, [m.body(n).id for n in UPPER_ARM_BODIES])
         self._probe_ids: dict[str, int] = {}
+        self._probe_mocap: dict[int, int] = {}
         self._clear: dict[tuple[object, ...], bool] = {}
         """`collision_free`'s answers by what decides them (`_clear_key`): the planner asks the same again and
         again (the reach survey and the run plan the same moves; a straight move's samples are checked for each
@@ -251,10 +255,11 @@ class SimRobot:
             keep_out = robot if hand_keep_out else upper
             T_box = np.asarray(T_base_box, float)
             probes.append((self._probe_id(SLAB_PROBE), np.asarray(half, float), T_box, keep_out))
+        mocap_pos, mocap_quat = d.mocap_pos, d.mocap_quat
         for gid, _half, T, _against in probes:
-            mocap = m.body_mocapid[m.geom_bodyid[gid]]
-            d.mocap_pos[mocap] = T[:3, 3]
-            d.mocap_quat[mocap] = _quat_of(T[:3, :3])
+            mocap = self._probe_mocap[gid]
+            mocap_pos[mocap] = T[:3, 3]
+            mocap_quat[mocap] = _quat_of(T[:3, :3])
         mujoco.mj_kinematics(m, d)
         with _probes_sized(m, [(gid, half) for gid, half, _T, _against in probes]):
             mujoco.mj_collision(m, d)
@@ -270,7 +275,7 @@ class SimRobot:
             )
         if probes:
             ids = np.array([gid for gid, *_rest in probes])
-            hit &= ~np.isin(g, ids).any(axis=1)  # probes are no part of the static world
+            hit &= ~(g[:, :, None] == ids).any(axis=(1, 2))  # probes are no part of the static world
             for gid, _half, _T, against in probes:
                 hit |= ((g[:, 0] == gid) & against[g[:, 1]]) | ((g[:, 1] == gid) & against[g[:, 0]])
         return not bool(hit.any())
@@ -313,6 +318,7 @@ class SimRobot:
         if gid < 0:
             raise InputError(f"this cell has no probe {name!r} (built by an older graspfill.sim.arm)")
         self._probe_ids[name] = int(gid)
+        self._probe_mocap[int(gid)] = int(self.stepper.model.body_mocapid[self.stepper.model.geom_bodyid[gid]])
         return int(gid)
 
     def joint_path_clear(
