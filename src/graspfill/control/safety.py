@@ -142,8 +142,26 @@ class FacePlane:
         return float(np.dot(np.asarray(p, dtype=float) - self.point, self.normal))
 
 
+_INTERPOLATED: dict[bytes, list[Matrix4]] = {}
+INTERPOLATED_KEPT = 20_000
+"""Straight moves whose samples `interpolate_poses` keeps (it is emptied when full)."""
+
+
 def interpolate_poses(T_a: Matrix4, T_b: Matrix4, n: int) -> list[Matrix4]:
-    """n + 1 poses from T_a to T_b: linear in position, slerp in orientation (a Cartesian straight move)."""
+    """n + 1 poses from T_a to T_b: linear in position, slerp in orientation (a Cartesian straight move).
+
+    Kept by the ends and `n`: the safety check and the follow check sample the same move, and a plan's later
+    moves are sampled again for every candidate before them (each call gets its own copies)."""
+    key = np.asarray(T_a, dtype=float).tobytes() + np.asarray(T_b, dtype=float).tobytes() + str(int(n)).encode()
+    poses = _INTERPOLATED.get(key)
+    if poses is None:
+        if len(_INTERPOLATED) >= INTERPOLATED_KEPT:
+            _INTERPOLATED.clear()
+        poses = _INTERPOLATED[key] = _interpolated(T_a, T_b, n)
+    return [T.copy() for T in poses]
+
+
+def _interpolated(T_a: Matrix4, T_b: Matrix4, n: int) -> list[Matrix4]:
     ts = np.linspace(0.0, 1.0, n + 1)
     slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([T_a[:3, :3], T_b[:3, :3]])))
     rotations = slerp(ts).as_matrix()
