@@ -231,7 +231,7 @@ def test_remembered_ik_and_collision_answers_are_the_ones_computed_afresh() -> N
     """The memos of `FlangeIK` and `collision_free` give what a fresh arm computes, to the bit: a solve's polish
     depends (in its last bits) on the fingers' opening in the planning data, which is part of its key; a
     remembered collision answer leaves that data as computing it would have."""
-    cell, robot, _ = _cell_robot()
+    _, robot, _ = _cell_robot()
     _, fresh, _ = _cell_robot()
     rng = np.random.default_rng(3)
     q0 = robot.joint_positions()
