@@ -143,7 +143,7 @@ class FacePlane:
 
 
 _INTERPOLATED: dict[bytes, list[Matrix4]] = {}
-INTERPOLATED_KEPT = 20_000
+INTERPOLATED_KEPT = 4_000
 """Straight moves whose samples `interpolate_poses` keeps (it is emptied when full)."""
 
 
