@@ -8,17 +8,24 @@ between them, under the last of them). Calibration and the face view before the 
 
     .venv/bin/python benchmarks/cycle_profile.py --scenario scenarios/field.yaml --seeds 101 102 --cycles 3
 
-Prints JSON: per step name the total seconds, the count, and the share of the cycles' robot time.
+Prints JSON: per step name the total seconds, the count, and the share of the cycles' robot time; and per phase
+of the run (`Hooks.phase`: the reach survey, and each cycle's survey, pick, transfer, fill, put_back) the planning
+compute: wall seconds inside the safety and follow checks (`Feasibility.check` and `follow`, outermost calls),
+IK requests of the simulated arm (`inverse_kinematics`, `ik_branches`; `is_reachable` goes through the first) and
+how many of them were solved rather than remembered, collision probes (`collision_free`) asked and computed; each
+in total and per cycle. The arm's own IK as it plans a straight move it runs (every 10 ms) is not counted.
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import contextlib
+import functools
 import json
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 from graspfill._runtime import configure
@@ -28,7 +35,111 @@ configure()
 from graspfill import runner  # noqa: E402
 from graspfill.control import cycle as cycle_module  # noqa: E402
 from graspfill.control.execute import StepRunner  # noqa: E402
+from graspfill.control.feasibility import Feasibility  # noqa: E402
+from graspfill.control.records import Hooks  # noqa: E402
 from graspfill.control.types import Step  # noqa: E402
+from graspfill.sim.robot import SimRobot  # noqa: E402
+from graspfill.sim.ur3_ik import FlangeIK  # noqa: E402
+
+PLANNING_COUNTS = {
+    "ik_requests": [(SimRobot, "inverse_kinematics"), (SimRobot, "ik_branches")],
+    "ik_solved": [(FlangeIK, "_solve"), (FlangeIK, "_ranked_branches")],
+    "collision_probes": [(SimRobot, "collision_free")],
+    "collision_computed": [(SimRobot, "_query")],
+}
+"""What the planning profile counts, by the methods counted (those a version of the arm lacks are left out)."""
+EXECUTION = [(SimRobot, "plan_linear"), (SimRobot, "plan_linear_path")]
+"""The arm's own path planning as it moves (IK every 10 ms of a straight move): not counted as the planner's."""
+
+
+class PlanningProfile:
+    """Planning compute per phase of the run, while installed (`with PlanningProfile() as p`)."""
+
+    def __init__(self) -> None:
+        self.phases: collections.defaultdict[str, collections.Counter[str]] = collections.defaultdict(
+            collections.Counter
+        )
+        self.stack: list[str] = []
+        self.depth = 0
+        self.executing = 0
+        self.saved: list[tuple[type, str, Any]] = []
+
+    def _count(self, key: str, fn: Any) -> Any:
+        def counted(*args: Any, **kwargs: Any) -> Any:
+            if not self.executing:
+                self.phases[self.stack[-1] if self.stack else "outside"][key] += 1
+            return fn(*args, **kwargs)
+
+        return counted
+
+    def _executing(self, fn: Any) -> Any:
+        def executing(*args: Any, **kwargs: Any) -> Any:
+            self.executing += 1
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.executing -= 1
+
+        return executing
+
+    def _timed(self, fn: Any) -> Any:
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            self.depth += 1
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.depth -= 1
+                if self.depth == 0:
+                    self.phases[self.stack[-1] if self.stack else "outside"]["check_follow_s"] += (
+                        time.perf_counter() - t0
+                    )
+
+        return timed
+
+    def _phase(self, fn: Any) -> Any:
+        @contextlib.contextmanager
+        def phase(hooks: Hooks, name: str, cycle: int | None = None) -> Iterator[None]:
+            self.stack.append(name)
+            try:
+                with fn(hooks, name, cycle):
+                    yield
+            finally:
+                self.stack.pop()
+
+        return phase
+
+    def _patch(self, owner: type, name: str, wrap: Any) -> None:
+        fn = owner.__dict__.get(name)
+        if fn is None:
+            return
+        self.saved.append((owner, name, fn))
+        setattr(owner, name, functools.wraps(fn)(wrap(fn)))
+
+    def __enter__(self) -> PlanningProfile:
+        for key, methods in PLANNING_COUNTS.items():
+            for owner, name in methods:
+                self._patch(owner, name, lambda fn, key=key: self._count(key, fn))
+        for owner, name in EXECUTION:
+            self._patch(owner, name, self._executing)
+        for name in ("check", "follow"):
+            self._patch(Feasibility, name, self._timed)
+        self._patch(Hooks, "phase", self._phase)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for owner, name, fn in reversed(self.saved):
+            setattr(owner, name, fn)
+        self.saved.clear()
+
+    def table(self, cycles: int) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for phase, counts in sorted(self.phases.items()):
+            row: dict[str, Any] = {k: round(v, 2) if isinstance(v, float) else v for k, v in sorted(counts.items())}
+            if cycles and phase not in ("face", "reach", "home", "outside"):
+                row["per_cycle"] = {k: round(v / cycles, 2) for k, v in sorted(counts.items())}
+            out[phase] = row
+        return out
 
 
 def profile(scenario: str, seeds: Sequence[int], cycles: int) -> dict[str, Any]:
@@ -71,14 +182,16 @@ def profile(scenario: str, seeds: Sequence[int], cycles: int) -> dict[str, Any]:
     StepRunner.run = timed_execute  # type: ignore[method-assign]
     cycle_module.run_cycle = marked_cycle
     t_wall = time.perf_counter()
+    planning = PlanningProfile()
     try:
         for seed in seeds:
-            with tempfile.TemporaryDirectory() as out:
+            with tempfile.TemporaryDirectory() as out, planning:
                 record = runner.run_job(scenario, seed, out, max_cycles=cycles, save_images=False)
             outcomes += [
-                {"seed": seed, "index": c["index"], "fill_ok": c["fill_ok"], "cycle_s": c["cycle_s"]}
+                {"seed": seed, "index": c["index"], "fill_ok": c["fill_ok"], "cycle_s": c["cycle_s"],
+                 "compute_s": c.get("compute_s")}
                 for c in record["cartridges"]
-            ]
+            ]  # fmt: skip
     finally:
         StepRunner.run, cycle_module.run_cycle = execute, cycle  # type: ignore[method-assign]
     total = sum(o["cycle_s"] or 0.0 for o in outcomes)
@@ -93,6 +206,8 @@ def profile(scenario: str, seeds: Sequence[int], cycles: int) -> dict[str, Any]:
         "fills": sum(bool(o["fill_ok"]) for o in outcomes),
         "mean_cycle_s": round(total / len(outcomes), 2) if outcomes else None,
         "steps": steps,
+        "mean_compute_s": round(sum(o["compute_s"] or 0.0 for o in outcomes) / len(outcomes), 2) if outcomes else None,
+        "planning": planning.table(len(outcomes)),
         "outcomes": outcomes,
         "wall_s": round(time.perf_counter() - t_wall, 1),
     }
