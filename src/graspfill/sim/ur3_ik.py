@@ -48,6 +48,7 @@ class FlangeIK:
         self.context = np.array([a for a in in_subtree if a not in set(self.qadr.tolist())], dtype=int)
         self._solved: dict[bytes, NDArray[np.float64] | None] = {}
         self._ranked: dict[bytes, list[NDArray[np.float64]]] = {}
+        self._poses: dict[bytes, NDArray[np.float64] | None] = {}
 
     def fk(self, q: NDArray[np.float64]) -> Matrix4:
         self.data.qpos[self.qadr] = q
@@ -65,6 +66,15 @@ class FlangeIK:
             found = _remembered(self._ranked, key, self._ranked_branches(T, seed))
         return [q.copy() for q in found]
 
+    def _closed_form(self, T: Matrix4) -> NDArray[np.float64] | None:
+        """The closed-form solutions of `T` as rows (None: out of reach), kept by pose: a move's samples are solved
+        from several seeds (is_reachable's, the follow check's, each candidate's)."""
+        key = T.tobytes()
+        if key in self._poses:
+            return self._poses[key]
+        solutions = ur_ik_solutions(T)
+        return _remembered(self._poses, key, np.asarray(solutions) if solutions else None)
+
     def _ranked_branches(self, T: Matrix4, seed: NDArray[np.float64]) -> list[NDArray[np.float64]]:
         return ranked_branches(T, seed, self.lo, self.hi)
 
@@ -79,11 +89,10 @@ class FlangeIK:
         return None if q is None else q.copy()
 
     def _solve(self, T: Matrix4, seed: NDArray[np.float64], max_jump: float | None) -> NDArray[np.float64] | None:
-        solutions = ur_ik_solutions(T)
-        if not solutions:
+        q = self._closed_form(T)
+        if q is None:
             return None
         # `nearest_in_range` and the cost of every branch at once: the same arithmetic element by element.
-        q = np.asarray(solutions)
         out = q + 2 * np.pi * np.round((seed - q) / (2 * np.pi))
         out = np.where(out > self.hi, out - 2 * np.pi, out)
         out = np.where(out < self.lo, out + 2 * np.pi, out)
