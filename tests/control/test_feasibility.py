@@ -3,6 +3,8 @@ joint limit is told."""
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from graspfill.config import CellSpec
@@ -58,3 +60,16 @@ def test_a_joint_limit_refusal_names_the_joint_and_its_angle() -> None:
     q = np.deg2rad([10.0, -90.0, 80.0, -90.0, -90.0, 355.0])
     assert not feasibility.within_limits(q)
     assert feasibility.nearest_limit(q) == "joint 6 at 355 deg, its range -360 to 360"
+
+
+def test_the_compute_clock_counts_nested_timings_once() -> None:
+    clock = Clock()
+    t0 = time.perf_counter()
+    with clock.timing():
+        time.sleep(0.02)
+        clock.timed(lambda: time.sleep(0.02))  # a check timing itself inside a timed survey
+    outer = time.perf_counter() - t0
+    assert 0.039 < clock.total <= outer  # counted twice it would be about outer + 0.02
+    before = clock.total
+    clock.timed(lambda: time.sleep(0.01))
+    assert clock.total >= before + 0.009

@@ -51,14 +51,20 @@ class Clock:
 
     def __init__(self) -> None:
         self.total = 0.0
+        self._depth = 0
 
     @contextmanager
     def timing(self) -> Iterator[None]:
+        """Count the time inside; a timing inside another is already counted by the outer one (the survey,
+        timed whole, runs the checks that time themselves: counted twice, a run's compute exceeded its wall)."""
         t0 = time.perf_counter()
+        self._depth += 1
         try:
             yield
         finally:
-            self.total += time.perf_counter() - t0
+            self._depth -= 1
+            if self._depth == 0:
+                self.total += time.perf_counter() - t0
 
     def timed(self, fn: Callable[[], T]) -> T:
         with self.timing():
