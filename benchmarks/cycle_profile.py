@@ -14,6 +14,12 @@ compute: wall seconds inside the safety and follow checks (`Feasibility.check` a
 IK requests of the simulated arm (`inverse_kinematics`, `ik_branches`; `is_reachable` goes through the first) and
 how many of them were solved rather than remembered, collision probes (`collision_free`) asked and computed; each
 in total and per cycle. The arm's own IK as it plans a straight move it runs (every 10 ms) is not counted.
+
+And the gap to the arm's limits: each step's least time at the UR3's and the 2F-85's published limits
+(`lower_bound_s`: tool travel at 1 m/s, joints' net travel at their top speeds, widths at 150 mm/s, the cell's
+accelerations, a stop at every step), per step and as `mean_lower_bound_s` per cycle, with
+`cycle_to_bound_ratio` (robot time over the bound) and `cycle_with_standing_to_bound_ratio` (robot time plus
+the compute the arm stood still for, `mean_cycle_with_standing_s`, over the bound).
 """
 
 from __future__ import annotations
@@ -38,7 +44,9 @@ from graspfill.control.execute import StepRunner  # noqa: E402
 from graspfill.control.feasibility import Feasibility  # noqa: E402
 from graspfill.control.records import Hooks  # noqa: E402
 from graspfill.control.types import Step  # noqa: E402
-from graspfill.sim.robot import SimRobot  # noqa: E402
+from graspfill.motion import trapezoid_duration  # noqa: E402
+from graspfill.sim.arm import GRIPPER_SPEED_RANGE, UR3_MAX_JOINT_SPEED  # noqa: E402
+from graspfill.sim.robot import MAX_TCP_SPEED, SimRobot  # noqa: E402
 from graspfill.sim.ur3_ik import FlangeIK  # noqa: E402
 
 PLANNING_COUNTS = {
@@ -50,6 +58,28 @@ PLANNING_COUNTS = {
 """What the planning profile counts, by the methods counted (those a version of the arm lacks are left out)."""
 EXECUTION = [(SimRobot, "plan_linear"), (SimRobot, "plan_linear_path")]
 """The arm's own path planning as it moves (IK every 10 ms of a straight move): not counted as the planner's."""
+
+
+def lower_bound_s(steps: Sequence[Step], T0: Any, q0: Any, q1: Any, width0: float, width1: float, limits: Any) -> float:
+    """The least time the arm and the gripper could take for `steps` at the UR3's and the 2F-85's published
+    limits: each straight move's tool travel at 1 m/s and the cell's tool acceleration, the joints' net travel at
+    their top speeds (180 deg/s for the base, shoulder and elbow, 360 deg/s for the wrists) and the cell's joint
+    acceleration, stopping at every step as the run does; a gripper action its width change at 150 mm/s. A tool's
+    turn adds nothing: the joints' net travel bounds it already (its path and a blend could only take longer or
+    shorter than the stops assumed; the bound is for this sequence of stops)."""
+    if steps[-1].action != "move":
+        return abs(width1 - width0) / GRIPPER_SPEED_RANGE[1]
+    tool = 0.0
+    T_prev = T0
+    for step in steps:
+        travel = float(((step.target[:3, 3] - T_prev[:3, 3]) ** 2).sum() ** 0.5)
+        tool += trapezoid_duration(travel, MAX_TCP_SPEED, limits.max_tcp_acceleration)
+        T_prev = step.target
+    joints = max(
+        trapezoid_duration(abs(float(b - a)), float(v), limits.max_joint_acceleration)
+        for a, b, v in zip(q0, q1, UR3_MAX_JOINT_SPEED, strict=True)
+    )
+    return max(tool, joints)
 
 
 class PlanningProfile:
@@ -144,6 +174,7 @@ class PlanningProfile:
 
 def profile(scenario: str, seeds: Sequence[int], cycles: int) -> dict[str, Any]:
     seconds: collections.Counter[str] = collections.Counter()
+    bounds: collections.Counter[str] = collections.Counter()
     counts: collections.Counter[str] = collections.Counter()
     in_cycle = {"on": False}
     execute, cycle = StepRunner.run, cycle_module.run_cycle
@@ -162,13 +193,18 @@ def profile(scenario: str, seeds: Sequence[int], cycles: int) -> dict[str, Any]:
             elif steps[i].action == "move":
                 n = self._straight_run(steps, i, check_reached)
             group, i = steps[i : i + n], i + n
-            t0 = self.robot.elapsed()
+            t0, T0, q0 = self.robot.elapsed(), self.robot.tool_pose(), self.robot.joint_positions()
+            w0 = self.gripper.state().width
             try:
                 width = execute(self, group, *args, **kwargs)
             finally:
                 name = group[-1].via_of or group[-1].name
                 seconds[name] += self.robot.elapsed() - t0
                 counts[name] += 1
+                moves = [s for s in group if s.action == "move"] or group[-1:]
+                limits = self.feasibility.cell.limits
+                w1 = self.gripper.state().width
+                bounds[name] += lower_bound_s(moves, T0, q0, self.robot.joint_positions(), w0, w1, limits)
         return width
 
     def marked_cycle(*args: Any, **kwargs: Any) -> Any:
@@ -195,16 +231,24 @@ def profile(scenario: str, seeds: Sequence[int], cycles: int) -> dict[str, Any]:
     finally:
         StepRunner.run, cycle_module.run_cycle = execute, cycle  # type: ignore[method-assign]
     total = sum(o["cycle_s"] or 0.0 for o in outcomes)
+    bound = sum(bounds.values())
     steps = [
-        {"step": name, "seconds": round(s, 2), "count": counts[name], "share": round(s / total, 3) if total else None}
+        {"step": name, "seconds": round(s, 2), "count": counts[name], "share": round(s / total, 3) if total else None,
+         "lower_bound_s": round(bounds[name], 2)}
         for name, s in seconds.most_common()
-    ]
+    ]  # fmt: skip
+    n = len(outcomes)
+    standing = sum(o["compute_s"] or 0.0 for o in outcomes)
     return {
         "scenario": scenario,
         "seeds": list(seeds),
         "cycles": len(outcomes),
         "fills": sum(bool(o["fill_ok"]) for o in outcomes),
-        "mean_cycle_s": round(total / len(outcomes), 2) if outcomes else None,
+        "mean_cycle_s": round(total / n, 2) if n else None,
+        "mean_cycle_with_standing_s": round((total + standing) / n, 2) if n else None,
+        "mean_lower_bound_s": round(bound / n, 2) if n else None,
+        "cycle_to_bound_ratio": round(total / bound, 2) if bound else None,
+        "cycle_with_standing_to_bound_ratio": round((total + standing) / bound, 2) if bound else None,
         "steps": steps,
         "mean_compute_s": round(sum(o["compute_s"] or 0.0 for o in outcomes) / len(outcomes), 2) if outcomes else None,
         "planning": planning.table(len(outcomes)),
