@@ -20,12 +20,16 @@ from graspfill.sim.scene import build_cell
 
 ROOT = Path(__file__).resolve().parents[2]
 SEED = 9305
-"""A variety cell whose face is turned -5 deg: from home, the joint path to P1 in the arm's own configuration
-sweeps the flange into the face wall, and the straight way passes the arm's unreachable core."""
+FACE = {"face_center": (0.2825, 0.2372, -0.0031), "face_yaw_deg": -4.96}
+"""A variety cell (seed 9305's first draw) whose face is turned -5 deg: from home, the joint path to P1 in the
+arm's own configuration sweeps the flange into the face wall, and the straight way passes the arm's unreachable
+core. (The variety now draws this face again: its wall stands 0.086 m from the home flange, under
+HOME_WALL_CLEARANCE; the arm does not touch it at home.)"""
 
 
 def test_a_view_refused_in_the_arm_s_configuration_is_reached_on_another_branch_with_the_hand_empty() -> None:
-    scenario = load_scenario(ROOT / "scenarios" / "variety.yaml").for_seed(SEED)
+    drawn = load_scenario(ROOT / "scenarios" / "variety.yaml").for_seed(SEED)
+    scenario = drawn.model_copy(update={"cell": drawn.cell.model_copy(update=FACE)})
     cell = build_cell(scenario, SEED)
     robot, _ = make_sim_robot(cell.model, cell.data, cell.arm)
     robot.set_joint_positions(robot.home_q)
