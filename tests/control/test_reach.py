@@ -23,12 +23,13 @@ from test_controller import _frames_from_p1_and_p2, build
 
 from graspfill.control import cycle, reach
 from graspfill.control.controller import TaskController
+from graspfill.control.execute import StepRunner
 from graspfill.control.phases import insert
 from graspfill.control.phases.transfer import MAX_P3, same_pose
 from graspfill.control.records import FailureKind
 from graspfill.control.recovery import Recovery
 from graspfill.control.settings import ControllerConfig
-from graspfill.control.types import CycleParams
+from graspfill.control.types import CycleParams, StepName
 from graspfill.errors import Cause, SafetyViolation
 from graspfill.interfaces import HoleDetection
 
@@ -115,7 +116,17 @@ def test_a_move_refused_with_a_cartridge_held_puts_it_back_and_the_run_goes_on(m
 
     monkeypatch.setattr(cycle, "carry_to_p3", first_refused)
     controller, _, _ = build(world)
+    asked, go = [], StepRunner.go
+
+    def recorded(self, steps, *args, **kwargs):
+        asked.append([s.name for s in steps])
+        return go(self, steps, *args, **kwargs)
+
+    monkeypatch.setattr(StepRunner, "go", recorded)
     report = controller.run()
+    # Put back from the lift, over the pick already: down to it, no move to where the arm stands.
+    assert [StepName.NEAR_PICK, StepName.PICK] in asked
+    assert not any(StepName.ABOVE_PICK in names and StepName.PICK in names for names in asked)
     first = report.outcomes[0]
     assert first.failure is FailureKind.MOVE_REFUSED and first.recoveries == [Recovery.PUT_BACK.value]
     assert first.reason.endswith("the cartridge was put back")

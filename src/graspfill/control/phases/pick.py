@@ -13,6 +13,7 @@ from graspfill.control.records import CartridgeOutcome, CycleEvent, Hook
 from graspfill.control.rig import Rig
 from graspfill.control.state import CycleState, Hand, Interrupted
 from graspfill.control.types import Match, Step, StepName
+from graspfill.frames import Matrix4, rotation_angle_between
 
 
 @dataclass(frozen=True)
@@ -67,9 +68,12 @@ def put_back(rig: Rig, state: CycleState, pick: Sequence[Step]) -> CycleState:
     current = rig.robot.tool_pose()
     low = by_name[StepName.PICK].target
     if float(np.linalg.norm(current[:3, 3] - low[:3, 3])) > 0.01:
-        runner.go(
-            [by_name[StepName.ABOVE_PICK], by_name[StepName.NEAR_PICK], by_name[StepName.PICK]], state.hand, state.scene
-        )
+        down = [by_name[StepName.ABOVE_PICK], by_name[StepName.NEAR_PICK], by_name[StepName.PICK]]
+        # From the lift the arm is over the pick already: no move there to check (seen: the held cartridge's
+        # margin refused the move to where the arm stood, and the run ended with it in the hand).
+        if _at(current, down[0].target):
+            down = down[1:]
+        runner.go(down, state.hand, state.scene)
     open_step = Step(name=StepName.OPEN_TO_PUT_BACK, action="open", width=by_name[StepName.OPEN_FOR_PICK].width)
     runner.run([open_step], state.hand, state.scene)
     state = state.with_hand(Hand.empty())
@@ -79,6 +83,12 @@ def put_back(rig: Rig, state: CycleState, pick: Sequence[Step]) -> CycleState:
     except Exception as exc:  # set down and let go: the hand is empty, whatever stops the lift
         raise Interrupted(state, exc) from exc
     return state
+
+
+def _at(T_a: Matrix4, T_b: Matrix4, metres: float = 1e-3, radians: float = 1e-3) -> bool:
+    A, B = np.asarray(T_a, dtype=float), np.asarray(T_b, dtype=float)
+    near = float(np.linalg.norm(A[:3, 3] - B[:3, 3])) < metres
+    return near and rotation_angle_between(A[:3, :3], B[:3, :3]) < radians
 
 
 def call_hook(
