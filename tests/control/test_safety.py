@@ -120,19 +120,6 @@ def test_turning_faster_than_the_joint_cap_is_refused() -> None:
         check_steps([spin], START, cell, GEOMETRY)
 
 
-def test_a_turn_is_rated_as_the_robot_paces_it() -> None:
-    """A robot that paces a turn along `rotation_radius` times its angle turns a short move slower than its
-    travel says: the check rates it so (the same 90 deg over 1 cm), and still refuses it paced too fast."""
-    cell = CellSpec(limits=MotionLimits(max_joint_speed=1.0))
-    robot = Reach()
-    robot.rotation_radius = 0.2  # type: ignore[attr-defined]
-    # Paced along 0.2 m x pi/2 = 0.31 m: 0.15 m/s turns the tool at 0.75 rad/s, 0.24 m/s at 1.2 rad/s.
-    check_steps([move("twist", (0.11, -0.2, 0.4), speed=0.15, R=DOWN @ rot_z(np.pi / 2))], START, cell, GEOMETRY, robot)
-    fast = move("twist", (0.11, -0.2, 0.4), speed=0.24, R=DOWN @ rot_z(np.pi / 2))
-    with pytest.raises(SafetyViolation, match=r"the tool turns at 1.20 rad/s"):
-        check_steps([fast], START, cell, GEOMETRY, robot)
-
-
 def test_unreachable_targets_and_midpoints_are_refused() -> None:
     robot = Reach(radius=0.5)
     with pytest.raises(

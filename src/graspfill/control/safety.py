@@ -359,12 +359,7 @@ def check_move(
                 cause=Cause.SPEED,
                 step=name,
             )
-        # The tool turns as the robot paces the move: along the longer of the travel and its rotation radius
-        # times the turn (`Robot.rotation_radius`). By the travel alone a short move that turns a lot read faster
-        # than the arm will turn it (variety seed 9100: 5.4 rad/s for the turn to the rear end), and the hole was
-        # refused.
-        paced_length = max(length, float(getattr(robot, "rotation_radius", 0.0) or 0.0) * angle)
-        rate = angle * step.speed / paced_length
+        rate = angle * step.speed / length
         if rate > limits.max_joint_speed + _EPS:
             raise SafetyViolation(
                 f"step '{name}': the tool turns at {rate:.2f} rad/s, above max_joint_speed {limits.max_joint_speed}",
