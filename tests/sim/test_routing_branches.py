@@ -40,12 +40,10 @@ def test_a_view_refused_in_the_arm_s_configuration_is_reached_on_another_branch_
     start = robot.tool_pose()
     assert not joint_path_clear(robot, start, step, spec, geometry, face)  # in the arm's own configuration
     assert joint_path_clear(robot, start, step, spec, geometry, face, any_branch=True)
-    with pytest.raises(SafetyViolation, match="no detour round the base passes either"):
-        route([step], start, spec, geometry, robot, face=face)  # unless the caller allows a change of branch
-    (planned,) = route([step], start, spec, geometry, robot, face=face, change_branch=True)
+    (planned,) = route([step], start, spec, geometry, robot, face=face)
     assert planned.joint_move and planned.name == StepName.FACE_VIEW_P1
     # With a cartridge in the hand the arm does not change its configuration on the way (it swings the
     # cartridge round): the move is refused, as before.
     held = InHand(make_transform(translation=(0.0, 0.0, 0.15)), front_length=0.1, rear_length=0.1, diameter=0.032)
     with pytest.raises(SafetyViolation, match="no detour round the base passes either"):
-        route([step], start, spec, geometry, robot, face=face, held=held, change_branch=True)
+        route([step], start, spec, geometry, robot, face=face, held=held)

@@ -57,18 +57,10 @@ class StepRunner:
         """Asked before each motion starts, after its checks (pause, stop, `--step`: `control.operator`)."""
         return self.hooks.gate
 
-    def go(
-        self,
-        steps: Sequence[Step],
-        hand: Hand,
-        scene: Scene,
-        check_reached: Sequence[str] = (),
-        change_branch: bool = False,
-    ) -> float | None:
-        """Check, follow and run steps from where the arm is now; returns the last width a gripper action reached
-        (`change_branch`: see `routing.route`)."""
+    def go(self, steps: Sequence[Step], hand: Hand, scene: Scene, check_reached: Sequence[str] = ()) -> float | None:
+        """Check, follow and run steps from where the arm is now; returns the last width a gripper action reached."""
         planned, _ = self.feasibility.plan(
-            steps, self.robot.tool_pose(), self.robot_abilities.joints(), hand.in_hand, scene, change_branch
+            steps, self.robot.tool_pose(), self.robot_abilities.joints(), hand.in_hand, scene
         )
         return self.run(planned, hand, scene, check_reached)
 

@@ -71,7 +71,6 @@ class Feasibility:
         scene: Scene,
         allow_joint_moves: bool = True,
         q_start: Joints | None = None,
-        change_branch: bool = False,
     ) -> list[Step]:
         """Slow rotation-heavy moves and safety-check the steps from `start`, with `held` in the hand, before any
         motion (`routing.route`: a refused transit may become a joint move or a detour)."""
@@ -88,14 +87,12 @@ class Feasibility:
                 allow_joint_moves=allow_joint_moves,
                 q_start=q_start,
                 rotation_radius=self.abilities.rotation_radius,
-                change_branch=change_branch,
             )
 
     def plan(self, steps: Sequence[Step], start: Matrix4, q_start: Joints | None, held: InHand | None,
-             scene: Scene, change_branch: bool = False) -> tuple[list[Step], Joints | None]:  # fmt: skip
-        """`check` then `follow`: the steps as the arm will run them from `start` at `q_start` (`change_branch`:
-        see `routing.route`)."""
-        checked = self.check(steps, start, held, scene, change_branch=change_branch)
+             scene: Scene) -> tuple[list[Step], Joints | None]:  # fmt: skip
+        """`check` then `follow`: the steps as the arm will run them from `start` at `q_start`."""
+        checked = self.check(steps, start, held, scene)
         return self.follow(checked, start, q_start, held, scene)
 
     # ------------------------------------------------------------------ can the arm follow it?

@@ -82,15 +82,13 @@ def route(
     allow_joint_moves: bool = True,
     q_start: NDArray[np.float64] | None = None,
     rotation_radius: float = 0.0,
-    change_branch: bool = False,
 ) -> list[Step]:
     """Like `check_steps`, but a `transit` move that fails is tried as a joint move (when allowed and the robot
     has kinematics: `joint_path_clear`, from `q_start` when the arm's configuration at `T_start` is known and
     the move is the first), then through a detour (`detour_candidates`),
-    inserted as a step named `<name>_via`, and (`change_branch`, the hand empty) as a joint move to another of
-    the arm's IK branches. Moves that would turn faster than `max_rotation_rate` are slowed first
-    (`rotation_radius`: see `limit_rotation_rate`). Returns the steps to run; raises SafetyViolation when no way
-    passes."""
+    inserted as a step named `<name>_via`. Moves that would turn faster than `max_rotation_rate` are slowed
+    first (`rotation_radius`: see `limit_rotation_rate`). Returns the steps to run; raises SafetyViolation when
+    no way passes."""
 
     def paced(moves: list[Step], T_from: Matrix4) -> list[Step]:
         if max_rotation_rate is None:
@@ -135,16 +133,14 @@ def route(
                 break
             else:
                 if (
-                    change_branch
-                    and allow_joint_moves
+                    allow_joint_moves
                     and held is None
                     and robot is not None
                     and joint_path_clear(robot, T_prev, step, cell, geometry, face, q_from=q_prev, any_branch=True)
                 ):
-                    # Where the caller allows it (its other ways failed too), with the hand empty the arm may change
-                    # its configuration on the way (the follow check fixes which, with the arm's collisions): seen,
-                    # the move from home to P1 of a face turned 5 deg, whose joint path in the arm's own
-                    # configuration swings the flange into the face wall.
+                    # With the hand empty the arm may change its configuration on the way (the follow check fixes
+                    # which, with the arm's collisions): seen, the move from home to P1 of a face turned 5 deg,
+                    # whose joint path in the arm's own configuration swings the flange into the face wall.
                     out.append(replace(step, joint_move=True))
                     T_prev, q_prev = step.target, None
                     continue

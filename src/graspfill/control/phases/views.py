@@ -28,19 +28,14 @@ def route_to(rig: Rig, state: CycleState, name: str, T: Matrix4) -> CycleState:
     if state.back_via is not None:
         via_p3 = [runner.move_step(StepName.CLEARANCE_P3, state.back_via), view]
         ways = [via_p3] if state.hand.gripping else [[view], via_p3]
-    # Each way in the arm's own configuration first; only where none passes, with the hand empty, a change of
-    # the arm's branch on the way (seen: allowed at once, the way back to P2 flipped the elbow where the way
-    # through P3 kept it, and the next pick's lift swept the upper arm into a cartridge, 200 N, field seed 103).
-    tries = [(way, False) for way in ways] + ([(way, True) for way in ways] if not state.hand.gripping else [])
-    refused: SafetyViolation | None = None
-    for way, change_branch in tries:
+    for k, way in enumerate(ways):
         try:
-            runner.go(way, state.hand, state.scene, change_branch=change_branch)
+            runner.go(way, state.hand, state.scene)
             return replace(state, back_via=None)
-        except SafetyViolation as exc:
-            refused = exc if not change_branch else refused  # the last way's, in the arm's configuration
-    assert refused is not None  # (ways is never empty)
-    raise refused
+        except SafetyViolation:
+            if k + 1 == len(ways):
+                raise
+    raise AssertionError("unreachable")  # (ways is never empty)
 
 
 def _already_at(T_now: Matrix4, T: Matrix4, tolerance: float = 1e-4) -> bool:
