@@ -132,18 +132,6 @@ def route(
                 out += moves
                 break
             else:
-                if (
-                    allow_joint_moves
-                    and held is None
-                    and robot is not None
-                    and joint_path_clear(robot, T_prev, step, cell, geometry, face, q_from=q_prev, any_branch=True)
-                ):
-                    # With the hand empty the arm may change its configuration on the way (the follow check fixes
-                    # which, with the arm's collisions): seen, the move from home to P1 of a face turned 5 deg,
-                    # whose joint path in the arm's own configuration swings the flange into the face wall.
-                    out.append(replace(step, joint_move=True))
-                    T_prev, q_prev = step.target, None
-                    continue
                 raise SafetyViolation(
                     f"{first}; no detour round the base passes either", cause=first.cause, step=first.step,
                     point=first.point,
@@ -167,12 +155,10 @@ def joint_path_clear(
     face: FacePlane | None,
     held: InHand | None = None,
     q_from: NDArray[np.float64] | None = None,
-    any_branch: bool = False,
 ) -> bool:
     """Whether a joint move from `T_from` (the arm in configuration `q_from` there, when known) to the step's
     target passes the pose checks, for a robot that offers `inverse_kinematics(T, q_seed)` and
-    `forward_kinematics(q)` (False when it does not): to the target in the arm's own configuration, or
-    (`any_branch`) in any of the robot's IK branches (`ik_branches`)."""
+    `forward_kinematics(q)` (False when it does not)."""
     ik = joint_solver(robot)
     if ik is None or not hasattr(robot, "joint_positions"):
         return False
@@ -180,20 +166,13 @@ def joint_path_clear(
     q1 = None if q0 is None else ik(step.target, q0)
     if q0 is None or q1 is None:
         return False
-    q0 = np.asarray(q0, dtype=float)
-    branches = getattr(robot, "ik_branches", None)
-    targets = [np.asarray(q1, dtype=float)]
-    if any_branch and branches is not None:
-        targets += [np.asarray(b, dtype=float) for b in branches(step.target, q0)]
-    for target in targets:
-        n = max(10, int(np.ceil(float(np.abs(target - q0).max()) / 0.05)))
-        try:
-            poses = joint_path_poses(robot, q0, target, n)
-            check_poses(step, poses, cell, geometry, face, held, held_base_radius(robot))
-        except SafetyViolation:
-            continue
-        return True
-    return False
+    q0, q1 = np.asarray(q0, dtype=float), np.asarray(q1, dtype=float)
+    n = max(10, int(np.ceil(float(np.abs(q1 - q0).max()) / 0.05)))
+    try:
+        check_poses(step, joint_path_poses(robot, q0, q1, n), cell, geometry, face, held, held_base_radius(robot))
+    except SafetyViolation:
+        return False
+    return True
 
 
 def joint_solver(robot: object) -> Callable[[Matrix4, NDArray[np.float64]], NDArray[np.float64] | None] | None:
