@@ -177,8 +177,9 @@ class Feasibility:
                 # checks the rest from there.
                 return [*out, *steps[i:]], q
             q_next, why = self.trace_line(
-                T_prev, step.target, q, held, not step.held_may_touch, scene, width, name=step.name
-            )
+                T_prev, step.target, q, held, not step.held_may_touch, scene, width, name=step.name,
+                hand_out=step.transit,
+            )  # fmt: skip
             problem = self.problem_at(step, q_next, held, scene, width) if why is None else why
             if step.transit and depth > 0:
                 # A transit may arrive on any arm configuration: the straight move's own first, then the other
@@ -245,9 +246,10 @@ class Feasibility:
         resolution: float = 0.005,
         max_jump: float = 0.3,
         name: str = "move",
+        hand_out: bool = False,
     ) -> tuple[Joints | None, SafetyViolation | None]:
         """`follow_line`, with why the move cannot be followed where it cannot (None: it can, or it failed only at
-        its end, which `problem_at` tells)."""
+        its end, which `problem_at` tells); `hand_out`: the hand too keeps off the platform's loads (`clear`)."""
         ik = self.abilities.inverse_kinematics
         assert ik is not None
         length = float(np.linalg.norm(np.asarray(T_b)[:3, 3] - np.asarray(T_a)[:3, 3]))
@@ -276,7 +278,7 @@ class Feasibility:
             probe = k % 4 == 3 or swept > PROBE_JOINT_TRAVEL
             if probe:
                 swept = 0.0
-            if probe and not self.clear(q, scene, held, held_vs_cell, width):
+            if probe and not self.clear(q, scene, held, held_vs_cell, width, hand_out):
                 what = "the arm or the held cartridge" if held is not None else "the arm"
                 return None, SafetyViolation(
                     f"step '{name}': {what} would strike the cell at {np.round(T[:3, 3], 3).tolist()}, "
@@ -300,12 +302,12 @@ class Feasibility:
                 step=name,
                 point=target,
             )
-        if not self.clear(q, scene, width=width):
+        if not self.clear(q, scene, width=width, hand_out=step.transit):
             return SafetyViolation(
                 f"step '{name}': the arm would strike the cell at the target", cause=Cause.COLLISION, step=name,
                 point=target,
             )  # fmt: skip
-        if held is not None and not self.clear(q, scene, held, not step.held_may_touch, width):
+        if held is not None and not self.clear(q, scene, held, not step.held_may_touch, width, step.transit):
             return SafetyViolation(
                 f"step '{name}': the held cartridge would strike the arm or the cell", cause=Cause.COLLISION,
                 step=name, point=target,
@@ -366,7 +368,8 @@ class Feasibility:
         # camera's housing on the platform (u = 0.44-0.45 and 0.61 of the way; 402 N).
         samples = max(12, int(np.ceil(float(np.abs(q_to - q_from).max()) / 0.02)) + 1)
         return all(
-            self.clear(q_from + (q_to - q_from) * u, scene, held, True, width) for u in np.linspace(0, 1, samples)
+            self.clear(q_from + (q_to - q_from) * u, scene, held, True, width, step.transit)
+            for u in np.linspace(0, 1, samples)
         )
 
     def base_unwound(self, q: Joints) -> Joints:
@@ -411,11 +414,13 @@ class Feasibility:
         held: InHand | None = None,
         held_vs_cell: bool = True,
         width: float | None = None,
+        hand_out: bool = False,
     ) -> bool:
         """The arm at `q`, the fingers `width` apart (as planned there), clear of the static cell and the scene's
         obstacles, where the robot can tell (the simulated one can); with `held`, the cartridge as the
         controller believes it sits in the hand clear of the arm and (unless `held_vs_cell` is False) of the
-        cell too."""
+        cell too. The upper arm and forearm keep out of the space over the platform (`platform_slab`); with
+        `hand_out` (a transit), or carrying a cartridge away, the wrist, camera and hand too."""
         if self.abilities.collision_free is None:
             return True
         kw: dict[str, Any] = {}
@@ -432,9 +437,11 @@ class Feasibility:
             if scene.obstacles_vs_fingers or (held is not None and held_vs_cell):
                 kw["obstacles_vs_fingers"] = True
         kw["upper_arm_keep_out"] = self.platform_slab()
-        if held is not None and held_vs_cell:
-            # Carrying one away, the hand stays above where unseen cartridges may lie (seen: a fingertip swept
-            # into one on the way to P3 at 212 N); setting it down it goes in on purpose.
+        if hand_out or (held is not None and held_vs_cell):
+            # Carrying one away, or on a transit, the hand stays above where cartridges may lie that the last
+            # view does not show where they are now (seen: a fingertip swept into one on the way to P3 at 212 N;
+            # a base-first turn back to P2 swept the empty hand's camera housing into one a pick had moved,
+            # 638 N, field seed 107); picking or setting one down it goes in on purpose.
             kw["hand_keep_out"] = True
         return self.abilities.check_collisions(q, **kw)
 
