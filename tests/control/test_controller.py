@@ -657,7 +657,7 @@ def test_one_end_seen_from_p2_is_picked_when_no_closer_look_finds_the_cartridge(
         frame, grasps = (p2_frame, (grasp,)) if len(seen) == 1 else (None, ())
         return replace(state, platform=PlatformView(frame, grasps)), list(grasps)
 
-    def choose(rig, state, matches, start=None):
+    def choose(rig, state, matches, start=None, transfer=False):
         assert state.platform.frame is p2_frame  # planned on what P2 saw
         extent = matches[0].grasp.extent
         pick = survey.Pick(matches[0], [], None) if extent is not None else None

@@ -259,3 +259,26 @@ def test_the_survey_goes_on_to_the_next_p3_before_it_refuses_a_hole(monkeypatch)
         if not any(same_pose(T, U) for U in distinct):
             distinct.append(T)
     assert len(distinct) > 2 and len(starts) <= MAX_P3 * 2 * len(survey.holes)
+
+
+
+def test_a_cartridge_is_picked_only_for_a_hole_it_has_a_way_to(monkeypatch) -> None:
+    """The planner finds no way from any lift to P3 for the first hole (the nearest to the best cartridge): that
+    cartridge is picked for the next hole instead, not picked, refused at the lift and put back (variety seed
+    9405: so two cycles running, then the run ended with holes it had ways to)."""
+    from graspfill.control.phases import survey, transfer
+
+    planner = transfer.plan_clearance
+
+    def no_way_to_the_first_hole(rig, state, hole, *args, **kw):
+        if abs(float(hole.point[1]) - -0.05) < 0.01:
+            raise SafetyViolation("step 'clearance_P3': no way there", cause=Cause.REACH, step=StepName.CLEARANCE_P3)
+        return planner(rig, state, hole, *args, **kw)
+
+    monkeypatch.setattr(transfer, "plan_clearance", no_way_to_the_first_hole)
+    monkeypatch.setattr(survey, "plan_clearance", no_way_to_the_first_hole, raising=False)
+    world = make_world(2)
+    controller, _, _ = build(world, params=FEW, reach_survey=False)
+    report = controller.run(max_cycles=1)
+    (first,) = report.outcomes
+    assert first.fill_done and first.failure is None and first.hole_index == 1 and first.recoveries == []

@@ -36,7 +36,7 @@ def _looks(monkeypatch, outcomes):
 
 
 def _picks_anything(monkeypatch):
-    def choose(rig, state, matches, start=None):
+    def choose(rig, state, matches, start=None, transfer=False):
         return state, survey._Choice(survey.Pick(matches[0], [], None), None, None)
 
     monkeypatch.setattr(survey, "choose_pick", choose)
@@ -74,7 +74,7 @@ def test_a_pick_planned_off_the_frame_is_checked_again_from_a_look_over_that_pla
     views = _looks(monkeypatch, [[GRASP]])
     calls = []
 
-    def choose(rig, state, matches, start=None):
+    def choose(rig, state, matches, start=None, transfer=False):
         calls.append(len(views))
         if len(calls) <= len(survey.platform_views(rig)):  # every view: the fingers' place off the frame
             return state, survey._Choice(None, None, (list(matches), place))

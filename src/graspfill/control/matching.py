@@ -67,6 +67,30 @@ def match_grasps_to_holes(
     return matches
 
 
+def with_other_holes(
+    matches: Sequence[Match],
+    holes: Sequence[BaseHole],
+    params: CycleParams,
+    skip_holes: Sequence[int] = (),
+    per_grasp: int = 3,
+) -> list[Match]:
+    """Each match, followed by its grasp matched to the other free holes the cartridge fits, nearest first, up to
+    `per_grasp` holes a grasp in all: the ways to try, in order, when the matched hole cannot be reached from this
+    cartridge's pick."""
+    skip = set(skip_holes)
+    out: list[Match] = []
+    for match in matches:
+        g = match.grasp
+        free = [i for i in range(len(holes)) if i not in skip and i != match.hole_index]
+        others = sorted(
+            (i for i in free if fits(g.opening, holes[i], params)),
+            key=lambda i: float(np.linalg.norm(holes[i].point - g.position)),
+        )
+        out.append(match)
+        out += [Match(g, holes[i], match.grasp_index, i) for i in others[: per_grasp - 1]]
+    return out
+
+
 def seen_cartridges(
     grasps: Sequence[BaseGrasp],
     target: BaseGrasp,

@@ -129,6 +129,11 @@ class ControllerConfig:
     reach_survey: bool = True
     """Whether a run surveys, after its first look at the face and at the platform, which holes it can charge
     from the platform (`control.reach`), charges those and records the others as refused up front."""
+    holes_per_pick: int = 3
+    """A cartridge is planned for this many free holes it fits at most, nearest first, before the next cartridge
+    is tried: a pick is chosen only with a way from its lift to P3 for its hole (variety seed 9405: the best
+    cartridge's way to its nearest hole passed the base's core, picked and put back two cycles running while the
+    next-nearest hole had a way)."""
     closer_looks: int = 2
     """Where not both ends of any fitting cartridge are in a platform view, look again from straight over the best
     one (at most this many times a cycle); then one end seen will do (with the kind's length)."""

@@ -15,13 +15,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from graspfill.control.chain import BaseGrasp, BaseHole
-from graspfill.control.matching import fingers_have_room, match_grasps_to_holes, seen_cartridges
+from graspfill.control.matching import fingers_have_room, match_grasps_to_holes, seen_cartridges, with_other_holes
 from graspfill.control.perceive import in_view, one_end_extent
+from graspfill.control.phases.transfer import plan_clearance
 from graspfill.control.phases.views import look_at_platform, without_back_via
 from graspfill.control.poses import grasp_shift, pick_shifts, tcp_from_tool
 from graspfill.control.records import FailureKind
 from graspfill.control.rig import Rig, Start
-from graspfill.control.state import CycleState, PlatformView
+from graspfill.control.state import CycleState, Hand, PlatformView
 from graspfill.control.steps import plan_pick
 from graspfill.control.types import InfeasiblePlan, InHand, Match, Step, StepName
 from graspfill.errors import InputError, SafetyViolation
@@ -89,6 +90,10 @@ def find_pick(
     reason from P2 when no view did better)."""
     reasons: list[tuple[FailureKind, str]] = []
     views = platform_views(rig)
+
+    def ways(matches: list[Match]) -> list[Match]:
+        return with_other_holes(matches, holes, rig.params, sorted(unavailable), rig.config.holes_per_pick)
+
     closer_looks = 0
     # The first view's matches with one end seen at most, and what it saw: the fallback when no closer look or
     # other view finds better (in the lab the look straight over a cell's last cartridge found no grasp on it
@@ -139,7 +144,7 @@ def find_pick(
             # neighbour misplaces the middle, which a put-back costs; cluttered late in a run, most cartridges
             # lie so).
             matches = with_one_end(rig, matches, state.platform.frame)
-        state, choice = choose_pick(rig, state, matches)
+        state, choice = choose_pick(rig, state, ways(matches), transfer=True)
         blind = blind or choice.blind
         if choice.pick is not None:
             return state, choice.pick
@@ -150,7 +155,7 @@ def find_pick(
     if one_end_only is not None:
         matches, platform = one_end_only
         state = replace(state, platform=platform)
-        state, choice = choose_pick(rig, state, with_one_end(rig, matches, platform.frame))
+        state, choice = choose_pick(rig, state, ways(with_one_end(rig, matches, platform.frame)), transfer=True)
         blind = blind or choice.blind
         if choice.pick is not None:
             return state, choice.pick
@@ -165,7 +170,7 @@ def find_pick(
             state = without_back_via(state)
             reasons.append((FailureKind.NO_PICK, f"the look over the pick refused: {exc}"))
         else:
-            state, choice = choose_pick(rig, state, matches)
+            state, choice = choose_pick(rig, state, ways(matches), transfer=True)
             if choice.pick is not None:
                 return state, choice.pick
             reasons.append(
@@ -186,11 +191,13 @@ def _refusal(reasons: list[tuple[FailureKind, str]]) -> Refusal:
 
 
 def choose_pick(
-    rig: Rig, state: CycleState, matches: Sequence[Match], start: Start | None = None
+    rig: Rig, state: CycleState, matches: Sequence[Match], start: Start | None = None, transfer: bool = False
 ) -> tuple[CycleState, _Choice]:
     """The best match whose planned pick leaves the fingers room (seen in the last platform frame) and passes
     the safety check from `start` (default: where the arm is), with the cartridges seen beside it as the scene's
-    obstacles; else the first refusal's reason, or none when no cartridge has room for the fingers."""
+    obstacles; else the first refusal's reason, or none when no cartridge has room for the fingers. `transfer`:
+    and from whose planned lift a move to P3 for its hole can be planned (`transfer.plan_clearance`), so that
+    no cartridge is picked only to be put back."""
     T_start, q_start = start or rig.here()
     refusal: str | None = None
     blind: tuple[list[Match], NDArray[np.float64]] | None = None
@@ -233,13 +240,29 @@ def choose_pick(
                     planned, hand = _plan_pick(rig, match, length, shift, approach)
                 try:
                     checked = rig.feasibility.check(planned, T_start, state.hand.in_hand, state.scene)
-                    checked, _ = rig.feasibility.follow(checked, T_start, q_start, None, state.scene)
+                    checked, q_lift = rig.feasibility.follow(checked, T_start, q_start, None, state.scene)
+                    if transfer:
+                        way_to_p3(rig, state, match, checked, hand, q_lift)
                     return state, _Choice(Pick(match, checked, hand), None, blind)
                 except SafetyViolation as exc:
                     error = error or exc
             refusal = refusal or str(error)
             break
     return state, _Choice(None, refusal, blind)
+
+
+def way_to_p3(
+    rig: Rig, state: CycleState, match: Match, pick: Sequence[Step], hand: InHand, q_lift: np.ndarray | None
+) -> None:
+    """Raise SafetyViolation where no move to P3 for the match's hole can be planned from the pick's lift with the
+    cartridge held as planned (the first way that goes on into the hole will do: the run chooses its own at the
+    lift)."""
+    T_lift = next(s.target for s in reversed(pick) if s.action == "move")
+    holding = state.with_hand(Hand.holding(hand))
+    try:
+        plan_clearance(rig, holding, match.hole, hand, T_lift, start=(T_lift, q_lift), first_way=True)
+    except InfeasiblePlan as exc:
+        raise SafetyViolation(f"no way from the lift to P3 for hole {match.hole_index}: {exc}") from exc
 
 
 def _plan_pick(rig: Rig, match: Match, length: float, shift: float, approach: float) -> tuple[list[Step], InHand]:
