@@ -82,27 +82,21 @@ def test_the_derived_box_admits_the_bottom_row_fills_of_a_three_row_face() -> No
     # The field cell with a third row of holes (seed 100): the bottom row's fills, planned with the controller's
     # own planners from a pick on the platform, pass every check; with the old fixed box (floor at z = -0.05)
     # the same steps are refused for leaving it, and moved below the floor or into the face they still are.
+    from sim_controller import sim_controller
+
     from graspfill.control.chain import BaseGrasp, BaseHole
-    from graspfill.control.controller import TaskController
     from graspfill.control.feasibility import Scene
     from graspfill.control.phases.fill_plan import plan_fill
     from graspfill.control.phases.transfer import plan_clearance
-    from graspfill.control.settings import ControllerConfig
     from graspfill.control.state import CycleState, Hand
     from graspfill.control.steps import plan_pick
-    from graspfill.wiring import simulated_devices
 
     field = load_scenario(ROOT / "scenarios" / "field.yaml")
     scenario = field.model_copy(
         update={"face": field.face.model_copy(update={"holes": field.face.holes.model_copy(update={"rows": 3})})}
     )
-    devices = simulated_devices(scenario, 100, calibration_board=False)
-    try:
+    with sim_controller(scenario, 100) as (ctrl, devices):
         cell, robot = devices.sim_cell, devices.robot
-        ctrl = TaskController(
-            robot, devices.gripper, devices.camera, None, None, None, cell.arm.T_tool_camera_true,  # type: ignore[arg-type]
-            scenario.cell, ControllerConfig.for_scenario(scenario, geometry=cell.arm),
-        )  # fmt: skip
         rig = ctrl.rig
         holes = [BaseHole(h.rim_center, h.axis, h.diameter) for h in cell.truth.holes]
         bottom = [h for h, t in zip(holes, cell.truth.holes, strict=True) if t.row == 2]
@@ -140,5 +134,3 @@ def test_the_derived_box_admits_the_bottom_row_fills_of_a_three_row_face() -> No
                 check_steps([replace(lowest, T_base_tool=deep, enters_hole=False)], lowest.target, scenario.cell,
                             rig.geometry, face=scene.face)  # fmt: skip
             assert exc.value.cause is Cause.FACE
-    finally:
-        devices.close()

@@ -10,27 +10,20 @@ import itertools
 from pathlib import Path
 
 import numpy as np
+from sim_controller import sim_controller
 
 from graspfill.config import load_scenario
-from graspfill.control.controller import TaskController
 from graspfill.control.feasibility import Scene
-from graspfill.control.settings import ControllerConfig
 from graspfill.control.types import Step, StepName
 from graspfill.errors import Cause
-from graspfill.wiring import simulated_devices
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_a_transit_keeps_the_empty_hand_off_the_platform_and_a_pick_may_go_in() -> None:
     scenario = load_scenario(ROOT / "scenarios" / "field.yaml")
-    devices = simulated_devices(scenario, 107, calibration_board=False)
-    try:
+    with sim_controller(scenario, 107) as (ctrl, devices):
         cell, robot = devices.sim_cell, devices.robot
-        ctrl = TaskController(
-            robot, devices.gripper, devices.camera, None, None, None, cell.arm.T_tool_camera_true,  # type: ignore[arg-type]
-            scenario.cell, ControllerConfig.for_scenario(scenario, geometry=cell.arm),
-        )  # fmt: skip
         feasibility = ctrl.rig.feasibility
         # The hand low over the platform's middle, looking down as at a pick, 3 cm over its top.
         T_tcp = np.array(ctrl.P2, dtype=float)
@@ -53,5 +46,3 @@ def test_a_transit_keeps_the_empty_hand_off_the_platform_and_a_pick_may_go_in() 
             feasibility.joint_move_ok(transit, a, b, None, scene) for a, b in itertools.pairwise(down_and_across)
         )
         assert feasibility.joint_move_ok(pick, q_p2, q_low, None, scene)
-    finally:
-        devices.close()

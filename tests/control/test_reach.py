@@ -261,7 +261,6 @@ def test_the_survey_goes_on_to_the_next_p3_before_it_refuses_a_hole(monkeypatch)
     assert len(distinct) > 2 and len(starts) <= MAX_P3 * 2 * len(survey.holes)
 
 
-
 def test_a_cartridge_is_picked_only_for_a_hole_it_has_a_way_to(monkeypatch) -> None:
     """The planner finds no way from any lift to P3 for the first hole (the nearest to the best cartridge): that
     cartridge is picked for the next hole instead, not picked, refused at the lift and put back (variety seed
