@@ -8,6 +8,8 @@
 #   STEPS="data holes" bash scripts/train_models.sh
 #   STEPS="holes-compare" bash scripts/train_models.sh   # yolov8s and yolo11n for the Table 3 comparison
 #   STEPS="holes-lab" bash scripts/train_models.sh       # the lab bench's detector, fine-tuned from holes-yolov8n
+#   STEPS="data ablation" bash scripts/train_models.sh   # Table 6 with 3 seeds each, scale-aware input (hours)
+#   STEPS="data ablation-wide" bash scripts/train_models.sh   # the same at the paper's width (32 channels, 224 px)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 G=.venv/bin/graspfill
@@ -24,8 +26,13 @@ step() { printf '%s\n' "$*" >> "$LOG"; echo "+ $*" >&2; "$@"; }
 has() { [[ " $STEPS " == *" $1 "* ]]; }
 
 # Grasp training budget, identical for the three architectures.
-GRASP_TRAIN=(--format jacquard --depth stereo --channels 16 --input-size 160 --epochs 12 --batches-per-epoch 150
-             --batch-size 8 --optimizer adam --lr 1e-3 --seed 123)
+GRASP_BUDGET=(--format jacquard --depth stereo --epochs 12 --batches-per-epoch 150 --batch-size 8 --optimizer adam
+              --lr 1e-3)
+GRASP_TRAIN=("${GRASP_BUDGET[@]}" --channels 16 --input-size 160 --seed 123)
+# The ablation: every architecture on the same data and budget per seed, with the scale-aware input
+# (px_per_diameter: the thinnest cartridge kind of a cell spans this many input pixels; docs/grasp.md).
+ABLATION_SEEDS=${ABLATION_SEEDS:-"1 2 3"}
+PX=${PX_PER_DIAMETER:-8}
 
 if has data; then
   [ -d "$DATA/grasp_train/field" ] || step $G data grasp --scenario scenarios/field.yaml --count 1200 --seed 100 --out "$DATA/grasp_train/field" --json
@@ -43,6 +50,25 @@ if has grasp; then
     step $G grasp train --data "$DATA/grasp_train" --arch "$arch" "${GRASP_TRAIN[@]}" --out "$out" "${resume[@]}" --json
   done
 fi
+
+ablation() {  # $1: channels, $2: input size; runs seed by seed, so every finished seed is a paired comparison
+  local tag="c$1-$2-p$PX"
+  for seed in $ABLATION_SEEDS; do
+    for arch in $ARCHS; do
+      out="$RUNS/ablation/$arch-$tag-s$seed"
+      [ -f "$out/done" ] && continue
+      if [ -f "$out/last.pt" ]; then resume=(--resume); else resume=(); fi
+      step $G grasp train --data "$DATA/grasp_train" --arch "$arch" "${GRASP_BUDGET[@]}" --channels "$1" \
+        --input-size "$2" --px-per-diameter "$PX" --seed "$seed" --out "$out" "${resume[@]}" --json
+      touch "$out/done"
+    done
+  done
+  step .venv/bin/python benchmarks/grasp_ablation.py --runs "$RUNS/ablation" --test "$DATA/grasp_test" \
+    --out "$RUNS/ablation.json"
+}
+
+if has ablation; then ablation 16 160; fi
+if has ablation-wide; then ablation 32 224; fi
 
 if has holes; then
   out="$RUNS/holes-yolov8n"

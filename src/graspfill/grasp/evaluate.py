@@ -53,14 +53,17 @@ def evaluate_model(
     pixel_threshold: float = 0.5,
     settings: PostprocessSettings | None = None,
     device: str | torch.device = "cpu",
+    per_image: bool = False,
 ) -> dict[str, Any]:
-    """Metrics of `model` on an un-augmented dataset (raises if it augments)."""
+    """Metrics of `model` on an un-augmented dataset (raises if it augments). `per_image`: also `successes`, the
+    rectangle metric's outcome (0 or 1) of each image in dataset order, for paired comparisons of models."""
     if dataset.augmentation is not None:
         raise DatasetError("evaluation data must not be augmented: build a separate dataset without augmentation")
     settings = settings or PostprocessSettings()
     model.eval()
     confusion = PixelConfusion()
-    successes, loss_sum, seconds = 0, 0.0, 0.0
+    outcomes: list[int] = []
+    loss_sum, seconds = 0.0, 0.0
     with torch.inference_mode():
         for start in range(0, len(dataset), batch_size):
             images = [dataset.views(i) for i in range(start, min(start + batch_size, len(dataset)))]
@@ -80,7 +83,7 @@ def evaluate_model(
             first = 0
             for (views, truth_image), grasps in zip(images, ranked, strict=True):
                 truth = views[0][1] if len(views) == 1 else truth_image
-                successes += grasp_success([grasp_rectangle(g) for g in grasps], truth, top_k=top_k)
+                outcomes.append(int(grasp_success([grasp_rectangle(g) for g in grasps], truth, top_k=top_k)))
                 image_loss = 0.0
                 for maps, (_, tile_truth, _) in zip(out[first : first + len(views)], views, strict=True):
                     targets = target_maps(tile_truth, dataset.input_size)
@@ -96,11 +99,12 @@ def evaluate_model(
                 first += len(views)
     n = len(dataset)
     return {
-        "iou_accuracy": successes / n if n else 0.0,
+        "iou_accuracy": sum(outcomes) / n if n else 0.0,
         **confusion.as_dict(),
         "loss": loss_sum / n if n else 0.0,
         "ms_per_image": 1000.0 * seconds / n if n else 0.0,
         "n_images": n,
+        **({"successes": outcomes} if per_image else {}),
     }
 
 
@@ -129,9 +133,11 @@ def evaluate(
     batch_size: int = 8,
     top_k: int = 1,
     device: str = "cpu",
+    per_image: bool = False,
 ) -> dict[str, Any]:
     """Load a model, build the requested split of a dataset and evaluate. Unset settings (format, depth, split)
-    come from the run's config.json when `weights` is a run folder or a checkpoint inside one."""
+    come from the run's config.json when `weights` is a run folder or a checkpoint inside one. `per_image`: as
+    `evaluate_model`'s."""
     weights = Path(weights)
     model, config = load_model(weights)
     run = _run_settings(weights)
@@ -157,7 +163,7 @@ def evaluate(
         px_per_diameter=config.px_per_diameter,
     )
     model.to(device)
-    metrics = evaluate_model(model, dataset, batch_size=batch_size, top_k=top_k, device=device)
+    metrics = evaluate_model(model, dataset, batch_size=batch_size, top_k=top_k, device=device, per_image=per_image)
     return {
         **metrics,
         "split": split,
