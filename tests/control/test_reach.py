@@ -29,7 +29,7 @@ from graspfill.control.phases.transfer import MAX_P3, same_pose
 from graspfill.control.records import FailureKind
 from graspfill.control.recovery import Recovery
 from graspfill.control.settings import ControllerConfig
-from graspfill.control.types import CycleParams, StepName
+from graspfill.control.types import CycleParams, InfeasiblePlan, StepName
 from graspfill.errors import Cause, SafetyViolation
 from graspfill.interfaces import HoleDetection
 
@@ -281,3 +281,26 @@ def test_a_cartridge_is_picked_only_for_a_hole_it_has_a_way_to(monkeypatch) -> N
     report = controller.run(max_cycles=1)
     (first,) = report.outcomes
     assert first.fill_done and first.failure is None and first.hole_index == 1 and first.recoveries == []
+
+
+def test_holes_refused_at_run_time_do_not_end_the_run_before_the_others_are_tried(monkeypatch) -> None:
+    """The first two holes' fills are refused at the lift (the cartridge put back each time, the hole not tried
+    again): the run goes on to the third instead of ending on "2 cycles in a row charged nothing" (field seed
+    107 so left a chargeable hole never tried)."""
+    from graspfill.control.phases import transfer
+
+    planner = transfer.plan_clearance  # the pick's own check (survey.way_to_p3) keeps the real planner
+
+    def refused_at_the_lift(rig, state, hole, *args, **kw):
+        if float(hole.point[1]) < 0.1:
+            raise InfeasiblePlan("no fill from P3 with the cartridge as measured")
+        return planner(rig, state, hole, *args, **kw)
+
+    monkeypatch.setattr(transfer, "plan_clearance", refused_at_the_lift)
+    world = make_world(3)
+    controller, _, _ = build(world, params=FEW, reach_survey=False)
+    report = controller.run()
+    kinds = [o.failure for o in report.outcomes]
+    assert kinds[:2] == [FailureKind.FILL_REFUSED, FailureKind.FILL_REFUSED]
+    assert report.filled_holes == [2] and "in a row" not in (report.stopped or "")
+    assert not [u for u in report.uncharged if u.kind is FailureKind.NOT_ATTEMPTED]

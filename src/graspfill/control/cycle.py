@@ -102,7 +102,10 @@ def run(rig: Rig, state: CycleState, home: Home, max_cycles: int | None = None) 
             if rule is Stopping.RUN:
                 _stop(report, outcome.failure, outcome.reason or outcome.failure.value)
                 break
-        failed_in_a_row = 0 if outcome.fill_done else failed_in_a_row + 1
+        if outcome.fill_done:
+            failed_in_a_row = 0
+        elif not _refused_for_its_hole(outcome, holding):
+            failed_in_a_row += 1
         if failed_in_a_row >= rig.config.max_failed_cycles_in_a_row:
             report.stopped = f"{failed_in_a_row} cycles in a row charged nothing (last: {outcome.reason})"
             break
@@ -113,6 +116,21 @@ def run(rig: Rig, state: CycleState, home: Home, max_cycles: int | None = None) 
         refused = f", {len(report.refused)} of them refused up front" if report.refused else ""
         report.stopped = f"{left} hole(s) left uncharged{refused}"
     return finish(rig, state, report, robot_t0, home)
+
+
+REFUSED_FOR_THE_HOLE = (FailureKind.FILL_REFUSED, FailureKind.MOVE_REFUSED, FailureKind.UNREACHABLE)
+"""Failures of a plan to one hole, refused before the arm moved to it: with the cartridge put back, the cell is as
+it was, and the hole is not tried again."""
+
+
+def _refused_for_its_hole(outcome: CartridgeOutcome, holding: bool) -> bool:
+    """A cycle that ended on a refused plan to its hole with the cartridge put back (the hole is then skipped): it
+    does not count toward `max_failed_cycles_in_a_row`, which is there to stop a run that keeps losing something.
+    Each such cycle takes one hole out, so they are bounded by the holes. Measured: field seed 107 ended after two
+    holes refused so, with a chargeable hole never tried."""
+    return (
+        not holding and outcome.grasp_ok and outcome.hole_index is not None and outcome.failure in REFUSED_FOR_THE_HOLE
+    )
 
 
 def _stop(report: RunReport, kind: FailureKind, why: str) -> None:
