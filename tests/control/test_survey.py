@@ -84,3 +84,44 @@ def test_a_pick_planned_off_the_frame_is_checked_again_from_a_look_over_that_pla
     _, found = survey.find_pick(rig, controller.initial_state(), [HOLE], set())
     assert isinstance(found, survey.Pick)
     np.testing.assert_allclose(views[-1], survey.view_over(rig, place))  # the last look: over the pick's place
+
+
+def test_a_cartridge_the_last_view_held_is_looked_for_from_over_where_it_lay(monkeypatch) -> None:
+    """No view of this cycle finds anything, but the last cycle's view held a cartridge: the last look is from
+    straight over where it lay, and it is picked from there (variety seed 9529: under the arm's own links in
+    every view of the next cycle)."""
+    controller, _, _ = build(make_world(1))
+    rig = controller.rig
+    n_views = len(survey.platform_views(rig))
+    views = _looks(monkeypatch, [[]] * n_views + [[GRASP]])
+    _picks_anything(monkeypatch)
+    state = replace(controller.initial_state(), platform=PlatformView(None, (GRASP,)))
+    _, found = survey.find_pick(rig, state, [HOLE], set())
+    assert isinstance(found, survey.Pick) and len(views) == n_views + 1
+    np.testing.assert_allclose(views[-1], survey.view_over(rig, GRASP.position, GRASP.axis_direction))
+    # Nothing remembered (the run's first look, or the last view's cartridge taken since): no such look.
+    views.clear()
+    _, found = survey.find_pick(rig, controller.initial_state(), [HOLE], set())
+    assert isinstance(found, survey.Refusal) and len(views) == n_views
+
+
+def test_the_cartridge_filled_is_no_longer_remembered_on_the_platform(monkeypatch) -> None:
+    """After a fill the cycle's view is kept without the grasp of the cartridge that left the platform."""
+    import graspfill.control.cycle as cycle
+
+    controller, _, _ = build(make_world(2))
+    seen, after = [], []
+    original = cycle.find_pick
+
+    def spying(rig, state, holes, unavailable):
+        seen.append({tuple(np.round(g.position[:2], 2)) for g in state.platform.grasps})
+        state, found = original(rig, state, holes, unavailable)
+        after.append(({tuple(np.round(g.position[:2], 2)) for g in state.platform.grasps}, found))
+        return state, found
+
+    monkeypatch.setattr(cycle, "find_pick", spying)
+    report = controller.run()
+    assert len(report.filled_holes) == 2
+    (view, first), _ = after[:2]
+    picked = tuple(np.round(first.match.grasp.position[:2], 2))
+    assert picked in view and seen[1] == view - {picked}

@@ -118,6 +118,9 @@ def run(rig: Rig, state: CycleState, home: Home, max_cycles: int | None = None) 
     return finish(rig, state, report, robot_t0, home)
 
 
+PUT_BACK_BY_THE_FILL = (FailureKind.FILL_REFUSED, FailureKind.TURNED_IN_GRIP, FailureKind.INSERTION_BLOCKED)
+"""The fill's failures after which the cartridge is set down where it was picked (`phases.insert.fill`)."""
+
 REFUSED_FOR_THE_HOLE = (FailureKind.FILL_REFUSED, FailureKind.MOVE_REFUSED, FailureKind.UNREACHABLE)
 """Failures of a plan to one hole, refused before the arm moved to it: with the cartridge put back, the cell is as
 it was, and the hole is not tried again."""
@@ -263,7 +266,10 @@ def charge_one(
                 others = [(i, h) for i, h in enumerate(holes) if i not in unavailable and i != match.hole_index]
                 assert state.hand.in_hand is not None
                 with phase("fill", cycle):
-                    return fill(rig, state, outcome, match, state.hand.in_hand, found.steps, others)
+                    state = fill(rig, state, outcome, match, state.hand.in_hand, found.steps, others)
+                if outcome.failure in PUT_BACK_BY_THE_FILL:
+                    return state
+                return replace(state, platform=state.platform.without(match.grasp))  # no longer where it lay
             failures.append(problem)
             with phase("put_back", cycle):
                 state = put_back(rig, state, found.steps)

@@ -134,6 +134,9 @@ class ControllerConfig:
     is tried: a pick is chosen only with a way from its lift to P3 for its hole (variety seed 9405: the best
     cartridge's way to its nearest hole passed the base's core, picked and put back two cycles running while the
     next-nearest hole had a way)."""
+    remembered_looks: int = 3
+    """Where no platform view gives a pick, look from straight over each cartridge the last cycle's view held (the
+    one picked since among them), at most this many."""
     closer_looks: int = 2
     """Where not both ends of any fitting cartridge are in a platform view, look again from straight over the best
     one (at most this many times a cycle); then one end seen will do (with the kind's length)."""

@@ -39,6 +39,10 @@ class PlatformView:
     frame: RGBDFrame | None = None
     grasps: tuple[BaseGrasp, ...] = ()
 
+    def without(self, grasp: BaseGrasp) -> PlatformView:
+        """The view with a grasp left out: its cartridge was taken from the platform since."""
+        return replace(self, grasps=tuple(g for g in self.grasps if g is not grasp))
+
 
 @dataclass(frozen=True)
 class CycleState:

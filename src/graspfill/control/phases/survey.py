@@ -90,6 +90,7 @@ def find_pick(
     reason from P2 when no view did better)."""
     reasons: list[tuple[FailureKind, str]] = []
     views = platform_views(rig)
+    remembered = list(state.platform.grasps)  # the last cycle's view: its cartridges lie there unless picked
 
     def ways(matches: list[Match]) -> list[Match]:
         return with_other_holes(matches, holes, rig.params, sorted(unavailable), rig.config.holes_per_pick)
@@ -176,6 +177,23 @@ def find_pick(
             reasons.append(
                 (FailureKind.NO_PICK, f"looked over the pick: {choice.refusal or 'no room for the fingers'}")
             )
+    for grasp in remembered[: rig.config.remembered_looks]:
+        # Seen before and not found now: looked at from straight over where it lay (measured: a lab cell's last
+        # cartridge, 6 cm from the platform's edge nearest the base, was under the arm's own links in every
+        # view of the next cycle, found before by a closer look over it; variety seed 9529).
+        try:
+            state, grasps = look_at_platform(rig, state, view_over(rig, grasp.position, grasp.axis_direction))
+        except (SafetyViolation, InputError) as exc:
+            state = without_back_via(state)
+            reasons.append((FailureKind.NO_PICK, f"the look over a cartridge seen before refused: {exc}"))
+            continue
+        matches = match_grasps_to_holes(grasps, holes, rig.params, rig.geometry, sorted(unavailable))
+        if not matches:
+            continue
+        state, choice = choose_pick(rig, state, ways(matches), transfer=True)
+        if choice.pick is not None:
+            return state, choice.pick
+        reasons.append((FailureKind.NO_PICK, f"looked over a cartridge seen before: {choice.refusal or NO_ROOM}"))
     return state, _refusal(reasons)
 
 
