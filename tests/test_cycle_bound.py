@@ -3,26 +3,18 @@ and the gripper's published limits, never more than what the limits allow."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
+from benchmark_module import load_benchmark
 
 from graspfill.config import MotionLimits
 from graspfill.control.types import Step
 from graspfill.frames import make_transform
 from graspfill.motion import trapezoid_duration
 
-PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "cycle_profile.py"
-
 
 def _bound():
-    spec = importlib.util.spec_from_file_location("cycle_profile", PATH)
-    module = importlib.util.module_from_spec(spec)
-    assert spec.loader is not None
-    spec.loader.exec_module(module)
-    return module.lower_bound_s
+    return load_benchmark("cycle_profile").lower_bound_s
 
 
 def test_the_bound_is_the_slowest_of_the_tool_and_the_joints_at_their_limits() -> None:

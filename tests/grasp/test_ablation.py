@@ -3,22 +3,16 @@ the interval says so."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import shutil
 from pathlib import Path
 
 import pytest
-
-PATH = Path(__file__).resolve().parents[2] / "benchmarks" / "grasp_ablation.py"
+from benchmark_module import load_benchmark
 
 
 def _ablation():
-    spec = importlib.util.spec_from_file_location("grasp_ablation", PATH)
-    module = importlib.util.module_from_spec(spec)
-    assert spec.loader is not None
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("grasp_ablation")
 
 
 def _row(arch: str, seed: int, field: list[int], lab: list[int]) -> dict:

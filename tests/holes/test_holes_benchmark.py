@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 from types import ModuleType
@@ -10,20 +9,16 @@ from types import ModuleType
 import cv2
 import numpy as np
 import pytest
+from benchmark_module import load_benchmark
 from holes_synth import render_face_with_hole, tilted_normal
 
 from graspfill.frames import Intrinsics
 
-BENCHMARK = Path(__file__).resolve().parents[2] / "benchmarks" / "hole_localization.py"
 INTR = Intrinsics.from_fovy(np.radians(42.5), 320, 240)
 
 
 def _load_benchmark() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("hole_localization_benchmark", BENCHMARK)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("hole_localization")
 
 
 def _make_dataset(root: Path) -> Path:
