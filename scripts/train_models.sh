@@ -33,6 +33,11 @@ GRASP_TRAIN=("${GRASP_BUDGET[@]}" --channels 16 --input-size 160 --seed 123)
 # (px_per_diameter: the thinnest cartridge kind of a cell spans this many input pixels; docs/grasp.md).
 ABLATION_SEEDS=${ABLATION_SEEDS:-"1 2 3"}
 PX=${PX_PER_DIAMETER:-8}
+# Its budget: the shipped models' by default; ABLATION_EPOCHS and ABLATION_BATCHES make a shorter one. Each epoch
+# validates on 100 held-out images (the tiles of a scale-aware lab image make the whole split slow).
+ABLATION_BUDGET=(--format jacquard --depth stereo --epochs "${ABLATION_EPOCHS:-12}"
+                 --batches-per-epoch "${ABLATION_BATCHES:-150}" --batch-size 8 --optimizer adam --lr 1e-3
+                 --val-images 100)
 
 if has data; then
   [ -d "$DATA/grasp_train/field" ] || step $G data grasp --scenario scenarios/field.yaml --count 1200 --seed 100 --out "$DATA/grasp_train/field" --json
@@ -52,13 +57,13 @@ if has grasp; then
 fi
 
 ablation() {  # $1: channels, $2: input size; runs seed by seed, so every finished seed is a paired comparison
-  local tag="c$1-$2-p$PX"
+  local tag="c$1-$2-p$PX-e${ABLATION_EPOCHS:-12}x${ABLATION_BATCHES:-150}"
   for seed in $ABLATION_SEEDS; do
     for arch in $ARCHS; do
       out="$RUNS/ablation/$arch-$tag-s$seed"
       [ -f "$out/done" ] && continue
       if [ -f "$out/last.pt" ]; then resume=(--resume); else resume=(); fi
-      step $G grasp train --data "$DATA/grasp_train" --arch "$arch" "${GRASP_BUDGET[@]}" --channels "$1" \
+      step $G grasp train --data "$DATA/grasp_train" --arch "$arch" "${ABLATION_BUDGET[@]}" --channels "$1" \
         --input-size "$2" --px-per-diameter "$PX" --seed "$seed" --out "$out" "${resume[@]}" --json
       touch "$out/done"
     done
